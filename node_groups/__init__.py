@@ -1,0 +1,12 @@
+"""Node group builders for parallax mapping. Each builder is get-or-create and rebuilds in place."""
+
+from .spec import GROUP_VERSION, METHODS, GroupSpec, HeightSource, SpecError, spec_from_json
+
+__all__ = ["GROUP_VERSION", "METHODS", "GroupSpec", "HeightSource", "SpecError", "spec_from_json", "build"]
+
+
+def build(spec, group=None):
+    """Get or build the parallax group for a GroupSpec (imports bpy on first use)."""
+    from . import methods
+
+    return methods.build(spec, group=group)

@@ -1,0 +1,191 @@
+"""The shared building blocks of every parallax group, each a small reusable node group.
+
+- tangent view: the view vector in the UV map's tangent frame;
+- height sampler: UV -> normalised depth (0 = top of the relief), the only place heights are read;
+- layer step: one iteration of the tutorial's loop, carrying (UV, T, D, Prev) forward;
+- layer chunk: a run of layer steps, so a 256-layer group holds 16 nodes instead of 256;
+- refine step: one bisection (relief) or regula falsi (secant) step on the bracket around the hit.
+
+Internal groups are named with a leading dot so Blender's group menus hide them.
+"""
+
+import bpy
+
+from . import trees
+from .spec import SpecError
+
+CHUNK = 16  # layer steps per chunk group
+
+# The Normal Map node returns the world tangent and the signed bitangent exactly for rotated,
+# mirrored and negatively scaled objects (blender_facts.md); the third colour gives its base normal.
+_FRAME_COLOURS = ((1.0, 0.5, 0.5, 1.0), (0.5, 1.0, 0.5, 1.0), (0.5, 0.5, 1.0, 1.0))
+
+
+def tangent_view(uv_map):
+    def build(t):
+        t.at(0, 0)
+        incoming = t.add("ShaderNodeNewGeometry").outputs["Incoming"]
+        axes = []
+        t.at(1, 0)
+        for colour in _FRAME_COLOURS:
+            nm = t.add("ShaderNodeNormalMap", space="TANGENT", uv_map=uv_map)
+            nm.inputs["Color"].default_value = colour
+            axes.append(nm.outputs[0])
+        t.at(2, 0)
+        dots = [t.vmath("DOT_PRODUCT", incoming, axis) for axis in axes]
+        t.at(3, 0)
+        t.output(4, View=t.combine(*dots))
+
+    return trees.ensure_group(
+        "tangent_view",
+        {"uv_map": uv_map},
+        ".PX Tangent View",
+        inputs=[],
+        outputs=[("View", "VECTOR", None)],
+        build=build,
+    )
+
+
+def height_sampler(height):
+    """UV -> depth for an image or a procedural group; clamped to [0, 1] like the numpy HeightField."""
+    flip = (height.convention == "HEIGHT") != bool(height.invert)
+    a, b = (-1.0, 1.0) if flip else (1.0, 0.0)
+
+    def build(t):
+        uv = t.i("UV")
+        t.at(0, 0)
+        if height.image:
+            image = bpy.data.images.get(height.image)
+            if image is None:
+                raise SpecError(f"height image {height.image!r} is not in this file; load it or pick another")
+            tex = t.add(
+                "ShaderNodeTexImage",
+                image=image,
+                interpolation=height.interpolation,
+                extension=height.extension,
+            )
+            t.set(tex.inputs["Vector"], uv)
+            if height.channel == "A":
+                raw = tex.outputs["Alpha"]
+            else:
+                # A dot product picks the channel exactly; a Separate Color node would also do, but
+                # Cycles keeps stack slots for its unused outputs and 128 layers overflow the SVM stack.
+                t.at(1, 0)
+                axis = tuple(1.0 if c == height.channel else 0.0 for c in "RGB")
+                raw = t.vmath("DOT_PRODUCT", tex.outputs["Color"], axis)
+        else:
+            source = bpy.data.node_groups.get(height.group)
+            if source is None:
+                raise SpecError(f"height node group {height.group!r} does not exist; create it or pick another")
+            raw = t.group(source, uv).outputs[0]
+        t.at(2, 0)
+        t.output(3, Depth=t.math("MULTIPLY_ADD", raw, a, b, clamp=True))
+
+    settings = {k: getattr(height, k) for k in height.__dataclass_fields__}
+    return trees.ensure_group(
+        "height_sampler",
+        settings,
+        ".PX Height",
+        inputs=[("UV", "VECTOR", None)],
+        outputs=[("Depth", "FLOAT", None)],
+        build=build,
+    )
+
+
+_STEP_IO = [("UV", "VECTOR", None), ("T", "FLOAT", 0.0), ("D", "FLOAT", 0.0), ("Prev", "FLOAT", 0.0)]
+_STEP_CONST = [("LD", "FLOAT", 0.0), ("NegDelta", "VECTOR", None)]
+
+
+def layer_step(sampler):
+    """One loop iteration. Active while the layer is above the surface (T < D); inactive is a no-op.
+
+    uv += NegDelta * active and t += LD * active are exact for active in {0, 1}, so the carried
+    state matches the tutorial's `currentTexCoords -= deltaTexCoords` bit for bit.
+    """
+
+    def build(t):
+        t.at(0, 0)
+        active = t.math("LESS_THAN", t.i("T"), t.i("D"))
+        t.at(1, 0)
+        uv = t.vmath("MULTIPLY_ADD", t.i("NegDelta"), active, t.i("UV"))
+        depth_t = t.math("MULTIPLY_ADD", t.i("LD"), active, t.i("T"))
+        prev = t.mix_float(active, t.i("Prev"), t.i("D"))
+        t.at(2, 0)
+        d = t.group(sampler, uv).outputs[0]
+        t.output(3, UV=uv, T=depth_t, D=d, Prev=prev)
+
+    return trees.ensure_group(
+        "layer_step",
+        {"sampler": sampler[trees.KEY_PROP]},
+        ".PX Layer Step",
+        inputs=_STEP_IO + _STEP_CONST,
+        outputs=_STEP_IO,
+        build=build,
+    )
+
+
+def layer_chunk(step, count):
+    """`count` layer steps in a row, one column each."""
+
+    def build(t):
+        state = [t.i(name) for name, _, _ in _STEP_IO]
+        for k in range(count):
+            t.at(k, 0)
+            node = t.group(step, *state, LD=t.i("LD"), NegDelta=t.i("NegDelta"))
+            node.label = f"Layer {k + 1}"
+            state = list(node.outputs)
+        t.output(count, **{name: s for (name, _, _), s in zip(_STEP_IO, state)})
+
+    return trees.ensure_group(
+        "layer_chunk",
+        {"step": step[trees.KEY_PROP], "count": count},
+        f".PX Layers x{count}",
+        inputs=_STEP_IO + _STEP_CONST,
+        outputs=_STEP_IO,
+        build=build,
+    )
+
+
+_BRACKET = [("Ta", "FLOAT", 0.0), ("Ga", "FLOAT", 0.0), ("Tb", "FLOAT", 0.0), ("Gb", "FLOAT", 0.0)]
+_RAY = [("Start", "VECTOR", None), ("NegP", "VECTOR", None)]
+
+
+def bracket_weight(t, ga, gb):
+    """Where the chord between (Ta, Ga) and (Tb, Gb) crosses zero, as a fraction of the bracket."""
+    return t.math("DIVIDE", ga, t.math("SUBTRACT", ga, gb), clamp=True)
+
+
+def refine_step(sampler, kind):
+    """Split the bracket [a above, b below] at its middle (relief) or its secant root (secant)."""
+
+    def build(t):
+        ta, ga, tb, gb = (t.i(n) for n, _, _ in _BRACKET)
+        t.at(0, 0)
+        if kind == "relief":
+            tm = t.math("MULTIPLY", t.math("ADD", ta, tb), 0.5)
+        else:
+            w = bracket_weight(t, ga, gb)
+            tm = t.math("MULTIPLY_ADD", t.math("SUBTRACT", tb, ta), w, ta)
+        t.at(1, 0)
+        uv = t.vmath("MULTIPLY_ADD", t.i("NegP"), tm, t.i("Start"))
+        d = t.group(sampler, uv).outputs[0]
+        t.at(2, 0)
+        gm = t.math("SUBTRACT", tm, d)
+        above = t.math("LESS_THAN", gm, 0.0)
+        t.at(3, 0)
+        t.output(
+            4,
+            Ta=t.mix_float(above, ta, tm),
+            Ga=t.mix_float(above, ga, gm),
+            Tb=t.mix_float(above, tm, tb),
+            Gb=t.mix_float(above, gm, gb),
+        )
+
+    return trees.ensure_group(
+        "refine_step",
+        {"kind": kind, "sampler": sampler[trees.KEY_PROP]},
+        f".PX {kind.title()} Step",
+        inputs=_BRACKET + _RAY,
+        outputs=_BRACKET,
+        build=build,
+    )

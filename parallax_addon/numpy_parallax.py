@@ -1,0 +1,336 @@
+"""Parallax mapping in numpy: the oracle the node groups are tested against, and the engine for sweeps.
+
+Imports no bpy. Every function is vectorised over N shading points and works in float32 with the same
+operation order as the node groups, so that a fixed-layer `steep` or `pom` agrees with the tutorial's
+GLSL (and with Cycles) to float precision.
+
+Conventions (shared with the node groups):
+- `uv` is (N, 2) texture coordinates; `view` is (N, 3) the unit tangent-space vector from the surface
+  toward the viewer (x along +U, y along +V, z along the normal).
+- Depth is normalised: 0 is the top of the relief, 1 the deepest point. `scale` is the relief depth in UV
+  units (the tutorial's heightScale). `reference` is the depth of the polygon's plane inside the relief:
+  0 means the polygon is the top (the tutorial), 0.5 that half the relief sinks and half rises.
+- The ray is parametrised by its depth t below the top plane: uv(t) = uv_start - P * t, with
+  P = V.xy / V.z * scale and uv_start = uv + P * reference.
+"""
+
+import numpy as np
+
+METHODS = ("parallax", "offset_limited", "steep", "pom", "relief", "secant")
+INTERPOLATIONS = ("Closest", "Linear", "Cubic", "Smart")
+EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
+F32 = np.float32
+
+
+# --------------------------------------------------------------------------------------------------
+# Height field sampling (mirrors Cycles' CPU image lookup)
+
+
+def _wrap(i, n, extension):
+    """Texel indices and a validity mask for one axis, per Blender's extension modes."""
+    if extension == "REPEAT":
+        return np.mod(i, n), None
+    if extension == "EXTEND":
+        return np.clip(i, 0, n - 1), None
+    if extension == "MIRROR":
+        m = np.abs(i + (i < 0)) % (2 * n)
+        return np.where(m >= n, 2 * n - m - 1, m), None
+    if extension == "CLIP":
+        return np.clip(i, 0, n - 1), (i >= 0) & (i < n)
+    raise ValueError(f"unknown extension {extension!r}; use one of {EXTENSIONS}")
+
+
+def _bspline_weights(f):
+    """Cubic B-spline weights, as Cycles uses for Cubic and Smart interpolation."""
+    w0 = (1.0 / 6.0) * (f * (f * (-f + 3.0) - 3.0) + 1.0)
+    w1 = (1.0 / 6.0) * (f * f * (3.0 * f - 6.0) + 4.0)
+    w2 = (1.0 / 6.0) * (f * (f * (-3.0 * f + 3.0) + 3.0) + 1.0)
+    w3 = (1.0 / 6.0) * (f * f * f)
+    return (w0, w1, w2, w3)
+
+
+def sample_image(data, uv, interpolation="Linear", extension="REPEAT"):
+    """Sample a (H, W) float array at uv (N, 2); row 0 is v = 0, as in Blender's pixel buffers."""
+    data = np.asarray(data, dtype=F32)
+    h, w = data.shape
+    u = np.asarray(uv[..., 0], dtype=F32)
+    v = np.asarray(uv[..., 1], dtype=F32)
+
+    def texel(ix, iy):
+        jx, okx = _wrap(ix, w, extension)
+        jy, oky = _wrap(iy, h, extension)
+        val = data[jy, jx]
+        if okx is not None:
+            val = np.where(okx & oky, val, F32(0.0))
+        return val
+
+    if interpolation == "Closest":
+        return texel(np.floor(u * w).astype(np.int64), np.floor(v * h).astype(np.int64))
+    x = u * F32(w) - F32(0.5)
+    y = v * F32(h) - F32(0.5)
+    fx, fy = np.floor(x), np.floor(y)
+    tx, ty = (x - fx).astype(F32), (y - fy).astype(F32)
+    ix, iy = fx.astype(np.int64), fy.astype(np.int64)
+    if interpolation == "Linear":
+        return (F32(1) - ty) * ((F32(1) - tx) * texel(ix, iy) + tx * texel(ix + 1, iy)) + ty * (
+            (F32(1) - tx) * texel(ix, iy + 1) + tx * texel(ix + 1, iy + 1)
+        )
+    if interpolation in ("Cubic", "Smart"):
+        wx, wy = _bspline_weights(tx), _bspline_weights(ty)
+        out = np.zeros_like(tx)
+        for j in range(4):
+            row = np.zeros_like(tx)
+            for i in range(4):
+                row = row + wx[i] * texel(ix + i - 1, iy + j - 1)
+            out = out + wy[j] * row
+        return out.astype(F32)
+    raise ValueError(f"unknown interpolation {interpolation!r}; use one of {INTERPOLATIONS}")
+
+
+class HeightField:
+    """A height image as the node groups read it: one channel, depth or height convention, clamped.
+
+    `values` is the (H, W) channel as stored (row 0 at v = 0). With `convention="HEIGHT"` 1 is the top
+    of the relief; with `"DEPTH"` 0 is. `invert` flips either. The sampled depth is clamped to [0, 1].
+    """
+
+    def __init__(self, values, convention="HEIGHT", invert=False, interpolation="Linear", extension="REPEAT"):
+        self.values = np.ascontiguousarray(values, dtype=F32)
+        if self.values.ndim != 2:
+            raise ValueError(f"height values must be a 2D array, got shape {self.values.shape}")
+        if convention not in ("HEIGHT", "DEPTH"):
+            raise ValueError(f"convention must be 'HEIGHT' or 'DEPTH', got {convention!r}")
+        self.interpolation = interpolation
+        self.extension = extension
+        flip = (convention == "HEIGHT") != bool(invert)
+        # depth = raw * a + b, the same multiply-add the sampler node group does.
+        self.a, self.b = (F32(-1.0), F32(1.0)) if flip else (F32(1.0), F32(0.0))
+
+    @property
+    def size(self):
+        h, w = self.values.shape
+        return np.array([w, h], dtype=np.float64)
+
+    def __call__(self, uv):
+        raw = sample_image(self.values, uv, self.interpolation, self.extension)
+        return np.clip(raw * self.a + self.b, F32(0.0), F32(1.0)).astype(F32)
+
+
+# --------------------------------------------------------------------------------------------------
+# The methods
+
+
+def _as_inputs(uv, view):
+    uv = np.asarray(uv, dtype=F32).reshape(-1, 2)
+    view = np.asarray(view, dtype=F32).reshape(-1, 3)
+    if uv.shape[0] != view.shape[0]:
+        raise ValueError(f"uv has {uv.shape[0]} points but view has {view.shape[0]}")
+    return uv, view
+
+
+def offset_vector(view, scale, limited=False):
+    """P: the UV shift from the top of the relief to its bottom along the view ray."""
+    vxy = view[:, :2]
+    if limited:
+        return (vxy * F32(scale)).astype(F32)
+    return (vxy / view[:, 2:3] * F32(scale)).astype(F32)
+
+
+def layer_count(view, layers=None, min_layers=None, max_layers=None):
+    """Fixed layers, or the tutorial's angle-adaptive mix(max, min, max(V.z, 0)) as float32."""
+    n = view.shape[0]
+    if layers is not None:
+        return np.full(n, F32(layers))
+    f = np.maximum(view[:, 2], F32(0.0))
+    return (F32(max_layers) * (F32(1.0) - f) + F32(min_layers) * f).astype(F32)
+
+
+def unroll_count(layers=None, min_layers=None, max_layers=None):
+    """How many layer steps the node group unrolls."""
+    return int(layers) if layers is not None else int(np.ceil(max_layers))
+
+
+class Result:
+    """Displaced UV (N, 2), depth at the hit (N,), edge mask (N,) and texture reads per point."""
+
+    def __init__(self, uv, depth, reads):
+        self.uv = uv.astype(F32)
+        self.depth = depth.astype(F32)
+        self.reads = int(reads)
+        inside = (self.uv >= 0.0) & (self.uv <= 1.0)
+        self.mask = (inside[:, 0] & inside[:, 1]).astype(F32)
+
+
+def _march(depth_at, uv_start, p, n_layers, steps, read_last=True):
+    """The tutorial's layer loop, unrolled to `steps` and carrying its state forward.
+
+    Each step is active while the current layer is above the surface (t < d); an inactive step leaves
+    the state unchanged, so the loop behaves as if it had stopped.
+    """
+    ld = (F32(1.0) / n_layers).astype(F32)
+    neg_delta = (-(p / n_layers[:, None])).astype(F32)
+    uv = uv_start.copy()
+    t = np.zeros_like(ld)
+    d = depth_at(uv)
+    prev = np.zeros_like(ld)
+    reads = 1
+    for k in range(steps):
+        active = (t < d).astype(F32)
+        prev = np.where(active > 0, d, prev).astype(F32)
+        uv = (neg_delta * active[:, None] + uv).astype(F32)
+        t = (ld * active + t).astype(F32)
+        if read_last or k < steps - 1:
+            d = depth_at(uv)
+            reads += 1
+    return uv, t, d, prev, ld, neg_delta, reads
+
+
+def _refine(depth_at, uv_start, p, t_a, g_a, t_b, g_b, steps, kind):
+    """Shrink the bracket [a above, b below] by bisection (relief) or regula falsi (secant)."""
+    neg_p = (-p).astype(F32)
+    for _ in range(steps):
+        if kind == "relief":
+            t_m = ((t_a + t_b) * F32(0.5)).astype(F32)
+        else:
+            w = np.clip(_safe_div(g_a, g_a - g_b), 0.0, 1.0).astype(F32)
+            t_m = ((t_b - t_a) * w + t_a).astype(F32)
+        uv_m = (neg_p * t_m[:, None] + uv_start).astype(F32)
+        g_m = (t_m - depth_at(uv_m)).astype(F32)
+        above = g_m < 0
+        t_a, g_a = np.where(above, t_m, t_a), np.where(above, g_m, g_a)
+        t_b, g_b = np.where(above, t_b, t_m), np.where(above, g_b, g_m)
+    w = np.clip(_safe_div(g_a, g_a - g_b), 0.0, 1.0).astype(F32)
+    t_f = ((t_b - t_a) * w + t_a).astype(F32)
+    return (neg_p * t_f[:, None] + uv_start).astype(F32), t_f
+
+
+def _safe_div(a, b):
+    """Blender's Math Divide: 0 where the divisor is 0."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(b != 0, a / np.where(b != 0, b, 1), F32(0.0)).astype(F32)
+
+
+def trace(
+    method,
+    uv,
+    view,
+    depth_at,
+    scale,
+    layers=None,
+    min_layers=None,
+    max_layers=None,
+    refine_steps=0,
+    reference=0.0,
+):
+    """Run one parallax method; `depth_at(uv) -> depth` is a HeightField or any vectorised callable."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; use one of {METHODS}")
+    uv, view = _as_inputs(uv, view)
+    limited = method == "offset_limited"
+    p = offset_vector(view, scale, limited=limited)
+    ref = F32(reference)
+    if method in ("parallax", "offset_limited"):
+        d = depth_at(uv)
+        return Result((uv - p * (d - ref)[:, None]).astype(F32), d, 1)
+
+    uv_start = (p * ref + uv).astype(F32)
+    n = layer_count(view, layers, min_layers, max_layers)
+    steps = unroll_count(layers, min_layers, max_layers)
+    if method == "steep":
+        uv_s, t, _, _, _, _, reads = _march(depth_at, uv_start, p, n, steps, read_last=False)
+        return Result(uv_s, t, reads)
+    uv_s, t, d, prev, ld, neg_delta, reads = _march(depth_at, uv_start, p, n, steps)
+    if method == "pom":
+        prev_uv = (uv_s - neg_delta).astype(F32)
+        after = (d - t).astype(F32)
+        before = ((prev - t) + ld).astype(F32)
+        weight = np.clip(_safe_div(after, after - before), 0.0, 1.0).astype(F32)
+        one_minus = (F32(1.0) - weight).astype(F32)
+        out = (prev_uv * weight[:, None] + uv_s * one_minus[:, None]).astype(F32)
+        depth = ((t - ld) * weight + t * one_minus).astype(F32)
+        return Result(out, depth, reads)
+    # relief / secant: bracket between the layer above the hit and the hit layer.
+    t_a = (t - ld).astype(F32)
+    g_a = (t_a - prev).astype(F32)
+    g_b = (t - d).astype(F32)
+    out, depth = _refine(depth_at, uv_start, p, t_a, g_a, t, g_b, int(refine_steps), method)
+    return Result(out, depth, reads + int(refine_steps))
+
+
+def reads_per_point(method, layers=None, min_layers=None, max_layers=None, refine_steps=0):
+    """Texture reads per shading point of a method's node group (the same count `trace` does)."""
+    if method in ("parallax", "offset_limited"):
+        return 1
+    steps = unroll_count(layers, min_layers, max_layers)
+    if method == "steep":
+        return steps
+    return steps + 1 + (int(refine_steps) if method in ("relief", "secant") else 0)
+
+
+# --------------------------------------------------------------------------------------------------
+# Ground truth: the first hit of the view ray with the height field
+
+
+def exact_hit(uv, view, depth_at, scale, reference=0.0, texel_size=None, substeps=4, bisections=40):
+    """First intersection of the view ray with the interpolated height field, in float64.
+
+    Marches the ray at a quarter texel in UV (and at most 1/512 in depth), then bisects the first
+    bracket. Returns (uv_hit (N, 2), depth (N,)). This is what true displacement shows.
+    """
+    uv, view = _as_inputs(uv, view)
+    uv = uv.astype(np.float64)
+    view = view.astype(np.float64)
+    p = view[:, :2] / view[:, 2:3] * scale
+    uv_start = uv + p * reference
+    size = np.asarray(texel_size if texel_size is not None else getattr(depth_at, "size", (1024, 1024)))
+    span_texels = np.max(np.abs(p) * size, axis=1)
+    steps = int(min(max(np.max(span_texels) * substeps, 512), 20000))
+
+    def g(t, idx):
+        return t - depth_at((uv_start[idx] - p[idx] * t[:, None]).astype(F32)).astype(np.float64)
+
+    n = uv.shape[0]
+    lo = np.zeros(n)
+    hi = np.ones(n)  # depth <= 1, so the ray is below the field by t = 1 at the latest
+    todo = np.flatnonzero(g(np.zeros(n), np.arange(n)) < 0)
+    hi[np.setdiff1d(np.arange(n), todo)] = 0.0
+    for k in range(1, steps + 1):
+        if todo.size == 0:
+            break
+        t = np.full(todo.size, k / steps)
+        hit = g(t, todo) >= 0
+        lo[todo[hit]] = (k - 1) / steps
+        hi[todo[hit]] = k / steps
+        todo = todo[~hit]
+    everyone = np.arange(n)
+    for _ in range(bisections):
+        mid = 0.5 * (lo + hi)
+        below = g(mid, everyone) >= 0
+        hi = np.where(below, mid, hi)
+        lo = np.where(below, lo, mid)
+    return uv_start - p * hi[:, None], hi
+
+
+# --------------------------------------------------------------------------------------------------
+# Error metrics
+
+
+def texel_error(uv_a, uv_b, size):
+    """Per-point distance between two UV sets, in texels of a (W, H) texture."""
+    d = (np.asarray(uv_a, np.float64) - np.asarray(uv_b, np.float64)) * np.asarray(size, np.float64)
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+def error_summary(err):
+    """mean / p95 / p99 / max of a texel-error array, ignoring NaN (pixels one side does not cover)."""
+    err = np.asarray(err, np.float64).ravel()
+    err = err[np.isfinite(err)]
+    if err.size == 0:
+        return {"mean": float("nan"), "p95": float("nan"), "p99": float("nan"), "max": float("nan"), "n": 0}
+    return {
+        "mean": float(err.mean()),
+        "p95": float(np.percentile(err, 95)),
+        "p99": float(np.percentile(err, 99)),
+        "max": float(err.max()),
+        "n": int(err.size),
+    }

@@ -1,0 +1,94 @@
+"""Scene pieces built from code: planes with chosen UVs, cameras by elevation, float height images.
+
+Used by the demo, the benchmark and the tests, so that all three look at the same geometry.
+"""
+
+import math
+
+import bpy
+import numpy as np
+from mathutils import Vector
+
+
+def reset():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return bpy.context.scene
+
+
+def plane(name="Plane", size=2.0, uv_corners=None, location=(0, 0, 0), rotation=(0, 0, 0), scale=(1, 1, 1)):
+    """A two-triangle plane on z = 0 of `size`, UVs (0,0)-(1,1) unless `uv_corners` (4 (u, v) pairs in
+    the order (-,-), (+,-), (+,+), (-,+)) says otherwise."""
+    h = size / 2
+    verts = [(-h, -h, 0), (h, -h, 0), (h, h, 0), (-h, h, 0)]
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(verts, [], [(0, 1, 2, 3)])
+    uv = mesh.uv_layers.new(name="UVMap")
+    corners = uv_corners or [(0, 0), (1, 0), (1, 1), (0, 1)]
+    for loop in mesh.loops:
+        uv.data[loop.index].uv = corners[loop.vertex_index]
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.location, obj.rotation_euler, obj.scale = location, rotation, scale
+    return obj
+
+
+def look_at(obj, target):
+    direction = Vector(target) - obj.location
+    obj.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
+
+
+def camera(elevation=35.0, azimuth=0.0, distance=3.0, target=(0, 0, 0), lens=50.0, ortho_scale=None):
+    """A camera `distance` from `target`, `elevation` degrees above the z = 0 plane."""
+    scene = bpy.context.scene
+    data = bpy.data.cameras.new("Camera")
+    data.lens = lens
+    if ortho_scale:
+        data.type = "ORTHO"
+        data.ortho_scale = ortho_scale
+    cam = bpy.data.objects.new("Camera", data)
+    scene.collection.objects.link(cam)
+    e, a = math.radians(elevation), math.radians(azimuth)
+    offset = Vector((math.cos(e) * math.sin(a), -math.cos(e) * math.cos(a), math.sin(e))) * distance
+    cam.location = Vector(target) + offset
+    look_at(cam, target)
+    scene.camera = cam
+    return cam
+
+
+def float_image(name, values, alpha=None):
+    """A packed, non-colour float image holding `values` (H, W) in every colour channel (row 0 = v 0).
+
+    Colour space is set before the pixels are written (setting it after resets them) and the image is
+    packed so EEVEE uploads it."""
+    values = np.asarray(values, dtype=np.float32)
+    h, w = values.shape
+    image = bpy.data.images.new(name, w, h, alpha=True, float_buffer=True, is_data=True)
+    image.colorspace_settings.name = "Non-Color"
+    rgba = np.empty((h, w, 4), dtype=np.float32)
+    rgba[..., :3] = values[..., None]
+    rgba[..., 3] = 1.0 if alpha is None else alpha
+    image.pixels.foreach_set(rgba.ravel())
+    image.pack()
+    return image
+
+
+def image_channel(image, channel="R"):
+    """One channel of an image as (H, W) float32, exactly as Blender holds it."""
+    w, h = image.size
+    buf = np.empty(w * h * image.channels, dtype=np.float32)
+    image.pixels.foreach_get(buf)
+    return buf.reshape(h, w, image.channels)[..., "RGBA".index(channel)].copy()
+
+
+def emission_material(name, connect):
+    """A material whose surface emits a vector; `connect(tree) -> socket` makes the value to show."""
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputMaterial")
+    emit = nodes.new("ShaderNodeEmission")
+    mat.node_tree.links.new(emit.outputs[0], out.inputs["Surface"])
+    mat.node_tree.links.new(connect(mat.node_tree), emit.inputs["Color"])
+    return mat
