@@ -2,7 +2,7 @@
 
 from .spec import GROUP_VERSION, METHODS, GroupSpec, HeightSource, SpecError, spec_from_json
 
-__all__ = ["GROUP_VERSION", "METHODS", "GroupSpec", "HeightSource", "SpecError", "spec_from_json", "build"]
+__all__ = ["GROUP_VERSION", "METHODS", "GroupSpec", "HeightSource", "SpecError", "spec_from_json", "build", "find"]
 
 
 def build(spec, group=None):
@@ -10,3 +10,10 @@ def build(spec, group=None):
     from . import methods
 
     return methods.build(spec, group=group)
+
+
+def find(spec):
+    """The existing parallax group built from `spec`, or None."""
+    from . import methods, trees
+
+    return trees.find_group(methods.KIND, trees.settings_key(methods.KIND, spec.canonical()))

@@ -45,11 +45,13 @@ def ensure_group(kind, settings, name, inputs, outputs, build, group=None):
         group = find_group(kind, key)
         if group is not None and group.get(VERSION_PROP) == GROUP_VERSION:
             return group
+    taken = bpy.data.node_groups.get(name)
+    if taken is not None and taken != group:
+        name = f"{name} {key[:4]}"
     if group is None:
-        taken = bpy.data.node_groups.get(name)
-        if taken is not None:
-            name = f"{name} {key[:4]}"
         group = bpy.data.node_groups.new(name, "ShaderNodeTree")
+    elif group.name != name:
+        group.name = name
     _ensure_interface(group, inputs, outputs)
     group.nodes.clear()
     group[KIND_PROP] = kind

@@ -1,0 +1,41 @@
+# Two commands on a fresh machine: `make demo` and `make test`. Both create .venv and install
+# the pinned requirements (Python 3.11, bpy 5.0.1 from PyPI) on first use.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test test-fast bench bench-build package test-matrix assets clean
+
+$(STAMP): requirements.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements.txt
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m parallax_addon demo --out out/demo
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not eevee and not slow"
+
+bench-build: $(STAMP)
+	$(PY) -m parallax_addon bench-build
+
+bench: $(STAMP)
+	$(PY) -m parallax_addon bench
+
+package: $(STAMP)
+	$(PY) scripts/package.py
+
+test-matrix: $(STAMP)
+	bash scripts/test_matrix.sh
+
+assets: $(STAMP)
+	$(PY) assets/generate_assets.py
+
+clean:
+	rm -rf out dist .pytest_cache

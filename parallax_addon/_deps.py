@@ -1,0 +1,7 @@
+"""The sibling node_groups package: `bl_ext.<repo>.<id>.node_groups` once installed as an extension,
+top-level `node_groups` in a source checkout (tests, CLI)."""
+
+try:
+    from .. import node_groups  # installed extension
+except ImportError:  # source checkout: parallax_addon is a top-level package
+    import node_groups  # noqa: F401
