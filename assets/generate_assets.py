@@ -10,7 +10,6 @@ Arrays use Blender's row order (row 0 = v = 0, the bottom); the PNG writer flips
 files show upright. All maps are 256x256 and tile seamlessly.
 """
 import struct
-import sys
 import zlib
 from pathlib import Path
 
@@ -242,4 +241,4 @@ def main(out_dir=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
