@@ -30,6 +30,7 @@ def plane(name="Plane", size=2.0, uv_corners=None, location=(0, 0, 0), rotation=
     obj = bpy.data.objects.new(name, mesh)
     bpy.context.scene.collection.objects.link(obj)
     obj.location, obj.rotation_euler, obj.scale = location, rotation, scale
+    bpy.context.view_layer.update()  # so matrix_world is current for callers
     return obj
 
 
@@ -53,6 +54,7 @@ def camera(elevation=35.0, azimuth=0.0, distance=3.0, target=(0, 0, 0), lens=50.
     cam.location = Vector(target) + offset
     look_at(cam, target)
     scene.camera = cam
+    bpy.context.view_layer.update()
     return cam
 
 
@@ -84,7 +86,8 @@ def image_channel(image, channel="R"):
 def emission_material(name, connect):
     """A material whose surface emits a vector; `connect(tree) -> socket` makes the value to show."""
     mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
     nodes = mat.node_tree.nodes
     nodes.clear()
     out = nodes.new("ShaderNodeOutputMaterial")

@@ -1,0 +1,112 @@
+"""Exact-readback rigs for the node tests: render what a group computes, per pixel, next to the inputs
+the numpy oracle needs (the undisplaced UV and the tangent-space view vector)."""
+
+import numpy as np
+
+from parallax_addon import render, scenes
+from node_groups import parts
+
+RES = 128  # height map size in texels
+
+
+def smooth_field(res=RES):
+    """Rolling sinusoid bumps: no steep walls."""
+    y, x = (np.mgrid[0:res, 0:res] + 0.5) / res
+    return 0.5 + 0.25 * np.sin(2 * np.pi * 2 * x) * np.cos(2 * np.pi * 3 * y) + 0.2 * np.sin(2 * np.pi * (x + y))
+
+
+def steep_field(res=RES):
+    """Raised squares with vertical walls on a low floor (like the tutorial's toy box)."""
+    y, x = (np.mgrid[0:res, 0:res] + 0.5) / res
+    cell = ((x * 4) % 1.0 > 0.2) & ((y * 4) % 1.0 > 0.2)
+    return np.where(cell, 0.9, 0.15) + 0.05 * np.sin(2 * np.pi * 5 * x)
+
+
+class Rig:
+    """One plane, one camera, exact Cycles settings; `show(connect)` renders a material that emits
+    `connect(tree)` and returns (H*W, 3) values plus the coverage mask."""
+
+    def __init__(self, elevation=35.0, azimuth=20.0, resolution=64, engine="CYCLES", **plane_kwargs):
+        self.scene = scenes.reset()
+        render.configure(self.scene, engine=engine, resolution=(resolution, resolution))
+        self.scene.render.film_transparent = True
+        self.plane = scenes.plane(**plane_kwargs)
+        self.camera = scenes.camera(elevation=elevation, azimuth=azimuth, distance=2.0, lens=50)
+
+    def image(self, name, values):
+        img = scenes.float_image(name, values)
+        return img, scenes.image_channel(img)
+
+    def show(self, connect):
+        mat = scenes.emission_material("probe", connect)
+        self.plane.data.materials.clear()
+        self.plane.data.materials.append(mat)
+        px, _ = render.render_array(self.scene)
+        import bpy
+
+        bpy.data.materials.remove(mat)
+        return px[..., :3].reshape(-1, 3), px[..., 3].reshape(-1) > 0.5
+
+    def uv0(self):
+        vals, cover = self.show(lambda tree: tree.nodes.new("ShaderNodeTexCoord").outputs["UV"])
+        return vals[:, :2], cover
+
+    def view(self, uv_map=""):
+        def connect(tree):
+            node = tree.nodes.new("ShaderNodeGroup")
+            node.node_tree = parts.tangent_view(uv_map)
+            return node.outputs["View"]
+
+        vals, _ = self.show(connect)
+        return vals
+
+    def group_output(self, group, scale, reference=0.0):
+        """(UV, Depth) of `group` fed with the plane's UV."""
+
+        def connect(tree):
+            node = tree.nodes.new("ShaderNodeGroup")
+            node.node_tree = group
+            node.inputs["Scale"].default_value = scale
+            node.inputs["Reference"].default_value = reference
+            tree.links.new(tree.nodes.new("ShaderNodeTexCoord").outputs["UV"], node.inputs["UV"])
+            sep = tree.nodes.new("ShaderNodeSeparateXYZ")
+            tree.links.new(node.outputs["UV"], sep.inputs[0])
+            comb = tree.nodes.new("ShaderNodeCombineXYZ")
+            tree.links.new(sep.outputs[0], comb.inputs[0])
+            tree.links.new(sep.outputs[1], comb.inputs[1])
+            tree.links.new(node.outputs["Depth"], comb.inputs[2])
+            return comb.outputs[0]
+
+        vals, _ = self.show(connect)
+        return vals[:, :2], vals[:, 2]
+
+
+def analytic_view(rig, uv0, cover):
+    """Tangent-space view vectors from the scene geometry alone (float64), for checking the frame.
+
+    Maps each pixel's UV back to its world point through the plane's affine UV -> world map, and
+    projects the direction to the camera on dP/du, dP/dv (normalised) and the face normal."""
+    obj = rig.plane
+    mesh = obj.data
+    world = np.array(obj.matrix_world)
+    verts = np.array([world @ np.array([*v.co, 1.0]) for v in mesh.vertices])[:, :3]
+    uvl = mesh.uv_layers.active.data
+    uvs = np.array([uvl[loop.index].uv for loop in mesh.loops])
+    idx = [loop.vertex_index for loop in mesh.loops]
+    p0, p1, p3 = verts[idx[0]], verts[idx[1]], verts[idx[3]]
+    u0, u1, u3 = uvs[0], uvs[1], uvs[3]
+    # Solve [dPdu dPdv] [du dv]^T = dP for the two edges from corner 0.
+    duv = np.stack([u1 - u0, u3 - u0], axis=1)  # 2x2: columns are edge uv deltas
+    dp = np.stack([p1 - p0, p3 - p0], axis=1)  # 3x2
+    jac = dp @ np.linalg.inv(duv)  # 3x2: dP/du, dP/dv
+    t_axis = jac[:, 0] / np.linalg.norm(jac[:, 0])
+    b_axis = jac[:, 1] / np.linalg.norm(jac[:, 1])
+    normal = np.cross(p1 - p0, p3 - p0)
+    normal /= np.linalg.norm(normal)
+    cam = np.array(rig.camera.matrix_world.translation)
+    pts = p0 + (uv0.astype(np.float64) - u0) @ jac.T
+    inc = cam - pts
+    inc /= np.linalg.norm(inc, axis=1, keepdims=True)
+    if np.dot(inc[cover].mean(axis=0), normal) < 0:
+        normal = -normal
+    return np.stack([inc @ t_axis, inc @ b_axis, inc @ normal], axis=1)

@@ -1,0 +1,67 @@
+"""Every method, rendered through Cycles with exact readback, equals the numpy implementation per pixel."""
+
+import numpy as np
+import pytest
+
+from harness import RES, Rig, smooth_field, steep_field
+from parallax_addon import api
+from parallax_addon import numpy_parallax as npx
+
+SCALE = 0.06
+LAYERS = (1, 8, 32, 128)
+CASES = [("parallax", 1), ("offset_limited", 1)] + [
+    (m, n) for m in ("steep", "pom", "relief", "secant") for n in LAYERS
+]
+FIELDS = {"smooth": smooth_field, "steep": steep_field}
+
+
+@pytest.fixture(scope="module", params=(15, 35, 70), ids=lambda e: f"elev{e}")
+def rig(request):
+    r = Rig(elevation=request.param)
+    r.uv, r.cover = r.uv0()
+    r.v = r.view()
+    r.images = {name: r.image(name, make()) for name, make in FIELDS.items()}
+    assert r.cover.mean() > 0.5, "the plane should fill most of the frame"
+    return r
+
+
+@pytest.mark.parametrize("field", FIELDS)
+@pytest.mark.parametrize("method,layers", CASES, ids=[f"{m}-{n}" for m, n in CASES])
+def test_group_matches_numpy(rig, field, method, layers):
+    image, values = rig.images[field]
+    group = api.build_group(method=method, layers=layers, height=image)
+    uv, depth = rig.group_output(group, SCALE)
+    c = rig.cover
+    expected = npx.trace(
+        method,
+        rig.uv[c],
+        rig.v[c],
+        npx.HeightField(values),
+        SCALE,
+        layers=layers,
+        refine_steps=api.DEFAULT_REFINE.get(method, 0),
+    )
+    err = npx.texel_error(uv[c], expected.uv, (RES, RES))
+    stats = npx.error_summary(err)
+    assert stats["p99"] <= 0.01, stats
+    assert np.percentile(np.abs(depth[c] - expected.depth), 99) <= 1e-3
+
+
+def test_adaptive_layers_and_reference_plane(rig):
+    image, values = rig.images["steep"]
+    group = api.build_group(method="pom", adaptive=True, min_layers=4, max_layers=24, height=image)
+    uv, _ = rig.group_output(group, SCALE, reference=0.5)
+    c = rig.cover
+    expected = npx.trace("pom", rig.uv[c], rig.v[c], npx.HeightField(values), SCALE,
+                         min_layers=4, max_layers=24, reference=0.5)
+    assert npx.error_summary(npx.texel_error(uv[c], expected.uv, (RES, RES)))["p99"] <= 0.01
+
+
+def test_256_layers_render(rig):
+    """256 layers fit the SVM stack (an overflow renders black: UV would come back 0)."""
+    image, values = rig.images["smooth"]
+    group = api.build_group(method="pom", layers=256, height=image)
+    uv, _ = rig.group_output(group, SCALE)
+    c = rig.cover
+    expected = npx.trace("pom", rig.uv[c], rig.v[c], npx.HeightField(values), SCALE, layers=256)
+    assert npx.error_summary(npx.texel_error(uv[c], expected.uv, (RES, RES)))["p99"] <= 0.01
