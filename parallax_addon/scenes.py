@@ -95,3 +95,46 @@ def emission_material(name, connect):
     mat.node_tree.links.new(emit.outputs[0], out.inputs["Surface"])
     mat.node_tree.links.new(connect(mat.node_tree), emit.inputs["Color"])
     return mat
+
+
+def displaced_material(name, image, depth, midlevel=1.0, emit_uv=True):
+    """True displacement of `image` (height convention, 1 = top) by `depth` object units downwards
+    from the surface (Midlevel 1: the polygon is the top, as reference plane 0). Emits the UV so a
+    render reads back where each pixel landed on the texture."""
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    coords = nt.nodes.new("ShaderNodeTexCoord")
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    nt.links.new(coords.outputs["UV"], tex.inputs["Vector"])
+    disp = nt.nodes.new("ShaderNodeDisplacement")
+    disp.space = "OBJECT"
+    disp.inputs["Midlevel"].default_value = midlevel
+    disp.inputs["Scale"].default_value = depth
+    nt.links.new(tex.outputs["Color"], disp.inputs["Height"])
+    nt.links.new(disp.outputs[0], out.inputs["Displacement"])
+    if emit_uv:
+        emit = nt.nodes.new("ShaderNodeEmission")
+        nt.links.new(coords.outputs["UV"], emit.inputs["Color"])
+        nt.links.new(emit.outputs[0], out.inputs["Surface"])
+    mat.displacement_method = "DISPLACEMENT"
+    return mat
+
+
+def adaptive_subdivision(obj, pixel_size=0.5):
+    """Cycles adaptive dicing to `pixel_size` pixels (5.0: on the modifier, which must come last)."""
+    mod = obj.modifiers.new("Adaptive", "SUBSURF")
+    mod.subdivision_type = "SIMPLE"
+    if bpy.app.version >= (5, 0, 0):
+        mod.use_adaptive_subdivision = True
+        mod.adaptive_space = "PIXEL"
+        mod.adaptive_pixel_size = pixel_size
+    else:  # 4.2-4.5: experimental feature set, settings on the object
+        bpy.context.scene.cycles.feature_set = "EXPERIMENTAL"
+        obj.cycles.use_adaptive_subdivision = True
+        bpy.context.scene.cycles.dicing_rate = pixel_size
+    return mod
