@@ -1,0 +1,60 @@
+"""Benchmark of group generation: build time and node counts per method and layer count."""
+
+import time
+
+import bpy
+import numpy as np
+
+from . import api, scenes
+
+METHODS = ("parallax", "offset_limited", "steep", "pom", "relief", "secant")
+LAYERS = (8, 32, 64, 128, 256)
+
+
+def node_counts(group):
+    """(nodes in the distinct trees it uses, nodes after flattening every group node)."""
+    seen = {}
+
+    def walk(tree):
+        if tree.name not in seen:
+            seen[tree.name] = len(tree.nodes)
+            for node in tree.nodes:
+                if node.bl_idname == "ShaderNodeGroup" and node.node_tree:
+                    walk(node.node_tree)
+
+    def flat(tree):
+        total = 0
+        for node in tree.nodes:
+            if node.bl_idname == "ShaderNodeGroup" and node.node_tree:
+                total += flat(node.node_tree)
+            elif node.bl_idname not in ("NodeGroupInput", "NodeGroupOutput", "NodeFrame"):
+                total += 1
+        return total
+
+    walk(group)
+    return sum(seen.values()), flat(group)
+
+
+def run(repeats=3):
+    rows = []
+    print(f"{'method':15} {'layers':>6} {'build s (cold)':>15} {'build s (warm)':>15} {'tree nodes':>10} {'flat nodes':>10} {'reads':>6}")
+    for method in METHODS:
+        for layers in (LAYERS if method in ("steep", "pom", "relief", "secant") else (1,)):
+            cold = []
+            for _ in range(repeats):
+                scenes.reset()
+                image = scenes.float_image("h", np.zeros((8, 8)))
+                t0 = time.perf_counter()
+                group = api.build_group(method=method, layers=layers, height=image)
+                cold.append(time.perf_counter() - t0)
+            spec = api.group_spec(group)
+            t0 = time.perf_counter()
+            api.build_group(method=method, layers=layers, height=image)  # reuse: a lookup
+            warm = time.perf_counter() - t0
+            tree_nodes, flat_nodes = node_counts(group)
+            row = dict(method=method, layers=layers, build_s=float(np.median(cold)), reuse_s=warm,
+                       tree_nodes=tree_nodes, flat_nodes=flat_nodes, reads=spec.reads)
+            rows.append(row)
+            print(f"{method:15} {layers:>6} {row['build_s']:>15.4f} {warm:>15.5f} {tree_nodes:>10} {flat_nodes:>10} {spec.reads:>6}")
+    print(f"Blender {bpy.app.version_string}; median of {repeats} cold builds in a fresh file")
+    return rows
