@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench bench-build package test-matrix assets clean
+.PHONY: demo test test-fast bench-build package test-matrix assets clean
 
 $(STAMP): requirements.txt
 	$(PYTHON) -m venv $(VENV)
@@ -24,9 +24,6 @@ test-fast: $(STAMP)
 
 bench-build: $(STAMP)
 	$(PY) -m parallax_addon bench-build
-
-bench: $(STAMP)
-	$(PY) -m parallax_addon bench
 
 package: $(STAMP)
 	$(PY) scripts/package.py
