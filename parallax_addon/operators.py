@@ -1,0 +1,245 @@
+"""Operators: each calls the scripting API with the material's Parallax settings and nothing more."""
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatVectorProperty
+
+from . import api, predict, preferences, properties
+from .preferences import LAYERED, METHOD_ITEMS
+
+_NO_MATERIAL = "No active material: select an object that has one"
+
+
+def _material_or_message(cls, context, applied):
+    """The active material if it is (applied=True) or is not (False) under parallax, else None with the
+    reason set as the poll message."""
+    material = properties.active_material(context)
+    if material is None:
+        cls.poll_message_set(_NO_MATERIAL)
+        return None
+    if material.library is not None:
+        cls.poll_message_set(f"Material {material.name!r} is linked from a library and cannot be changed")
+        return None
+    if applied and api.STATE_PROP not in material:
+        cls.poll_message_set(f"Material {material.name!r} has no parallax: press Apply first")
+        return None
+    if not applied and api.STATE_PROP in material:
+        cls.poll_message_set(f"Material {material.name!r} already has parallax: use Update or Remove")
+        return None
+    return material
+
+
+def _has_height(cls, material):
+    if properties.height_of(material) is None:
+        cls.poll_message_set(
+            f"Material {material.name!r} has no height source: pick a height image or node group in the Parallax panel"
+        )
+        return False
+    return True
+
+
+class PARALLAX_OT_apply(bpy.types.Operator):
+    """Insert a parallax node group into the material and route its image textures' UVs through it"""
+
+    bl_idname = "parallax.apply"
+    bl_label = "Apply Parallax"
+    bl_options = {"REGISTER", "UNDO"}
+
+    target: EnumProperty(
+        name="Target",
+        items=[
+            ("ACTIVE", "Active Material", "The active material"),
+            ("SELECTED", "Selected Objects", "Every material of the selected objects that has no parallax yet"),
+        ],
+        default="ACTIVE",
+    )
+
+    @classmethod
+    def poll(cls, context):
+        material = _material_or_message(cls, context, applied=False)
+        return material is not None and _has_height(cls, material)
+
+    def execute(self, context):
+        if self.target == "ACTIVE":
+            materials = [properties.active_material(context)]
+        else:
+            materials = [m for m in properties.selected_materials(context) if api.STATE_PROP not in m]
+        done = []
+        try:
+            for material in materials:
+                api.apply(material, **properties.apply_kwargs(material))
+                done.append(material)
+        except api.ParallaxError as err:
+            for applied in done:  # all or nothing: a cancelled operator leaves no undo step
+                api.remove(applied)
+            self.report({"ERROR"}, f"{material.name}: {err}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Parallax applied to {', '.join(m.name for m in done)}")
+        return {"FINISHED"}
+
+
+class PARALLAX_OT_update(bpy.types.Operator):
+    """Apply changed settings: layers, method or height rebuild the group; scale and reference only set its inputs"""
+
+    bl_idname = "parallax.update"
+    bl_label = "Update Parallax"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _material_or_message(cls, context, applied=True) is not None
+
+    def execute(self, context):
+        material = properties.active_material(context)
+        try:
+            if properties.needs_reapply(material):
+                api.make_spec(**properties.spec_kwargs(material))  # validate before removing anything
+                api.remove(material)
+                api.apply(material, **properties.apply_kwargs(material))
+            else:
+                api.update(material, **properties.update_kwargs(material))
+        except api.ParallaxError as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+class PARALLAX_OT_remove(bpy.types.Operator):
+    """Remove the parallax node group and restore the material exactly as it was before Apply"""
+
+    bl_idname = "parallax.remove"
+    bl_label = "Remove Parallax"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _material_or_message(cls, context, applied=True) is not None
+
+    def execute(self, context):
+        try:
+            api.remove(properties.active_material(context))
+        except api.ParallaxError as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+class PARALLAX_OT_auto_layers(bpy.types.Operator):
+    """Set the fewest layers whose predicted error for the scene's cameras is within the budget, then apply"""
+
+    bl_idname = "parallax.auto_layers"
+    bl_label = "Auto Layers"
+    bl_options = {"REGISTER", "UNDO"}
+
+    all_cameras: BoolProperty(
+        name="All Cameras", description="Use every camera in the scene, not only the active one", default=True
+    )
+
+    @classmethod
+    def poll(cls, context):
+        material = properties.active_material(context)
+        if material is None:
+            cls.poll_message_set(_NO_MATERIAL)
+            return False
+        if material.parallax.method not in LAYERED:
+            cls.poll_message_set("Auto Layers needs a layered method: Steep, Parallax Occlusion, Relief or Secant")
+            return False
+        if not isinstance(properties.height_of(material), bpy.types.Image):
+            cls.poll_message_set("Auto Layers needs a height image: the error is predicted from its pixels")
+            return False
+        if context.scene.camera is None:
+            cls.poll_message_set("The scene has no camera: the error is predicted for the camera's views")
+            return False
+        return True
+
+    def execute(self, context):
+        material = properties.active_material(context)
+        s = material.parallax
+        scene = context.scene
+        cameras = [o for o in scene.objects if o.type == "CAMERA"] if self.all_cameras else [scene.camera]
+        context.view_layer.update()  # current object matrices
+        predict.clear_cache()
+        layers, result, met = predict.smallest_layers(material, s.error_budget, cameras, scene)
+        if layers is None:
+            self.report({"ERROR"}, f"Auto Layers: {result.reason}")
+            return {"CANCELLED"}
+        before = (s.layers, s.min_layers, s.max_layers)
+        if s.adaptive:
+            s.max_layers = layers
+            s.min_layers = min(s.min_layers, layers)
+        else:
+            s.layers = layers
+        try:
+            if api.STATE_PROP in material:
+                api.update(material, **properties.update_kwargs(material))
+            else:
+                api.apply(material, **properties.apply_kwargs(material))
+        except api.ParallaxError as err:
+            s.layers, s.min_layers, s.max_layers = before  # cancelled: leave the settings as they were
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        level = {"INFO"} if met else {"WARNING"}
+        verdict = "within" if met else "still over"
+        self.report(level, f"{layers} layers: predicted p95 {result.p95:.3f} texel, {verdict} {s.error_budget:g}")
+        return {"FINISHED"}
+
+
+class PARALLAX_OT_add_node(bpy.types.Operator):
+    """Add a parallax node group with the add-on's default settings, reading the active material's height map"""
+
+    bl_idname = "parallax.add_node"
+    bl_label = "Add Parallax Node"
+    bl_options = {"REGISTER", "UNDO"}
+
+    method: EnumProperty(name="Method", items=METHOD_ITEMS, default="pom")
+    location: FloatVectorProperty(name="Location", size=2, options={"HIDDEN", "SKIP_SAVE"})
+
+    @classmethod
+    def poll(cls, context):
+        space = getattr(context, "space_data", None)
+        if space is None or space.type != "NODE_EDITOR" or space.tree_type != "ShaderNodeTree":
+            cls.poll_message_set("Only in the Shader Editor")
+            return False
+        if space.edit_tree is None:
+            cls.poll_message_set("The Shader Editor shows no node tree")
+            return False
+        material = properties.active_material(context)
+        if material is None or properties.height_of(material) is None:
+            cls.poll_message_set("No height map known: pick a height image in the Parallax panel of the material")
+            return False
+        return True
+
+    def invoke(self, context, event):
+        space = context.space_data
+        space.cursor_location_from_region(event.mouse_region_x, event.mouse_region_y)
+        self.location = space.cursor_location  # (reading it without a region crashes Blender 4.x)
+        result = self.execute(context)
+        if "FINISHED" in result:
+            bpy.ops.node.translate_attach_remove_on_cancel("INVOKE_DEFAULT")  # move it with the mouse
+        return result
+
+    def execute(self, context):
+        prefs = preferences.get(context)
+        material = properties.active_material(context)
+        try:
+            group = api.build_group(
+                self.method,
+                layers=prefs.layers,
+                height=properties.height_of(material),
+                scale=prefs.scale,
+                refine_steps=prefs.refine_steps,
+            )
+        except api.ParallaxError as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        tree = context.space_data.edit_tree
+        for node in tree.nodes:
+            node.select = False
+        node = tree.nodes.new("ShaderNodeGroup")
+        node.node_tree = group
+        node.location = self.location
+        node.width = 200
+        tree.nodes.active = node
+        return {"FINISHED"}
+
+
+CLASSES = (PARALLAX_OT_apply, PARALLAX_OT_update, PARALLAX_OT_remove, PARALLAX_OT_auto_layers, PARALLAX_OT_add_node)

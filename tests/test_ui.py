@@ -1,0 +1,551 @@
+"""The add-on's UI: registration, panels (drawn into a recording layout), operators through bpy.ops with
+context overrides, the Add menu, preferences and the camera-view error prediction."""
+
+import math
+
+import bpy
+import numpy as np
+import pytest
+
+import parallax_addon
+from parallax_addon import api, menus, numpy_parallax, operators, panels, predict, preferences, properties, scenes
+from parallax_addon import registration
+
+
+@pytest.fixture(scope="module", autouse=True)
+def addon():
+    parallax_addon.register()
+    yield
+    parallax_addon.unregister()
+
+
+def height_values(n=64):
+    yy, xx = np.mgrid[0:n, 0:n] / n
+    return (0.5 + 0.4 * np.sin(xx * 2 * math.pi * 3) * np.cos(yy * 2 * math.pi * 2)).astype(np.float32)
+
+
+def textured_material(name="Bricks", image=None):
+    """A Principled material whose base colour is an Image Texture reading `image` with no vector link."""
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    tree = mat.node_tree
+    tex = tree.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    tree.links.new(tex.outputs["Color"], tree.nodes["Principled BSDF"].inputs["Base Color"])
+    return mat
+
+
+@pytest.fixture
+def scene(fresh):
+    """A plane with a textured material, its height image and a camera 35 degrees above it."""
+    obj = scenes.plane()
+    image = scenes.float_image("tiles_height", height_values())
+    mat = textured_material("Tiles", image)
+    obj.data.materials.append(mat)
+    cam = scenes.camera(elevation=35.0)
+    return {"obj": obj, "mat": mat, "image": image, "cam": cam, "scene": fresh}
+
+
+def override(s, **extra):
+    ctx = dict(object=s["obj"], active_object=s["obj"], selected_objects=[s["obj"]], material=s["mat"])
+    ctx.update(extra)
+    return bpy.context.temp_override(**ctx)
+
+
+# --------------------------------------------------------------------------------------------------
+# A recording stand-in for UILayout
+
+
+class Recorder:
+    """Records prop / prop_search / operator / label calls of a draw(); sub-layouts share the log."""
+
+    def __init__(self, log=None):
+        object.__setattr__(self, "log", [] if log is None else log)
+
+    def __setattr__(self, name, value):
+        assert name in bpy.types.UILayout.bl_rna.properties, f"layout has no attribute {name!r}"
+
+    def _child(self, *args, **kwargs):
+        return Recorder(self.log)
+
+    column = row = box = split = column_flow = grid_flow = _child
+
+    def prop(self, data, name, **kwargs):
+        self._icon(kwargs)
+        self.log.append(("prop", data, name))
+
+    def prop_search(self, data, name, search_data, search_name, **kwargs):
+        self._icon(kwargs)
+        self.log.append(("prop", data, name))
+        self.log.append(("search", search_data, search_name))
+
+    def operator(self, idname, **kwargs):
+        self._icon(kwargs)
+        self.log.append(("operator", idname, None))
+        module, name = idname.split(".")
+        assert getattr(bpy.types, f"{module.upper()}_OT_{name}", None) is not None, f"no operator {idname}"
+        return OperatorProps(getattr(getattr(bpy.ops, module), name).get_rna_type())
+
+    def label(self, text="", **kwargs):
+        self._icon(kwargs)
+        self.log.append(("label", text, None))
+
+    def separator(self, **kwargs):
+        pass
+
+    def menu(self, idname, **kwargs):
+        self._icon(kwargs)
+        assert getattr(bpy.types, idname, None) is not None, f"no menu {idname}"
+        self.log.append(("menu", idname, None))
+
+    @staticmethod
+    def _icon(kwargs):
+        if "icon" in kwargs:
+            icons = bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items.keys()
+            assert kwargs["icon"] in icons, f"unknown icon {kwargs['icon']!r}"
+
+    def props(self):
+        return [(data, name) for kind, data, name in self.log if kind == "prop"]
+
+    def names(self, kind):
+        return [data if kind != "prop" else name for k, data, name in self.log if k == kind]
+
+
+class OperatorProps:
+    def __init__(self, rna):
+        object.__setattr__(self, "rna", rna)
+
+    def __setattr__(self, name, value):
+        assert name in self.rna.properties, f"operator {self.rna.identifier} has no property {name!r}"
+
+
+class FakePanel:
+    def __init__(self):
+        self.layout = Recorder()
+
+
+def draw(panel_cls, context):
+    fake = FakePanel()
+    panel_cls.draw(fake, context)
+    return fake.layout
+
+
+def assert_bound(layout):
+    for data, name in layout.props():
+        assert data.bl_rna.properties.get(name) is not None, f"{type(data).__name__} has no property {name!r}"
+    for kind, data, name in layout.log:
+        if kind == "search":
+            assert data.bl_rna.properties.get(name) is not None
+
+
+# --------------------------------------------------------------------------------------------------
+# Registration
+
+
+@pytest.mark.smoke
+def test_registered():
+    for module in (preferences, properties, operators, menus, panels):
+        for cls in module.CLASSES:
+            assert cls.is_registered, cls
+    assert "parallax" in bpy.types.Material.bl_rna.properties
+    assert menus._draw_entry in menus.host_menu().draw._draw_funcs
+    for cls in operators.CLASSES:
+        assert cls.bl_options >= {"REGISTER", "UNDO"}, cls
+        module, name = cls.bl_idname.split(".")
+        rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
+        assert cls.__doc__ and rna.description == cls.__doc__ and "\n" not in cls.__doc__, cls  # the tooltip
+
+
+def test_preferences_id_is_the_addon_root():
+    # Source checkout: parallax_addon is top-level and its own root; installed: bl_ext.<repo>.<id>.
+    assert preferences.ADDON_ID == "parallax_addon"
+    assert preferences.ParallaxPreferences.bl_idname == preferences.ADDON_ID
+
+
+def test_registration_failure_rolls_back(monkeypatch):
+    parallax_addon.unregister()
+    try:
+
+        class PARALLAX_PT_broken(bpy.types.Panel):
+            bl_label = "Broken"  # no bl_space_type: register_class raises
+
+            def draw(self, context):
+                pass
+
+        monkeypatch.setattr(panels, "CLASSES", panels.CLASSES + (PARALLAX_PT_broken,))
+        with pytest.raises(Exception):
+            registration.register()
+        assert not hasattr(bpy.types, "PARALLAX_OT_apply")
+        assert "parallax" not in bpy.types.Material.bl_rna.properties
+        assert menus._draw_entry not in menus.host_menu().draw._draw_funcs
+    finally:
+        monkeypatch.undo()
+        parallax_addon.register()
+    assert bpy.types.PARALLAX_OT_apply.is_registered
+
+
+def test_settings_follow_preferences_until_set(scene):
+    addon = bpy.context.preferences.addons.new()
+    addon.module = preferences.ADDON_ID
+    try:
+        prefs = preferences.get()
+        assert isinstance(prefs, preferences.ParallaxPreferences)
+        prefs.layers, prefs.method, prefs.scale = 12, "relief", 0.08
+        s = scene["mat"].parallax
+        assert (s.layers, s.method) == (12, "relief") and s.scale == pytest.approx(0.08)
+        s.layers = 40
+        prefs.layers = 20
+        assert s.layers == 40 and s.method == "relief"
+    finally:
+        bpy.context.preferences.addons.remove(addon)
+    assert preferences.get() is preferences.Defaults
+    assert scene["mat"].parallax.method == preferences.Defaults.method
+
+
+# --------------------------------------------------------------------------------------------------
+# Panels
+
+CONTROLS = {"method", "layers", "scale", "reference", "height_source", "height_image", "channel", "convention",
+            "invert", "uv_map", "clip_edges", "error_budget"}
+
+
+@pytest.mark.smoke
+def test_material_panel_binds_real_properties(scene):
+    with override(scene):
+        assert panels.PARALLAX_PT_material.poll(bpy.context)
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
+    assert_bound(layout)
+    names = {name for _, name in layout.props()}
+    assert CONTROLS <= names
+    assert "refine_steps" not in names  # POM has no refinement
+    assert set(layout.names("operator")) == {"parallax.apply", "parallax.auto_layers"}
+    labels = " ".join(layout.names("label"))
+    assert "Texture reads per point: 33" in labels
+    assert "Predicted error (Camera): mean" in labels
+
+
+def test_panel_variants(scene):
+    s = scene["mat"].parallax
+    s.method, s.adaptive, s.min_layers, s.max_layers = "relief", True, 4, 24
+    group = bpy.data.node_groups.new("Procedural height", "ShaderNodeTree")
+    with override(scene):
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
+        names = {name for _, name in layout.props()}
+        assert {"min_layers", "max_layers", "refine_steps"} <= names and "layers" not in names
+        assert f"Texture reads per point: {24 + 1 + s.refine_steps}" in layout.names("label")
+
+        s.height_source, s.height_group = "GROUP", group
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
+        assert_bound(layout)
+        names = {name for _, name in layout.props()}
+        assert "height_group" in names and "height_image" not in names
+        assert any("needs a height image" in text for text in layout.names("label"))
+
+
+def test_panel_after_apply_shows_cost_and_buttons(scene):
+    with override(scene):
+        bpy.ops.parallax.apply()
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
+        assert_bound(layout)
+        assert {"parallax.update", "parallax.remove"} <= set(layout.names("operator"))
+        nodes = [t for t in layout.names("label") if t.startswith("Nodes:")]
+        assert nodes, layout.names("label")
+        unique, expanded = panels.node_counts(api.parallax_node(scene["mat"]).node_tree)
+        assert 0 < unique < expanded  # nested groups counted, expanded more than once
+        scene["mat"].parallax.layers = 9
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
+        assert "Settings changed: press Update" in layout.names("label")
+
+
+def test_shader_editor_panel(scene):
+    screen = bpy.data.screens["Shading"]
+    area = next(a for a in screen.areas if a.type == "NODE_EDITOR")
+    space = area.spaces.active
+    space.node_tree = scene["mat"].node_tree
+    with override(scene, screen=screen, area=area, space_data=space):
+        assert panels.PARALLAX_PT_shader_editor.poll(bpy.context)
+        layout = draw(panels.PARALLAX_PT_shader_editor, bpy.context)
+    assert_bound(layout)
+    assert CONTROLS <= {name for _, name in layout.props()}
+    assert panels.PARALLAX_PT_shader_editor.bl_category == "Parallax"
+
+
+def test_reads_match_the_spec(scene):
+    s = scene["mat"].parallax
+    for method in ("parallax", "steep", "pom", "relief", "secant"):
+        s.method = method
+        spec = api.make_spec(**properties.spec_kwargs(scene["mat"]))
+        assert panels.reads_per_point(s) == spec.reads
+
+
+# --------------------------------------------------------------------------------------------------
+# Operators
+
+
+@pytest.mark.smoke
+def test_apply_then_remove_restores_the_material(scene):
+    mat = scene["mat"]
+    before = api.snapshot(mat)
+    with override(scene):
+        assert bpy.ops.parallax.apply() == {"FINISHED"}
+        assert api.parallax_node(mat) is not None
+        assert api.snapshot(mat) != before
+        assert bpy.ops.parallax.remove() == {"FINISHED"}
+    assert api.snapshot(mat) == before
+    assert api.STATE_PROP not in mat
+    assert not [g for g in bpy.data.node_groups if g.get("px_kind")]
+
+
+def test_apply_uses_the_settings(scene):
+    mat = scene["mat"]
+    s = mat.parallax
+    s.method, s.layers, s.scale, s.reference, s.clip_edges = "secant", 12, 0.03, 0.5, True
+    s.refine_steps, s.convention = 2, "DEPTH"
+    with override(scene):
+        bpy.ops.parallax.apply()
+    got = api.settings(mat)
+    assert (got["method"], got["layers"], got["refine_steps"]) == ("secant", 12, 2)
+    assert got["height"]["convention"] == "DEPTH" and got["height"]["image"] == "tiles_height"
+    assert got["scale"] == pytest.approx(0.03) and got["reference"] == pytest.approx(0.5)
+    assert properties.applied_clip_edges(mat)
+
+
+def test_poll_messages(scene):
+    with override(scene, object=None, active_object=None, material=None):
+        assert not bpy.ops.parallax.apply.poll()
+        with pytest.raises(RuntimeError, match="No active material"):
+            bpy.ops.parallax.apply()
+    with override(scene):
+        assert not bpy.ops.parallax.update.poll()
+        assert not bpy.ops.parallax.remove.poll()
+        with pytest.raises(RuntimeError, match="has no parallax: press Apply first"):
+            bpy.ops.parallax.remove()
+        bpy.ops.parallax.apply()
+        with pytest.raises(RuntimeError, match="already has parallax"):
+            bpy.ops.parallax.apply()
+        scene["mat"].parallax.method = "parallax"
+        with pytest.raises(RuntimeError, match="needs a layered method"):
+            bpy.ops.parallax.auto_layers()
+    plain = textured_material("Plain", None)
+    scene["obj"].data.materials[0] = plain
+    with override(scene, material=plain):
+        with pytest.raises(RuntimeError, match="has no height source"):
+            bpy.ops.parallax.apply()
+    scene["obj"].data.materials[0] = scene["mat"]
+    scene["scene"].camera = None
+    with override(scene, material=textured_material("Other", scene["image"])):
+        with pytest.raises(RuntimeError, match="no camera"):
+            bpy.ops.parallax.auto_layers()
+
+
+def test_api_errors_are_reported_and_cancel(scene):
+    s = scene["mat"].parallax
+    s.uv_map = "NoSuchMap"
+    before = api.snapshot(scene["mat"])
+    with override(scene):
+        with pytest.raises(RuntimeError, match="has no UV map 'NoSuchMap'"):
+            bpy.ops.parallax.apply()
+    assert api.snapshot(scene["mat"]) == before
+
+
+def test_apply_to_selected_is_all_or_nothing(scene):
+    second = scenes.plane("Second", location=(3, 0, 0))
+    other = textured_material("Other", scenes.float_image("other_height", height_values(32)))
+    second.data.materials.append(other)
+    third = scenes.plane("Third", location=(-3, 0, 0))
+    no_height = textured_material("NoHeight", None)
+    third.data.materials.append(no_height)
+    selected = [scene["obj"], second]
+    with override(scene, selected_objects=selected + [third]):
+        with pytest.raises(RuntimeError, match="NoHeight: no height given"):
+            bpy.ops.parallax.apply(target="SELECTED")
+    assert not any(api.STATE_PROP in m for m in (scene["mat"], other, no_height))
+    with override(scene, selected_objects=selected):
+        assert bpy.ops.parallax.apply(target="SELECTED") == {"FINISHED"}
+    assert api.STATE_PROP in scene["mat"] and api.STATE_PROP in other
+    assert api.settings(other)["height"]["image"] == "other_height"
+
+
+def test_update_rebuilds_only_for_group_settings(scene):
+    mat = scene["mat"]
+    with override(scene):
+        bpy.ops.parallax.apply()
+        node = api.parallax_node(mat)
+        group, nodes = node.node_tree, len(node.node_tree.nodes)
+        mat.parallax.scale, mat.parallax.reference = 0.12, 0.25
+        assert bpy.ops.parallax.update() == {"FINISHED"}
+        node = api.parallax_node(mat)
+        assert node.node_tree == group and len(group.nodes) == nodes and group["px_settings"]
+        assert node.inputs["Scale"].default_value == pytest.approx(0.12)
+        assert node.inputs["Reference"].default_value == pytest.approx(0.25)
+        key = group["px_key"]
+        mat.parallax.layers = 8
+        bpy.ops.parallax.update()
+        node = api.parallax_node(mat)
+        assert api.settings(mat)["layers"] == 8 and node.node_tree["px_key"] != key
+        assert not properties.pending_changes(mat)
+
+
+def test_update_reapplies_for_clip_edges_and_uv_map(scene):
+    mat = scene["mat"]
+    original = api.snapshot(mat)
+    scene["obj"].data.uv_layers.new(name="Second")
+    with override(scene):
+        bpy.ops.parallax.apply()
+        mat.parallax.clip_edges = True
+        mat.parallax.uv_map = "Second"
+        bpy.ops.parallax.update()
+        assert properties.applied_clip_edges(mat) and api.settings(mat)["uv_map"] == "Second"
+        uv_node = mat.node_tree.nodes["Parallax UV"]
+        assert uv_node.bl_idname == "ShaderNodeUVMap" and uv_node.uv_map == "Second"
+        bpy.ops.parallax.remove()
+    assert api.snapshot(mat) == original
+
+
+def test_auto_layers_picks_the_fewest_within_budget(scene):
+    mat = scene["mat"]
+    s = mat.parallax
+    s.scale, s.error_budget = 0.08, 0.3
+    with override(scene):
+        assert bpy.ops.parallax.auto_layers(all_cameras=False) == {"FINISHED"}
+    n = s.layers
+    assert api.settings(mat)["layers"] == n
+    assert predict.predict(mat).p95 <= 0.3
+    s.layers = n - 1
+    assert predict.predict(mat).p95 > 0.3
+    s.layers = n
+    s.method, s.scale, s.error_budget = "steep", 0.2, 1e-3  # out of reach: 256 layers, a warning, applied
+    with override(scene):
+        assert bpy.ops.parallax.auto_layers() == {"FINISHED"}
+    assert api.settings(mat)["layers"] == 256
+
+
+def test_add_menu_adds_a_group_node(scene):
+    screen = bpy.data.screens["Shading"]
+    area = next(a for a in screen.areas if a.type == "NODE_EDITOR")
+    space = area.spaces.active
+    tree = scene["mat"].node_tree
+    space.node_tree = tree
+    menu = Recorder()
+
+    class FakeMenu:
+        layout = menu
+
+    with override(scene, screen=screen, area=area, space_data=space):
+        menus.PARALLAX_MT_add.draw(FakeMenu, bpy.context)
+        assert menu.names("operator") == ["parallax.add_node"] * len(preferences.METHOD_ITEMS)
+        count = len(tree.nodes)
+        assert bpy.ops.parallax.add_node(method="relief") == {"FINISHED"}
+    assert len(tree.nodes) == count + 1
+    group = tree.nodes.active.node_tree
+    spec = api.group_spec(group)
+    assert (spec.method, spec.layers, spec.refine_steps) == ("relief", 32, 6)
+    assert spec.height.image == "tiles_height"
+    assert group.interface.items_tree["Scale"].default_value == pytest.approx(preferences.Defaults.scale)
+
+    scene["obj"].data.materials[0] = textured_material("NoHeight", None)
+    with override(scene, screen=screen, area=area, space_data=space, material=None):
+        with pytest.raises(RuntimeError, match="No height map known"):
+            bpy.ops.parallax.add_node()
+    with override(scene):
+        with pytest.raises(RuntimeError, match="Only in the Shader Editor"):
+            bpy.ops.parallax.add_node()
+
+
+# --------------------------------------------------------------------------------------------------
+# Prediction
+
+
+def test_view_samples_are_tangent_space_views(scene):
+    """UVs rotated a quarter turn: +U runs along world -Y and +V along world +X."""
+    obj = scenes.plane("Rotated", uv_corners=[(1, 0), (1, 1), (0, 1), (0, 0)], location=(0, 0, 0))
+    scene["obj"].hide_viewport = True  # keep it out of the way (visible_get)
+    mat = textured_material("Rot", scene["image"])
+    obj.data.materials.append(mat)
+    cam = scene["cam"]
+    _, (uv, view) = predict.view_samples(mat, cam, scene["scene"], max_points=200)
+    assert 100 <= len(uv) <= 200
+    assert np.allclose(np.linalg.norm(view, axis=1), 1, atol=1e-6)
+    # Recover the world point from the rotated UVs: u = (1 - y) / 2, v = (x + 1) / 2 on the 2x2 plane.
+    world = np.column_stack([2 * uv[:, 1] - 1, 1 - 2 * uv[:, 0], np.zeros(len(uv))])
+    toward = np.array(cam.location)[None] - world
+    toward /= np.linalg.norm(toward, axis=1, keepdims=True)
+    expected = np.column_stack([-toward[:, 1], toward[:, 0], toward[:, 2]])  # (I.T, I.B, I.N), T = -Y, B = +X
+    assert np.allclose(view, expected, atol=1e-5)
+    # Everything sampled is inside the camera frame.
+    xy, _ = predict._frame_coords(cam, scene["scene"], world)
+    assert (xy >= -1e-6).all() and (xy <= 1 + 1e-6).all()
+
+
+def test_frame_coords_match_world_to_camera_view(scene):
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    cam = scene["cam"]
+    cam.data.shift_x, cam.data.sensor_fit = 0.1, "VERTICAL"
+    points = np.random.default_rng(1).uniform(-2, 2, (20, 3))
+    for ortho in (False, True):
+        cam.data.type = "ORTHO" if ortho else "PERSP"
+        xy, depth = predict._frame_coords(cam, scene["scene"], points)
+        want = np.array([tuple(world_to_camera_view(scene["scene"], cam, Vector(p))) for p in points])
+        assert np.allclose(xy, want[:, :2], atol=1e-5) and np.allclose(depth, want[:, 2], atol=1e-5)
+
+
+def test_prediction_matches_the_oracle_and_is_fast(scene):
+    mat = scene["mat"]
+    predict.clear_cache()
+    result = predict.predict(mat)
+    assert result.ok and result.n > 500 and result.seconds < 1.0
+    assert 0 <= result.mean <= result.p95
+    # The same points through numpy_parallax directly.
+    _, (uv, view) = predict.view_samples(mat, scene["cam"], scene["scene"])
+    field = numpy_parallax.HeightField(height_values())
+    scale = mat.parallax.scale  # 0.05 as a float32
+    exact, _ = numpy_parallax.exact_hit(uv, view, field, scale)
+    got = numpy_parallax.trace("pom", uv, view, field, scale, layers=32)
+    summary = numpy_parallax.error_summary(numpy_parallax.texel_error(got.uv, exact, field.size))
+    assert summary["mean"] == pytest.approx(result.mean) and summary["p95"] == pytest.approx(result.p95)
+    # More layers, less error.
+    mat.parallax.layers = 4
+    assert predict.predict(mat).p95 > result.p95
+
+
+def test_prediction_reasons(scene):
+    mat = scene["mat"]
+    scene["scene"].camera = None
+    assert predict.predict(mat).reason == "the scene has no camera"
+    scene["scene"].camera = scene["cam"]
+    scene["cam"].rotation_euler = (0, 0, 0)  # looking straight down from below the plane's side: nothing seen
+    scene["cam"].location = (0, 0, -5)
+    bpy.context.view_layer.update()
+    assert predict.predict(mat).reason == "no camera sees the material"
+
+
+def test_tangent_frames_match_the_node_group_in_cycles(fresh):
+    """The one render here: the group's tangent-space view (.PX Tangent View) as seen by Cycles equals the
+    view predict.cast computes, on a rotated object with mirrored UVs, pixel by pixel."""
+    from node_groups import parts
+
+    from parallax_addon import render
+
+    obj = scenes.plane("Mirrored", uv_corners=[(1, 0), (0, 0), (0, 1), (1, 1)], rotation=(0.3, -0.2, 0.7))
+    cam = scenes.camera(elevation=40.0, azimuth=25.0, distance=3.2)
+    view_group = parts.tangent_view("")
+
+    def connect(tree):
+        node = tree.nodes.new("ShaderNodeGroup")
+        node.node_tree = view_group
+        return node.outputs["View"]
+
+    mat = scenes.emission_material("ViewOut", connect)
+    obj.data.materials.append(mat)
+    w, h = 24, 18
+    render.configure(fresh, "CYCLES", resolution=(w, h))
+    bpy.context.view_layer.update()
+    pixels, _ = render.render_array(fresh)
+    gx, gy = np.meshgrid((np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h)
+    _, view, index = predict.cast(mat, cam, fresh, gx.ravel(), gy.ravel())
+    assert len(index) > 100
+    got = pixels[..., :3].reshape(-1, 3)[index]
+    assert np.abs(got - view).max() < 1e-4
