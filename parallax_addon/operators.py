@@ -42,7 +42,7 @@ class PARALLAX_OT_apply(bpy.types.Operator):
 
     bl_idname = "parallax.apply"
     bl_label = "Apply Parallax"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
 
     target: EnumProperty(
         name="Target",
@@ -63,6 +63,9 @@ class PARALLAX_OT_apply(bpy.types.Operator):
             materials = [properties.active_material(context)]
         else:
             materials = [m for m in properties.selected_materials(context) if api.STATE_PROP not in m]
+            if not materials:
+                self.report({"WARNING"}, "Every material of the selected objects already has parallax")
+                return {"CANCELLED"}
         done = []
         try:
             for material in materials:
@@ -82,7 +85,7 @@ class PARALLAX_OT_update(bpy.types.Operator):
 
     bl_idname = "parallax.update"
     bl_label = "Update Parallax"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
 
     @classmethod
     def poll(cls, context):
@@ -108,7 +111,7 @@ class PARALLAX_OT_remove(bpy.types.Operator):
 
     bl_idname = "parallax.remove"
     bl_label = "Remove Parallax"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
 
     @classmethod
     def poll(cls, context):
@@ -128,7 +131,7 @@ class PARALLAX_OT_auto_layers(bpy.types.Operator):
 
     bl_idname = "parallax.auto_layers"
     bl_label = "Auto Layers"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
 
     all_cameras: BoolProperty(
         name="All Cameras", description="Use every camera in the scene, not only the active one", default=True
@@ -188,7 +191,7 @@ class PARALLAX_OT_add_node(bpy.types.Operator):
 
     bl_idname = "parallax.add_node"
     bl_label = "Add Parallax Node"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
 
     method: EnumProperty(name="Method", items=METHOD_ITEMS, default="pom")
     location: FloatVectorProperty(name="Location", size=2, options={"HIDDEN", "SKIP_SAVE"})

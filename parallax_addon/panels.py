@@ -97,8 +97,10 @@ def _draw_error(box, context, material, s):
     result = predict.predict(material, scene=context.scene)
     camera = context.scene.camera
     if result.ok:
-        box.label(text=f"Predicted error ({camera.name}): mean {result.mean:.3g}, p95 {result.p95:.3g} texel",
-                  icon="CAMERA_DATA")
+        box.label(
+            text=f"Predicted error ({camera.name}): mean {result.mean:.3g}, p95 {result.p95:.3g} texel",
+            icon="CAMERA_DATA",
+        )
     else:
         box.label(text=f"No error prediction: {result.reason}", icon="CAMERA_DATA")
     row = box.row(align=True)
@@ -148,7 +150,7 @@ class PARALLAX_PT_material(bpy.types.Panel):
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
     bl_context = "material"
-    bl_options = {"DEFAULT_CLOSED"}
+    bl_options = {"DEFAULT_CLOSED"}  # noqa: RUF012  (Blender reads a set)
 
     @classmethod
     def poll(cls, context):

@@ -120,12 +120,13 @@ def _unit(v):
     return v / np.where(length > 0, length, 1.0)
 
 
-def _geometry(material, uv_map):
+def _geometry(material, scene, uv_map):
     objects = [
-        o for o in bpy.context.scene.objects
+        o
+        for o in scene.objects
         if o.type == "MESH" and o.visible_get() and any(s.material == material for s in o.material_slots)
     ]
-    key = ("geometry", material.name, uv_map, tuple(_mesh_key(o) for o in objects))
+    key = ("geometry", material.name, scene.name, uv_map, tuple(_mesh_key(o) for o in objects))
 
     def compute():
         parts = [t for t in (_triangles(o, material, uv_map) for o in objects) if t is not None]
@@ -146,9 +147,22 @@ def _geometry(material, uv_map):
 def _camera_key(scene, cam):
     d = cam.data
     return (
-        cam.name, tuple(map(tuple, cam.matrix_world)), d.type, d.lens, d.ortho_scale, d.sensor_fit, d.sensor_width,
-        d.sensor_height, d.shift_x, d.shift_y, d.clip_start, d.clip_end, scene.render.resolution_x,
-        scene.render.resolution_y, scene.render.pixel_aspect_x, scene.render.pixel_aspect_y,
+        cam.name,
+        tuple(map(tuple, cam.matrix_world)),
+        d.type,
+        d.lens,
+        d.ortho_scale,
+        d.sensor_fit,
+        d.sensor_width,
+        d.sensor_height,
+        d.shift_x,
+        d.shift_y,
+        d.clip_start,
+        d.clip_end,
+        scene.render.resolution_x,
+        scene.render.resolution_y,
+        scene.render.pixel_aspect_x,
+        scene.render.pixel_aspect_y,
     )
 
 
@@ -170,10 +184,8 @@ def _frame_coords(cam, scene, points):
 
 def _rays(cam, scene, fx, fy):
     """World ray origins and unit directions through frame coordinates fx, fy."""
-    corners = [Vector(v) for v in cam.data.view_frame(scene=scene)[:3]]
-    origin_m = cam.matrix_world.normalized()
-    m = np.array(origin_m, np.float64)
-    c = np.array([tuple(v) for v in corners], np.float64)
+    m = np.array(cam.matrix_world.normalized(), np.float64)
+    c = np.array([tuple(v) for v in cam.data.view_frame(scene=scene)[:3]], np.float64)
     local = c[2] + fx[:, None] * (c[1] - c[2]) + fy[:, None] * (c[0] - c[1])
     if cam.data.type == "ORTHO":
         origins = np.column_stack([local[:, :2], np.zeros(len(fx))]) @ m[:3, :3].T + m[:3, 3]
@@ -187,7 +199,7 @@ def _rays(cam, scene, fx, fy):
 def cast(material, cam, scene, fx, fy, uv_map=""):
     """(uv (N, 2), tangent-space view (N, 3), index (N,)) where the rays through camera-frame coordinates
     fx, fy (0..1) first hit the material; index says which ray each hit belongs to."""
-    _, geo = _geometry(material, uv_map)
+    _, geo = _geometry(material, scene, uv_map)
     if geo is None:
         return np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0, int)
     p, t_uv, frames, mine, bvh = geo
@@ -211,7 +223,7 @@ def cast(material, cam, scene, fx, fy, uv_map=""):
 def view_samples(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0):
     """(key, samples): samples is (uv (N, 2), tangent-space view (N, 3)) at up to max_points of the
     material's pixels that `cam` sees (jittered grid over the frame), or None; key names them in the cache."""
-    key, geo = _geometry(material, uv_map)
+    key, geo = _geometry(material, scene, uv_map)
     if geo is None:
         return key, None
     full_key = ("samples", key, _camera_key(scene, cam), max_points, seed)
@@ -229,7 +241,7 @@ def view_samples(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0)
             return None
         rng = np.random.default_rng(seed)
         count = 2 * max_points
-        nx = max(1, int(round(np.sqrt(count * (hi[0] - lo[0]) / (hi[1] - lo[1])))))
+        nx = max(1, round(np.sqrt(count * (hi[0] - lo[0]) / (hi[1] - lo[1]))))
         ny = max(1, count // nx)
         gx, gy = np.meshgrid(np.arange(nx), np.arange(ny))
         fx = lo[0] + (gx.ravel() + rng.random(gx.size)) / nx * (hi[0] - lo[0])
@@ -300,8 +312,20 @@ def _inputs(material, cameras, scene, max_points):
     uv = np.concatenate([x[0] for x in samples])
     view = np.concatenate([x[1] for x in samples])
     field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension)
-    exact_key = ("exact", keys, height.name, field.values.shape, image_key(height),
-                 s.channel, s.convention, s.invert, s.interpolation, s.extension, s.scale, s.reference)
+    exact_key = (
+        "exact",
+        keys,
+        height.name,
+        field.values.shape,
+        image_key(height),
+        s.channel,
+        s.convention,
+        s.invert,
+        s.interpolation,
+        s.extension,
+        s.scale,
+        s.reference,
+    )
     exact = _memo(exact_key, lambda: npx.exact_hit(uv, view, field, s.scale, s.reference)[0])
     return uv, view, field, exact, exact_key
 
@@ -309,7 +333,11 @@ def _inputs(material, cameras, scene, max_points):
 def _error(inputs, method, layers, min_layers, max_layers, refine_steps, adaptive, scale, reference):
     uv, view, field, exact, _ = inputs
     result = npx.trace(
-        method, uv, view, field, scale,
+        method,
+        uv,
+        view,
+        field,
+        scale,
         layers=None if adaptive else layers,
         min_layers=min_layers if adaptive else None,
         max_layers=max_layers if adaptive else None,
@@ -344,8 +372,7 @@ def smallest_layers(material, budget, cameras=None, scene=None, max_points=MAX_P
         return None, Prediction(reason=inputs), False
 
     def p95(n):
-        summary = _error(inputs, s.method, n, min(s.min_layers, n), n, s.refine_steps, s.adaptive,
-                         s.scale, s.reference)
+        summary = _error(inputs, s.method, n, min(s.min_layers, n), n, s.refine_steps, s.adaptive, s.scale, s.reference)
         return summary["p95"], summary
 
     lower = 0

@@ -86,9 +86,7 @@ class ParallaxMaterialSettings(bpy.types.PropertyGroup):
     height_group: PointerProperty(
         name="Height Group", type=bpy.types.NodeTree, poll=_shader_group, description="Procedural height"
     )
-    channel: EnumProperty(
-        name="Channel", items=[(c, c, f"Read the {c} channel") for c in "RGBA"], default="R"
-    )
+    channel: EnumProperty(name="Channel", items=[(c, c, f"Read the {c} channel") for c in "RGBA"], default="R")
     convention: EnumProperty(
         name="Convention",
         items=[
@@ -153,9 +151,9 @@ def detect_height_image(material):
     """The image of an Image Texture node in the material that is named like a height map, or None."""
     tree = material.node_tree
     for node in tree.nodes if tree is not None else ():
-        if node.bl_idname == "ShaderNodeTexImage" and node.image is not None:
-            if _HEIGHT_WORDS.search(node.image.name) or _HEIGHT_WORDS.search(node.label):
-                return node.image
+        image = node.image if node.bl_idname == "ShaderNodeTexImage" else None
+        if image is not None and (_HEIGHT_WORDS.search(image.name) or _HEIGHT_WORDS.search(node.label)):
+            return image
     return None
 
 
@@ -167,28 +165,31 @@ def height_of(material):
         return s.height_group
     image = s.height_image or detect_height_image(material)
     if image is None and api.parallax_node(material) is not None:
-        image = bpy.data.images.get(api.settings(material)["height"]["image"])
+        try:
+            image = bpy.data.images.get(api.settings(material)["height"]["image"])
+        except api.ParallaxError:  # the node's group was replaced by hand: nothing to learn from it
+            image = None
     return image
 
 
 def spec_kwargs(material):
     """The group settings as api keyword arguments (api.make_spec / api.update)."""
     s = material.parallax
-    return dict(
-        method=s.method,
-        layers=s.layers,
-        height=height_of(material),
-        adaptive=s.adaptive,
-        min_layers=s.min_layers,
-        max_layers=s.max_layers,
-        refine_steps=s.refine_steps,
-        uv_map=s.uv_map or None,
-        channel=s.channel,
-        convention=s.convention,
-        invert=s.invert,
-        interpolation=s.interpolation,
-        extension=s.extension,
-    )
+    return {
+        "method": s.method,
+        "layers": s.layers,
+        "height": height_of(material),
+        "adaptive": s.adaptive,
+        "min_layers": s.min_layers,
+        "max_layers": s.max_layers,
+        "refine_steps": s.refine_steps,
+        "uv_map": s.uv_map or None,
+        "channel": s.channel,
+        "convention": s.convention,
+        "invert": s.invert,
+        "interpolation": s.interpolation,
+        "extension": s.extension,
+    }
 
 
 def apply_kwargs(material):

@@ -10,7 +10,8 @@ import numpy as np
 
 def configure(scene, engine="CYCLES", resolution=(64, 64), samples=1, exact=True):
     """Render settings under which an Emission of a value comes back to float precision."""
-    scene.render.engine = "CYCLES" if engine == "CYCLES" else "BLENDER_EEVEE"
+    eevee = "BLENDER_EEVEE" if bpy.app.version >= (5, 0, 0) else "BLENDER_EEVEE_NEXT"
+    scene.render.engine = "CYCLES" if engine == "CYCLES" else eevee
     scene.render.resolution_x, scene.render.resolution_y = resolution
     scene.render.resolution_percentage = 100
     scene.render.film_transparent = False

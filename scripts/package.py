@@ -14,8 +14,14 @@ import tomllib
 import zipfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-REQUIRED = ("blender_manifest.toml", "__init__.py", "parallax_addon/__init__.py", "parallax_addon/registration.py",
-            "parallax_addon/_deps.py", "node_groups/__init__.py")
+REQUIRED = (
+    "blender_manifest.toml",
+    "__init__.py",
+    "parallax_addon/__init__.py",
+    "parallax_addon/registration.py",
+    "parallax_addon/_deps.py",
+    "node_groups/__init__.py",
+)
 FORBIDDEN = ("tests/", "scripts/", ".venv/", ".git/", ".ci/", "out/", "dist/", "__pycache__/")
 
 
@@ -24,7 +30,7 @@ def bpy_scripts():
     spec = importlib.util.find_spec("bpy")
     if spec is None or not spec.submodule_search_locations:
         sys.exit("bpy is not installed in this Python; run `make test` once (it creates .venv)")
-    root = list(spec.submodule_search_locations)[0]
+    root = next(iter(spec.submodule_search_locations))
     found = sorted(glob.glob(os.path.join(root, "*", "scripts", "addons_core", "bl_pkg", "cli", "blender_ext.py")))
     if not found:
         sys.exit(f"no extension CLI (blender_ext.py) under {root}")
@@ -35,7 +41,7 @@ def cli(scripts, *args):
     tool = os.path.join(scripts, "addons_core", "bl_pkg", "cli", "blender_ext.py")
     tags = os.path.join(scripts, "modules", "_bpy_internal", "extensions", "tags.py")
     command = [sys.executable, tool, *args, "--valid-tags", tags]
-    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
+    result = subprocess.run(command, check=False, cwd=ROOT, capture_output=True, text=True)
     sys.stdout.write(result.stdout)
     sys.stderr.write(result.stderr)
     if result.returncode != 0 or "FATAL_ERROR" in result.stdout + result.stderr:

@@ -118,6 +118,8 @@ def test_mesh_without_uv_map_is_refused(fresh):
     obj = bpy.data.objects.new("NoUV", mesh)
     bpy.context.scene.collection.objects.link(obj)
     mat = bpy.data.materials.new("M")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
     mesh.materials.append(mat)
     image = scenes.float_image("h", np.zeros((4, 4)))
     with pytest.raises(api.ParallaxError, match="no UV map"):

@@ -7,8 +7,7 @@ import shutil
 import sys
 import tempfile
 
-import bpy  # noqa: I001  (first: it puts Blender's script modules such as addon_utils on the path)
-import addon_utils
+import bpy
 import numpy as np
 import pytest
 
@@ -29,6 +28,8 @@ def _package_script():
 
 @pytest.fixture(scope="module")
 def installed():
+    import addon_utils  # importable once bpy is: Blender's script modules
+
     assert not hasattr(bpy.types, "PARALLAX_OT_apply"), "the source add-on is still registered"
     scenes.reset()
     tmp = tempfile.mkdtemp(prefix="px_ext_")
@@ -65,6 +66,8 @@ def test_zip_layout(installed):
 
 @pytest.mark.smoke
 def test_installed_extension_applies_and_removes(installed):
+    import addon_utils
+
     assert addon_utils.check(MODULE) == (True, True), f"{MODULE} did not install or enable"
     assert bpy.types.PARALLAX_OT_apply.__module__.startswith(MODULE + ".parallax_addon")
     prefs = bpy.context.preferences.addons[MODULE].preferences

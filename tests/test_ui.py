@@ -8,8 +8,18 @@ import numpy as np
 import pytest
 
 import parallax_addon
-from parallax_addon import api, menus, numpy_parallax, operators, panels, predict, preferences, properties, scenes
-from parallax_addon import registration
+from parallax_addon import (
+    api,
+    menus,
+    numpy_parallax,
+    operators,
+    panels,
+    predict,
+    preferences,
+    properties,
+    registration,
+    scenes,
+)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -48,7 +58,7 @@ def scene(fresh):
 
 
 def override(s, **extra):
-    ctx = dict(object=s["obj"], active_object=s["obj"], selected_objects=[s["obj"]], material=s["mat"])
+    ctx = {"object": s["obj"], "active_object": s["obj"], "selected_objects": [s["obj"]], "material": s["mat"]}
     ctx.update(extra)
     return bpy.context.temp_override(**ctx)
 
@@ -174,7 +184,7 @@ def test_registration_failure_rolls_back(monkeypatch):
                 pass
 
         monkeypatch.setattr(panels, "CLASSES", panels.CLASSES + (PARALLAX_PT_broken,))
-        with pytest.raises(Exception):
+        with pytest.raises(AttributeError, match="bl_space_type"):
             registration.register()
         assert not hasattr(bpy.types, "PARALLAX_OT_apply")
         assert "parallax" not in bpy.types.Material.bl_rna.properties
@@ -206,8 +216,20 @@ def test_settings_follow_preferences_until_set(scene):
 # --------------------------------------------------------------------------------------------------
 # Panels
 
-CONTROLS = {"method", "layers", "scale", "reference", "height_source", "height_image", "channel", "convention",
-            "invert", "uv_map", "clip_edges", "error_budget"}
+CONTROLS = {
+    "method",
+    "layers",
+    "scale",
+    "reference",
+    "height_source",
+    "height_image",
+    "channel",
+    "convention",
+    "invert",
+    "uv_map",
+    "clip_edges",
+    "error_budget",
+}
 
 
 @pytest.mark.smoke
@@ -329,23 +351,21 @@ def test_poll_messages(scene):
             bpy.ops.parallax.auto_layers()
     plain = textured_material("Plain", None)
     scene["obj"].data.materials[0] = plain
-    with override(scene, material=plain):
-        with pytest.raises(RuntimeError, match="has no height source"):
-            bpy.ops.parallax.apply()
+    with override(scene, material=plain), pytest.raises(RuntimeError, match="has no height source"):
+        bpy.ops.parallax.apply()
     scene["obj"].data.materials[0] = scene["mat"]
     scene["scene"].camera = None
-    with override(scene, material=textured_material("Other", scene["image"])):
-        with pytest.raises(RuntimeError, match="no camera"):
-            bpy.ops.parallax.auto_layers()
+    other = textured_material("Other", scene["image"])
+    with override(scene, material=other), pytest.raises(RuntimeError, match="no camera"):
+        bpy.ops.parallax.auto_layers()
 
 
 def test_api_errors_are_reported_and_cancel(scene):
     s = scene["mat"].parallax
     s.uv_map = "NoSuchMap"
     before = api.snapshot(scene["mat"])
-    with override(scene):
-        with pytest.raises(RuntimeError, match="has no UV map 'NoSuchMap'"):
-            bpy.ops.parallax.apply()
+    with override(scene), pytest.raises(RuntimeError, match="has no UV map 'NoSuchMap'"):
+        bpy.ops.parallax.apply()
     assert api.snapshot(scene["mat"]) == before
 
 
@@ -357,9 +377,9 @@ def test_apply_to_selected_is_all_or_nothing(scene):
     no_height = textured_material("NoHeight", None)
     third.data.materials.append(no_height)
     selected = [scene["obj"], second]
-    with override(scene, selected_objects=selected + [third]):
-        with pytest.raises(RuntimeError, match="NoHeight: no height given"):
-            bpy.ops.parallax.apply(target="SELECTED")
+    everything = override(scene, selected_objects=[*selected, third])
+    with everything, pytest.raises(RuntimeError, match="NoHeight: no height given"):
+        bpy.ops.parallax.apply(target="SELECTED")
     assert not any(api.STATE_PROP in m for m in (scene["mat"], other, no_height))
     with override(scene, selected_objects=selected):
         assert bpy.ops.parallax.apply(target="SELECTED") == {"FINISHED"}
@@ -445,12 +465,11 @@ def test_add_menu_adds_a_group_node(scene):
     assert group.interface.items_tree["Scale"].default_value == pytest.approx(preferences.Defaults.scale)
 
     scene["obj"].data.materials[0] = textured_material("NoHeight", None)
-    with override(scene, screen=screen, area=area, space_data=space, material=None):
-        with pytest.raises(RuntimeError, match="No height map known"):
-            bpy.ops.parallax.add_node()
-    with override(scene):
-        with pytest.raises(RuntimeError, match="Only in the Shader Editor"):
-            bpy.ops.parallax.add_node()
+    editor = override(scene, screen=screen, area=area, space_data=space, material=None)
+    with editor, pytest.raises(RuntimeError, match="No height map known"):
+        bpy.ops.parallax.add_node()
+    with override(scene), pytest.raises(RuntimeError, match="Only in the Shader Editor"):
+        bpy.ops.parallax.add_node()
 
 
 # --------------------------------------------------------------------------------------------------
@@ -526,7 +545,6 @@ def test_tangent_frames_match_the_node_group_in_cycles(fresh):
     """The one render here: the group's tangent-space view (.PX Tangent View) as seen by Cycles equals the
     view predict.cast computes, on a rotated object with mirrored UVs, pixel by pixel."""
     from node_groups import parts
-
     from parallax_addon import render
 
     obj = scenes.plane("Mirrored", uv_corners=[(1, 0), (0, 0), (0, 1), (1, 1)], rotation=(0.3, -0.2, 0.7))
