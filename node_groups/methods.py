@@ -1,11 +1,14 @@
-"""The user-facing parallax group: one per distinct GroupSpec, inputs UV/Scale/Reference, outputs
-UV/Depth/Mask. Each stage mirrors a function of parallax_addon/numpy_parallax.py, op for op."""
+"""The user-facing parallax group: one per distinct GroupSpec, inputs UV/Scale/Reference/Parallax,
+outputs UV/Depth/Mask. Each stage mirrors a function of parallax_addon/numpy_parallax.py, op for op.
+
+Parallax = 0 passes the UV through (true-displacement mode). It is an unlinked constant, so Cycles'
+constant folding drops the whole trace from the compiled shader rather than evaluating and discarding it."""
 
 from . import parts, trees
 from .spec import LAYERED, REFINED, GroupSpec
 
 KIND = "parallax"
-INPUTS = [("UV", "VECTOR", None), ("Scale", "FLOAT", 0.05), ("Reference", "FLOAT", 0.0)]
+INPUTS = [("UV", "VECTOR", None), ("Scale", "FLOAT", 0.05), ("Reference", "FLOAT", 0.0), ("Parallax", "FLOAT", 1.0)]
 OUTPUTS = [("UV", "VECTOR", None), ("Depth", "FLOAT", None), ("Mask", "FLOAT", None)]
 
 
@@ -13,7 +16,7 @@ def build(spec: GroupSpec, group=None):
     """Get or build the group for `spec`. With `group`, rebuild that group in place for `spec`."""
     spec.validate()
     sampler = parts.height_sampler(spec.height)
-    view = parts.tangent_view(spec.uv_map)
+    view = parts.tangent_view(spec.uv_map) if spec.units == "UV" else parts.surface_view(spec.units)
     step = parts.layer_step(sampler) if spec.method in LAYERED else None
     chunks = {}
     if step is not None:
@@ -39,8 +42,9 @@ def _build_top(t, spec, sampler, view, chunks, refiner):
 
     t.begin_frame("Tangent-space view")
     t.at(0, 0)
-    v = t.group(view).outputs["View"]
-    vx, vy, vz = t.separate(v)
+    frame = t.group(view) if spec.units == "UV" else t.group(view, uv0)
+    vx, vy, vz = t.separate(frame.outputs["View"])
+    cos = vz if spec.units == "UV" else frame.outputs["Cos"]
     t.at(1, 0)
     vxy = t.combine(vx, vy, 0.0)
     t.end_frame()
@@ -60,14 +64,14 @@ def _build_top(t, spec, sampler, view, chunks, refiner):
         t.at(4, 0)
         out_uv = t.vmath("SUBTRACT", uv0, t.vmath("SCALE", p, scale=t.math("SUBTRACT", d, ref)))
         t.end_frame()
-        _finish(t, 5, out_uv, d)
+        _finish(t, 5, uv0, out_uv, d)
         return
 
     t.begin_frame("Ray start and layer size")
     t.at(3, 0)
     start = t.vmath("MULTIPLY_ADD", p, ref, uv0)
     if spec.adaptive:
-        f = t.math("MAXIMUM", vz, 0.0)
+        f = t.math("MAXIMUM", cos, 0.0)
         n = t.math("MULTIPLY_ADD", f, float(spec.min_layers), t.math("MULTIPLY", t.math("SUBTRACT", 1.0, f), float(spec.max_layers)))
     else:
         n = float(spec.layers)
@@ -93,7 +97,7 @@ def _build_top(t, spec, sampler, view, chunks, refiner):
     uv, depth_t, d, prev = state
 
     if spec.method == "steep":
-        _finish(t, col, uv, depth_t)
+        _finish(t, col, uv0, uv, depth_t)
         return
 
     if spec.method == "pom":
@@ -109,7 +113,7 @@ def _build_top(t, spec, sampler, view, chunks, refiner):
         out_uv = t.vmath("MULTIPLY_ADD", prev_uv, weight, t.vmath("SCALE", uv, scale=one_minus))
         depth = t.math("MULTIPLY_ADD", t.math("SUBTRACT", depth_t, ld), weight, t.math("MULTIPLY", depth_t, one_minus))
         t.end_frame()
-        _finish(t, col + 3, out_uv, depth)
+        _finish(t, col + 3, uv0, out_uv, depth)
         return
 
     t.begin_frame(f"{spec.method.title()} refinement ({spec.refine_steps})")
@@ -132,11 +136,12 @@ def _build_top(t, spec, sampler, view, chunks, refiner):
     t_f = t.math("MULTIPLY_ADD", t.math("SUBTRACT", tb, ta), w, ta)
     out_uv = t.vmath("MULTIPLY_ADD", neg_p, t_f, start)
     t.end_frame()
-    _finish(t, col + 1, out_uv, t_f)
+    _finish(t, col + 1, uv0, out_uv, t_f)
 
 
-def _finish(t, col, uv, depth):
-    """Mask = 1 inside the [0, 1] UV square (inclusive), as numpy_parallax.Result.mask."""
+def _finish(t, col, uv0, uv, depth):
+    """Mask = 1 inside the [0, 1] UV square (inclusive), as numpy_parallax.Result.mask; then the
+    Parallax switch (1: these results; 0: UV passed through, depth 0, mask 1)."""
     t.begin_frame("Edge mask")
     t.at(col, 0)
     x, y, _ = t.separate(uv)
@@ -148,4 +153,16 @@ def _finish(t, col, uv, depth):
     )
     mask = t.math("SUBTRACT", 1.0, t.math("LESS_THAN", m, 0.0))
     t.end_frame()
-    t.output(col + 3, UV=uv, Depth=depth, Mask=mask)
+    t.begin_frame("Parallax switch")
+    t.at(col + 3, 0)
+    on = t.i("Parallax")
+    node = t.add("ShaderNodeMix", data_type="VECTOR", clamp_factor=True)
+    ins = {s.identifier: s for s in node.inputs}
+    t.set(ins["Factor_Float"], on)
+    t.set(ins["A_Vector"], uv0)
+    t.set(ins["B_Vector"], uv)
+    out_uv = next(s for s in node.outputs if s.identifier == "Result_Vector")
+    out_depth = t.math("MULTIPLY", depth, on)
+    out_mask = t.math("MULTIPLY_ADD", t.math("SUBTRACT", mask, 1.0), on, 1.0)
+    t.end_frame()
+    t.output(col + 5, UV=out_uv, Depth=out_depth, Mask=out_mask)

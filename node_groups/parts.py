@@ -1,6 +1,8 @@
 """The shared building blocks of every parallax group, each a small reusable node group.
 
-- tangent view: the view vector in the UV map's tangent frame;
+- tangent view: the view vector in the UV map's tangent frame (UV units);
+- surface view: the view vector in the frame of the UV's surface gradient and the displacement
+  direction (physical units: the Displacement node's Object or World space);
 - height sampler: UV -> normalised depth (0 = top of the relief), the only place heights are read;
 - layer step: one iteration of the tutorial's loop, carrying (UV, T, D, Prev) forward;
 - layer chunk: a run of layer steps, so a 256-layer group holds 16 nodes instead of 256;
@@ -42,6 +44,67 @@ def tangent_view(uv_map):
         ".PX Tangent View",
         inputs=[],
         outputs=[("View", "VECTOR", None)],
+        build=build,
+    )
+
+
+def surface_view(units):
+    """View vector for physical depth: (V.grad'u, V.grad'v, V.grad'w) in the dual basis of
+    (dP/du, dP/dv, W), where W is the Displacement node's direction per unit of Scale. Then
+    V.xy / V.z * Scale is the UV shift per unit of normalised depth, exactly as true displacement.
+
+    grad u and grad v come from Bump nodes fed with the UV's components: Bump returns
+    normalize(N - Distance * surface_gradient(Height)), so grad = (N - Bump / (Bump.N)) / Distance.
+    Cycles evaluates the Height input at the ray-differential offsets, which is exact for UVs that are
+    affine per triangle, and it follows whatever feeds the UV input (Mapping nodes, stretched, rotated,
+    mirrored or tiled UVs, non-uniform object scale). Nothing is stored on the mesh, so nothing goes
+    stale when the mesh, its UVs or its modifiers change.
+    """
+
+    def build(t):
+        uv = t.i("UV")
+        t.at(0, 0)
+        geo = t.add("ShaderNodeNewGeometry")
+        incoming, ng = geo.outputs["Incoming"], geo.outputs["True Normal"]
+        u, v, _ = t.separate(uv)
+        grads = []
+        for k, comp in enumerate((u, v)):
+            t.at(1, 2 * k)
+            bump = t.add("ShaderNodeBump")
+            t.set(bump.inputs["Height"], comp)
+            t.set(bump.inputs["Normal"], ng)
+            bump.inputs["Distance"].default_value = 1.0  # divided out below
+            if "Filter Width" in bump.inputs:  # 4.3+: 1 pixel, the widest (most precise) difference
+                bump.inputs["Filter Width"].default_value = 1.0
+            t.at(2, 2 * k)
+            cos = t.vmath("DOT_PRODUCT", bump.outputs[0], ng)
+            t.at(3, 2 * k)
+            grads.append(t.vmath("SUBTRACT", ng, t.vmath("SCALE", bump.outputs[0], scale=t.math("DIVIDE", 1.0, cos))))
+        t.at(4, 0)
+        if units == "WORLD":
+            w = geo.outputs["Normal"]
+        else:  # OBJECT: Cycles displaces by M * normalize(M^T N), so non-uniform scale stretches depth
+            to_obj = t.add("ShaderNodeVectorTransform", vector_type="NORMAL", convert_from="WORLD", convert_to="OBJECT")
+            t.set(to_obj.inputs[0], geo.outputs["Normal"])
+            to_world = t.add("ShaderNodeVectorTransform", vector_type="VECTOR", convert_from="OBJECT", convert_to="WORLD")
+            t.set(to_world.inputs[0], t.vmath("NORMALIZE", to_obj.outputs[0]))
+            w = to_world.outputs[0]
+        t.at(5, 0)
+        v_n = t.vmath("DOT_PRODUCT", incoming, ng)
+        vz = t.math("DIVIDE", v_n, t.vmath("DOT_PRODUCT", ng, w))
+        t.at(6, 0)
+        # grad' = grad - (grad.W) / (N.W) N, so that grad'.W = 0 when W leans off the normal.
+        vx = t.math("SUBTRACT", t.vmath("DOT_PRODUCT", incoming, grads[0]), t.math("MULTIPLY", t.vmath("DOT_PRODUCT", grads[0], w), vz))
+        vy = t.math("SUBTRACT", t.vmath("DOT_PRODUCT", incoming, grads[1]), t.math("MULTIPLY", t.vmath("DOT_PRODUCT", grads[1], w), vz))
+        t.at(7, 0)
+        t.output(8, View=t.combine(vx, vy, vz), Cos=v_n)
+
+    return trees.ensure_group(
+        "surface_view",
+        {"units": units},
+        f".PX Surface View {units.title()}",
+        inputs=[("UV", "VECTOR", None)],
+        outputs=[("View", "VECTOR", None), ("Cos", "FLOAT", None)],
         build=build,
     )
 

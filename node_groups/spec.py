@@ -11,11 +11,14 @@ CHANNELS = ("R", "G", "B", "A")
 CONVENTIONS = ("HEIGHT", "DEPTH")
 INTERPOLATIONS = ("Closest", "Linear", "Cubic", "Smart")
 EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
+# UV: Scale is the relief depth in UV units (the tutorial's heightScale), frame from the UV map's tangents.
+# OBJECT / WORLD: Scale is the Displacement node's Scale in that space, frame from the UV's surface gradient.
+UNITS = ("UV", "OBJECT", "WORLD")
 MAX_LAYERS = 256
 MAX_REFINE = 32
 
 # Bump when the generated trees change shape, so stored groups are rebuilt in place.
-GROUP_VERSION = 1
+GROUP_VERSION = 2
 
 
 class SpecError(ValueError):
@@ -53,11 +56,13 @@ class GroupSpec:
     min_layers: int = 8
     max_layers: int = 32
     refine_steps: int = 0  # relief and secant only
-    uv_map: str = ""  # "" is the active render UV map
+    units: str = "UV"  # what the Scale input means (see UNITS)
+    uv_map: str = ""  # "" is the active render UV map; only the UV units' tangent frame uses it
     height: HeightSource = field(default_factory=HeightSource)
 
     def validate(self):
         _one_of("method", self.method, METHODS)
+        _one_of("units", self.units, UNITS)
         self.height.validate()
         if self.method in LAYERED:
             if self.adaptive:
@@ -101,6 +106,8 @@ class GroupSpec:
             d.update(min_layers=0, max_layers=0)
         if self.method not in REFINED:
             d["refine_steps"] = 0
+        if self.units != "UV":
+            d["uv_map"] = ""  # the frame comes from whatever UV is plugged in
         return d
 
     def label(self):
@@ -111,12 +118,15 @@ class GroupSpec:
             name += f" {self.min_layers}-{self.max_layers}" if self.adaptive else f" {self.layers}"
         if self.method in REFINED:
             name += f" +{self.refine_steps}"
+        if self.units != "UV":
+            name += f" {self.units.title()}"
         return f"Parallax {name} ({self.height.image or self.height.group})"
 
 
 def spec_from_json(text):
     d = json.loads(text)
     d["height"] = HeightSource(**d["height"])
+    d.setdefault("units", "UV")  # groups saved before physical units existed
     return GroupSpec(**d)
 
 

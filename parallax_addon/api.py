@@ -5,6 +5,11 @@
     api.update(material, layers=64)      # rebuilds the group; a scale change only sets a value
     api.remove(material)                 # restores the material exactly as it was
 
+Physical depth, in the units of Blender's Displacement node:
+    api.apply(material, height=img, units="OBJECT", scale=0.1, midlevel=0.5)
+    api.use_true_displacement(material, True, dicing_rate=0.5)   # same relief, real geometry
+    api.use_true_displacement(material, False)                   # back to parallax
+
 Every function validates all of its input before it changes anything, and raises ParallaxError with a
 message that names the problem and the fix.
 """
@@ -39,6 +44,7 @@ def make_spec(
     min_layers=8,
     max_layers=32,
     refine_steps=None,
+    units="UV",
     uv_map=None,
     channel="R",
     convention="HEIGHT",
@@ -57,6 +63,7 @@ def make_spec(
         min_layers=min_layers,
         max_layers=max_layers,
         refine_steps=refine_steps,
+        units=units,
         uv_map=uv_map or "",
         height=source,
     )
@@ -75,9 +82,13 @@ def build_group(method="pom", layers=32, height=None, scale=None, **options):
     height: a bpy.types.Image, an Image Texture node (its interpolation and extension are used), or a
         shader node group with a vector input (UV) and a value output.
     refine_steps: relief/secant steps after the linear search (defaults 6 and 3).
+    units: what Scale means. "UV" (default): relief depth in UV units, the tutorial's heightScale.
+        "OBJECT" / "WORLD": the Scale of a Displacement node in that space, so parallax shows what true
+        displacement would; the frame is derived per shading point from the UV input itself (no mesh
+        data to keep current).
     channel (R/G/B/A), convention (HEIGHT: 1 is the top; DEPTH: 0 is the top), invert,
     interpolation, extension (default: the image node's, else Linear/REPEAT), uv_map ("" = active).
-    scale: if given, the default of the group's Scale input (relief depth in UV units).
+    scale: if given, the default of the group's Scale input (relief depth in `units`).
     Identical settings return the same group.
     """
     spec = make_spec(method, layers, height, **options)
@@ -110,8 +121,11 @@ def apply(
     layers=32,
     scale=0.05,
     uv_map=None,
-    reference=0.0,
+    reference=None,
     clip_edges=False,
+    *,
+    units="UV",
+    midlevel=None,
     **options,
 ):
     """Insert a parallax group into `material` and route every texture that read its UV through it.
@@ -120,16 +134,20 @@ def apply(
     node on the same map, are rerouted to the group's UV output. clip_edges=True mixes the surface with
     a Transparent BSDF where the displaced UV leaves [0, 1]. Returns the group node (input UV, outputs
     UV, Depth, Mask). Undo with remove().
+
+    reference: depth of the polygon inside the relief (0: the polygon is the top). With physical units
+    give midlevel instead, as on the Displacement node (the height that stays on the polygon);
+    reference = 1 - midlevel.
     """
     tree = _material_tree(material)
     if STATE_PROP in material:
         raise ParallaxError(
             f"material {material.name!r} already has parallax; use api.update() to change it or api.remove() first"
         )
-    scale = _finite("scale", scale)
-    reference = _finite("reference", reference)
+    scale = _depth_scale(scale)
+    reference = _reference(reference, midlevel, 0.0)
     _check_uv_map(material, uv_map)
-    spec = make_spec(method, layers, height, uv_map=uv_map, **options)
+    spec = make_spec(method, layers, height, uv_map=uv_map, units=units, **options)
     consumers = _uv_consumers(tree, uv_map or "")
     output = _surface_output(tree) if clip_edges else None
     group = _build(spec)
@@ -162,10 +180,15 @@ def apply(
         rewired.append(_link_record(socket, old))
         tree.links.new(node.outputs["UV"], socket)
 
+    clip = []
     if output is not None:
-        added += _clip_edges(tree, output, node, rewired)
+        clip = _clip_edges(tree, output, node, rewired)
+        added += clip
 
-    material[STATE_PROP] = json.dumps({"nodes": added, "links": rewired, "node": node.name})
+    state = {"nodes": added, "links": rewired, "node": node.name, "uv_map": uv_map or "", "clip": clip}
+    if clip:
+        state["clip_link"] = rewired[-1]  # the Surface link _clip_edges recorded last
+    _save(material, state)
     return node
 
 
@@ -173,20 +196,14 @@ def remove(material):
     """Undo apply(): delete the nodes it added and restore every link it changed."""
     tree = _material_tree(material)
     state = _state(material)
+    if state.get("displacement"):
+        _displacement_off(material, tree, state)
     for name in state["nodes"]:
         node = tree.nodes.get(name)
         if node is not None:
             tree.nodes.remove(node)
-    for to_node, to_id, from_node, from_id in state["links"]:
-        target = _socket(tree, to_node, to_id, "inputs")
-        if target is None:
-            continue
-        for link in list(target.links):
-            tree.links.remove(link)
-        if from_node is not None:
-            source = _socket(tree, from_node, from_id, "outputs")
-            if source is not None:
-                tree.links.new(source, target)
+    for record in state["links"]:
+        _restore_link(tree, record)
     del material[STATE_PROP]
     purge_unused_groups()
 
@@ -199,40 +216,108 @@ def parallax_node(material):
 
 
 def settings(material):
-    """The material's parallax settings: the group's spec fields plus scale and reference."""
+    """The material's parallax settings: the group's spec fields plus scale, reference (and midlevel,
+    its Displacement-node name), clip_edges, uv_map and whether true displacement is on."""
     node = _require_node(material)
-    spec = group_spec(node.node_tree)
-    out = spec.canonical()
-    out.update(scale=node.inputs["Scale"].default_value, reference=node.inputs["Reference"].default_value)
+    state = _state(material)
+    out = group_spec(node.node_tree).canonical()
+    reference = node.inputs["Reference"].default_value
+    out.update(
+        scale=node.inputs["Scale"].default_value,
+        reference=reference,
+        midlevel=1.0 - reference,
+        uv_map=state.get("uv_map", ""),
+        clip_edges=bool(state.get("clip")),
+        true_displacement=bool(state.get("displacement")),
+    )
     return out
 
 
-def update(material, scale=None, reference=None, **changes):
-    """Change settings in place. Scale and reference only set socket values; anything else rebuilds
-    the group in place (or switches to an existing group with those settings), keeping links."""
+def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=None, uv_map=None, **changes):
+    """Change settings in place. Scale, reference/midlevel and clip_edges only set values or add and
+    remove the clip nodes; anything else (method, layers, units, uv_map, height...) rebuilds the group
+    in place (or switches to an existing group with those settings), keeping every link.
+    With true displacement on, its Displacement node follows."""
     node = _require_node(material)
+    tree = material.node_tree
+    state = _state(material)
     if scale is not None:
-        scale = _finite("scale", scale)
-    if reference is not None:
-        reference = _finite("reference", reference)
+        scale = _depth_scale(scale)
+    reference = _reference(reference, midlevel, None)
+    if uv_map is not None:
+        _check_uv_map(material, uv_map)
+        changes["uv_map"] = uv_map
+    output = _surface_output(tree) if clip_edges and not state.get("clip") else None
+    new = None
     if changes:
         old = group_spec(node.node_tree)
-        kwargs = {k: getattr(old, k) for k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps")}
+        kwargs = {k: getattr(old, k) for k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "units")}
         h = old.height
         kwargs.update(channel=h.channel, convention=h.convention, invert=h.invert,
-                      interpolation=h.interpolation, extension=h.extension, uv_map=old.uv_map)
+                      interpolation=h.interpolation, extension=h.extension, uv_map=state.get("uv_map", ""))
         height = bpy.data.images.get(h.image) if h.image else bpy.data.node_groups.get(h.group)
         if "method" in changes and "refine_steps" not in changes:
             kwargs["refine_steps"] = None
         kwargs.update(changes)
         height = kwargs.pop("height", height)
         new = make_spec(kwargs.pop("method"), kwargs.pop("layers"), height, **kwargs)
-        if new != old:
-            _swap_group(node, new)
+        if state.get("displacement") and new.units == "UV":
+            raise ParallaxError("true displacement is on and needs physical units; turn it off first "
+                                "(api.use_true_displacement(material, False)) or keep units OBJECT/WORLD")
+
+    # Validated; now change things.
+    displaced = state.get("displacement")
+    if displaced:
+        _displacement_off(material, tree, state)
+    if new is not None and new != group_spec(node.node_tree):
+        _swap_group(node, new)
+    if uv_map is not None and uv_map != state.get("uv_map", ""):
+        _set_uv_source(tree, node, state, uv_map)
     if scale is not None:
         node.inputs["Scale"].default_value = scale
     if reference is not None:
         node.inputs["Reference"].default_value = reference
+    if output is not None:
+        state["clip"] = _clip_edges(tree, output, node, state["links"])
+        state["clip_link"] = state["links"][-1]
+        state["nodes"] += state["clip"]
+    elif clip_edges is False and state.get("clip"):
+        _unclip(tree, state)
+    if displaced:
+        _displacement_on(material, tree, node, state, displaced.get("dicing_rate"))
+    _save(material, state)
+    return node
+
+
+def use_true_displacement(material, enabled=True, dicing_rate=None):
+    """Switch `material` between parallax and true displacement of the same height, units and values.
+
+    On: the group passes its UV through (its Parallax input is 0, so Cycles compiles the trace away),
+    and a Displacement node fed by the same height source drives the Material Output's Displacement,
+    with displacement_method DISPLACEMENT. dicing_rate (pixels) also gives every mesh object using the
+    material a last adaptive-subdivision modifier ("Parallax Dicing"), since displacement needs geometry.
+    Off: everything it added is removed and every link and setting it changed is restored.
+    Needs physical units (OBJECT or WORLD)."""
+    node = _require_node(material)
+    tree = material.node_tree
+    state = _state(material)
+    if dicing_rate is not None:
+        dicing_rate = _finite("dicing_rate", dicing_rate)
+        if dicing_rate <= 0:
+            raise ParallaxError(f"dicing_rate must be above 0 pixels, got {dicing_rate}; 1 or 0.5 are usual")
+    if enabled:
+        if group_spec(node.node_tree).units == "UV":
+            raise ParallaxError(
+                f"material {material.name!r} uses UV units, which have no size on the mesh; "
+                "switch to physical depth first: api.update(material, units='OBJECT', scale=...)"
+            )
+        _output_node(tree)  # fails early if there is nowhere to plug displacement
+        if state.get("displacement"):
+            _displacement_off(material, tree, state)
+        _displacement_on(material, tree, node, state, dicing_rate)
+    elif state.get("displacement"):
+        _displacement_off(material, tree, state)
+    _save(material, state)
     return node
 
 
@@ -261,6 +346,174 @@ def purge_unused_groups():
 
 # --------------------------------------------------------------------------------------------------
 # Validation and helpers
+
+
+def _save(material, state):
+    material[STATE_PROP] = json.dumps(state)
+
+
+def _restore_link(tree, record):
+    to_node, to_id, from_node, from_id = record
+    target = _socket(tree, to_node, to_id, "inputs")
+    if target is None:
+        return
+    for link in list(target.links):
+        tree.links.remove(link)
+    if from_node is not None:
+        source = _socket(tree, from_node, from_id, "outputs")
+        if source is not None:
+            tree.links.new(source, target)
+
+
+def _set_uv_source(tree, node, state, uv_map):
+    """Replace the group's UV source node with one for `uv_map` ("" = Texture Coordinate UV)."""
+    old = node.inputs["UV"].links[0].from_node if node.inputs["UV"].is_linked else None
+    name, location = (old.name, old.location.copy()) if old is not None else ("Parallax UV", node.location)
+    if old is not None and old.name in state["nodes"]:
+        tree.nodes.remove(old)
+    source = tree.nodes.new("ShaderNodeUVMap" if uv_map else "ShaderNodeTexCoord")
+    if uv_map:
+        source.uv_map = uv_map
+    source.name = source.label = name
+    source.location = location
+    tree.links.new(source.outputs["UV"], node.inputs["UV"])
+    if source.name not in state["nodes"]:
+        state["nodes"].append(source.name)
+    state["uv_map"] = uv_map
+
+
+def _unclip(tree, state):
+    """Take the clip nodes out again and give the Material Output its shader back."""
+    record = state.pop("clip_link")
+    _restore_link(tree, record)
+    state["links"].remove(record)
+    for name in state["clip"]:
+        if tree.nodes.get(name) is not None:
+            tree.nodes.remove(tree.nodes[name])
+    state["nodes"] = [n for n in state["nodes"] if n not in state["clip"]]
+    state["clip"] = []
+
+
+def _output_node(tree):
+    outputs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]
+    active = [n for n in outputs if n.is_active_output] or outputs
+    if not active:
+        raise ParallaxError("the material has no Material Output node; add one (Shift A > Output)")
+    return active[0]
+
+
+def _displacement_on(material, tree, node, state, dicing_rate):
+    spec = group_spec(node.node_tree)
+    h = spec.height
+    x, y = node.location.x, node.location.y - 320
+    added = []
+
+    def new(kind, label, dx, **props):
+        n = tree.nodes.new(kind)
+        for k, v in props.items():
+            setattr(n, k, v)
+        n.name = n.label = f"Parallax Displacement {label}".strip()
+        n.location = (x + dx, y)
+        added.append(n.name)
+        return n
+
+    uv = node.inputs["UV"].links[0].from_socket if node.inputs["UV"].is_linked else None
+    if h.image:
+        tex = new("ShaderNodeTexImage", "Height", 0, image=bpy.data.images[h.image],
+                  interpolation=h.interpolation, extension=h.extension)
+        raw = tex.outputs["Alpha"] if h.channel == "A" else None
+        if raw is None:
+            pick = new("ShaderNodeVectorMath", "Channel", 260, operation="DOT_PRODUCT")
+            pick.inputs[1].default_value = tuple(1.0 if c == h.channel else 0.0 for c in "RGB")
+            tree.links.new(tex.outputs["Color"], pick.inputs[0])
+            raw = pick.outputs["Value"]
+    else:
+        tex = new("ShaderNodeGroup", "Height", 0)
+        tex.node_tree = bpy.data.node_groups[h.group]
+        raw = tex.outputs[0]
+    if uv is not None:
+        tree.links.new(uv, tex.inputs[0])
+    # The sampler's depth is clamp(raw) or clamp(1 - raw); displacement wants height = 1 - depth.
+    flip = (h.convention == "HEIGHT") == bool(h.invert)
+    height = new("ShaderNodeMath", "Height Convention", 440, operation="MULTIPLY_ADD", use_clamp=True)
+    tree.links.new(raw, height.inputs[0])
+    height.inputs[1].default_value = -1.0 if flip else 1.0
+    height.inputs[2].default_value = 1.0 if flip else 0.0
+    disp = new("ShaderNodeDisplacement", "", 620, space=spec.units)
+    tree.links.new(height.outputs[0], disp.inputs["Height"])
+    disp.inputs["Midlevel"].default_value = 1.0 - node.inputs["Reference"].default_value
+    disp.inputs["Scale"].default_value = node.inputs["Scale"].default_value
+    out = _output_node(tree)
+    sock = out.inputs["Displacement"]
+    link = _link_record(sock, sock.links[0].from_socket if sock.is_linked else None)
+    tree.links.new(disp.outputs[0], sock)
+    node.inputs["Parallax"].default_value = 0.0
+    modifiers = []
+    if dicing_rate is not None:
+        modifiers = _add_dicing(material, dicing_rate)
+    state["displacement"] = {"nodes": added, "link": link, "method": material.displacement_method,
+                             "modifiers": modifiers, "dicing_rate": dicing_rate}
+    material.displacement_method = "DISPLACEMENT"
+
+
+def _displacement_off(material, tree, state):
+    d = state.pop("displacement")
+    for name in d["nodes"]:
+        if tree.nodes.get(name) is not None:
+            tree.nodes.remove(tree.nodes[name])
+    _restore_link(tree, d["link"])
+    material.displacement_method = d["method"]
+    for obj_name in d["modifiers"]:
+        obj = bpy.data.objects.get(obj_name)
+        mod = obj.modifiers.get(DICING_MODIFIER) if obj is not None else None
+        if mod is not None:
+            obj.modifiers.remove(mod)
+    node = material.node_tree.nodes.get(state["node"])
+    if node is not None:
+        node.inputs["Parallax"].default_value = 1.0
+
+
+DICING_MODIFIER = "Parallax Dicing"
+
+
+def _add_dicing(material, pixel_size):
+    """Adaptive subdivision (Cycles) as the last modifier of each mesh using `material`."""
+    names = []
+    for obj in bpy.data.objects:
+        if obj.type != "MESH" or not any(s.material == material for s in obj.material_slots):
+            continue
+        if obj.modifiers.get(DICING_MODIFIER) is not None:
+            continue
+        mod = obj.modifiers.new(DICING_MODIFIER, "SUBSURF")
+        mod.subdivision_type = "SIMPLE"
+        if bpy.app.version >= (5, 0, 0):
+            mod.use_adaptive_subdivision = True
+            mod.adaptive_space = "PIXEL"
+            mod.adaptive_pixel_size = pixel_size
+        else:  # 4.2-4.5: experimental feature set, settings on the object and scene
+            bpy.context.scene.cycles.feature_set = "EXPERIMENTAL"
+            obj.cycles.use_adaptive_subdivision = True
+            bpy.context.scene.cycles.dicing_rate = pixel_size
+        names.append(obj.name)
+    return names
+
+
+def _depth_scale(value):
+    value = _finite("scale", value)
+    if value < 0:
+        raise ParallaxError(
+            f"scale={value} is negative; use a positive depth and flip the heights with invert=True "
+            "(and midlevel -> 1 - midlevel)"
+        )
+    return value
+
+
+def _reference(reference, midlevel, default):
+    if reference is not None and midlevel is not None:
+        raise ParallaxError("give reference or midlevel, not both (reference = 1 - midlevel)")
+    if midlevel is not None:
+        return 1.0 - _finite("midlevel", midlevel)
+    return default if reference is None else _finite("reference", reference)
 
 
 def _finite(name, value):

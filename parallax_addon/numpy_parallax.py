@@ -12,6 +12,9 @@ Conventions (shared with the node groups):
   0 means the polygon is the top (the tutorial), 0.5 that half the relief sinks and half rises.
 - The ray is parametrised by its depth t below the top plane: uv(t) = uv_start - P * t, with
   P = V.xy / V.z * scale and uv_start = uv + P * reference.
+- Physical units: `view` is instead `surface_view(...)`, the view vector in the dual basis of
+  (dP/du, dP/dv, W) with W the displacement per unit of Scale; `scale` is then the Displacement node's
+  Scale and `reference` is 1 - Midlevel. Adaptive layer counts take the cosine to the normal as `cos`.
 """
 
 import numpy as np
@@ -136,12 +139,26 @@ def offset_vector(view, scale, limited=False):
     return (vxy / view[:, 2:3] * F32(scale)).astype(F32)
 
 
-def layer_count(view, layers=None, min_layers=None, max_layers=None):
-    """Fixed layers, or the tutorial's angle-adaptive mix(max, min, max(V.z, 0)) as float32."""
+def surface_view(incoming, grad_u, grad_v, normal, w):
+    """The physical-units view vector (N, 3), as node_groups.parts.surface_view computes it.
+
+    incoming: unit vectors toward the viewer; grad_u, grad_v: the world surface gradients of u and v
+    (UV units per metre); normal: the geometric normal; w: the displacement per unit of Scale
+    (the normal for World space, M @ normalize(M.T @ N) for Object space)."""
+    dot = lambda a, b: np.einsum("ij,ij->i", np.asarray(a, np.float64), np.asarray(b, np.float64))
+    vz = dot(incoming, normal) / dot(normal, w)
+    vx = dot(incoming, grad_u) - dot(grad_u, w) * vz
+    vy = dot(incoming, grad_v) - dot(grad_v, w) * vz
+    return np.stack([vx, vy, vz], axis=1).astype(F32)
+
+
+def layer_count(view, layers=None, min_layers=None, max_layers=None, cos=None):
+    """Fixed layers, or the tutorial's angle-adaptive mix(max, min, max(cos, 0)) as float32; `cos`
+    (the cosine between view and normal) defaults to V.z, which it is in UV units."""
     n = view.shape[0]
     if layers is not None:
         return np.full(n, F32(layers))
-    f = np.maximum(view[:, 2], F32(0.0))
+    f = np.maximum(view[:, 2] if cos is None else np.asarray(cos, F32).reshape(-1), F32(0.0))
     return (F32(max_layers) * (F32(1.0) - f) + F32(min_layers) * f).astype(F32)
 
 
@@ -221,6 +238,7 @@ def trace(
     max_layers=None,
     refine_steps=0,
     reference=0.0,
+    cos=None,
 ):
     """Run one parallax method; `depth_at(uv) -> depth` is a HeightField or any vectorised callable."""
     if method not in METHODS:
@@ -234,7 +252,7 @@ def trace(
         return Result((uv - p * (d - ref)[:, None]).astype(F32), d, 1)
 
     uv_start = (p * ref + uv).astype(F32)
-    n = layer_count(view, layers, min_layers, max_layers)
+    n = layer_count(view, layers, min_layers, max_layers, cos)
     steps = unroll_count(layers, min_layers, max_layers)
     if method == "steep":
         uv_s, t, _, _, _, _, reads = _march(depth_at, uv_start, p, n, steps, read_last=False)

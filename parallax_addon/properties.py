@@ -226,7 +226,7 @@ def pending_changes(material):
     except api.ParallaxError as err:
         return str(err)
     s = material.parallax
-    values = {k: applied.pop(k) for k in ("scale", "reference")}
+    values = {k: applied.pop(k) for k in ("scale", "reference", "midlevel", "clip_edges", "true_displacement")}
     close = abs(values["scale"] - s.scale) < 1e-6 and abs(values["reference"] - s.reference) < 1e-6
     return not (close and applied == spec and applied_clip_edges(material) == s.clip_edges)
 
