@@ -352,3 +352,15 @@ def error_summary(err):
         "max": float(err.max()),
         "n": int(err.size),
     }
+
+
+def texel_footprint(uv_image, size):
+    """Texels per pixel of an (H, W, 2) UV render: the larger of the steps to the next pixel in x
+    and y (NaN where a neighbour is missing). Where it exceeds 1 / dicing_rate, a true-displacement
+    render undersamples the height map and stops being a reference."""
+    uv = np.asarray(uv_image, np.float64) * np.asarray(size, np.float64)
+    step = np.full(uv.shape[:2], np.nan)
+    dx = np.hypot(*np.moveaxis(uv[:, 1:] - uv[:, :-1], -1, 0))
+    dy = np.hypot(*np.moveaxis(uv[1:] - uv[:-1], -1, 0))
+    step[:-1, :-1] = np.maximum(dx[:-1], dy[:, :-1])
+    return step

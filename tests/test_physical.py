@@ -1,0 +1,196 @@
+"""Physical depth: the node groups' frame in Displacement-node units, against geometry and numpy.
+
+The plane here is the hard case of issue 3: non-uniform object scale, rotation, and UVs stretched 2:1,
+rotated and mirrored, or tiled 0..20."""
+
+import math
+
+import numpy as np
+import pytest
+
+from harness import Rig, analytic_surface_view, smooth_field
+from node_groups import parts
+from parallax_addon import api
+from parallax_addon import numpy_parallax as npx
+
+
+def affine_corners(stretch=(2.0, 1.0), angle=30.0, tiles=1.0, mirror=False, origin=(0.1, -0.2)):
+    """UV corners (order of scenes.plane) of an affine map: scaled, rotated, optionally mirrored."""
+    a = math.radians(angle)
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    m = rot @ np.diag(stretch) * tiles
+    if mirror:
+        m = m @ np.diag([-1.0, 1.0])
+    return [tuple(np.asarray(origin) + m @ np.array(c, float)) for c in ((0, 0), (1, 0), (1, 1), (0, 1))]
+
+
+CASES = {
+    "stretched_rotated": dict(uv_corners=affine_corners(), scale=(1.6, 0.7, 2.5), rotation=(0.2, -0.3, 0.5)),
+    "mirrored": dict(uv_corners=affine_corners(mirror=True, angle=-50), scale=(0.8, 1.3, 1.0), rotation=(0, 0.4, 1.0)),
+    "tiled": dict(uv_corners=affine_corners(stretch=(1, 1), angle=0, tiles=20.0, origin=(0, 0)), scale=(1, 1, 1)),
+}
+
+
+@pytest.mark.parametrize("units", ["OBJECT", "WORLD"])
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("elevation", [70, 25])
+def test_surface_view_matches_geometry(case, units, elevation):
+    rig = Rig(elevation=elevation, azimuth=25, resolution=48, **CASES[case])
+    uv0, cover = rig.uv0()
+
+    def connect(tree):
+        node = tree.nodes.new("ShaderNodeGroup")
+        node.node_tree = parts.surface_view(units)
+        tree.links.new(tree.nodes.new("ShaderNodeTexCoord").outputs["UV"], node.inputs["UV"])
+        return node.outputs["View"]
+
+    got, _ = rig.show(connect)
+    want = analytic_surface_view(rig, uv0, units)
+    assert cover.sum() > 200
+    rel = np.linalg.norm(got[cover] - want[cover], axis=1) / np.linalg.norm(want[cover], axis=1)
+    assert np.percentile(rel, 99) < 2e-4, (rel.mean(), rel.max())
+
+
+@pytest.mark.parametrize("method,layers", [("pom", 32), ("relief", 16), ("parallax", None)])
+def test_physical_trace_matches_numpy(method, layers):
+    """The whole group in OBJECT units against numpy fed with the geometry's view vector."""
+    rig = Rig(elevation=35, azimuth=25, resolution=64, **CASES["stretched_rotated"])
+    image, values = rig.image("smooth", smooth_field())
+    uv0, cover = rig.uv0()
+    depth, midlevel = 0.08, 0.5
+    group = api.build_group(method=method, layers=layers or 1, height=image, units="OBJECT")
+    uv, _ = rig.group_output(group, depth, reference=1.0 - midlevel)
+    view = analytic_surface_view(rig, uv0, "OBJECT")
+    want = npx.trace(method, uv0[cover], view[cover], npx.HeightField(values), depth, layers=layers,
+                     refine_steps=api.DEFAULT_REFINE.get(method, 0), reference=1.0 - midlevel)
+    err = npx.texel_error(uv[cover], want.uv, values.shape[::-1])
+    moved = npx.texel_error(uv0[cover], want.uv, values.shape[::-1])
+    assert moved.mean() > 1.0, "the relief must move the UVs for this check to mean anything"
+    assert np.percentile(err, 99) < 0.02, npx.error_summary(err)
+
+
+def _uv_probe_material(name):
+    """A material that emits its UV, read through a Texture Coordinate node as a user would wire it."""
+    import bpy
+
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    emit = nt.nodes.new("ShaderNodeEmission")
+    nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], emit.inputs["Color"])
+    nt.links.new(emit.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def _parallax_vs_displacement(rig, values, image, depth, midlevel, layers=64):
+    """Render the same material with parallax and with api.use_true_displacement (0.5 px dicing).
+
+    Returns UV error stats where the dicing resolves the height map, the same with no parallax, and
+    parallax against the exact numpy intersection on every pixel. Far away on a grazing floor a 0.5 px
+    micro-polygon spans tens of texels: there displacement, not parallax, is the one that is off
+    (measured: parallax stays within 0.003 texel of the exact hit on every row of the floor).
+    "Resolved" means micro-polygons of at most 4 texels, a tenth of the test map's shortest wavelength."""
+    from parallax_addon import render
+
+    mat = _uv_probe_material("probe")
+    rig.plane.data.materials.append(mat)
+    api.apply(mat, height=image, method="pom", layers=layers, units="OBJECT", scale=depth, midlevel=midlevel)
+    px, _ = render.render_array(rig.scene)
+    api.use_true_displacement(mat, True, dicing_rate=0.5)
+    tx, _ = render.render_array(rig.scene)
+    api.use_true_displacement(mat, False)
+    size = values.shape[::-1]
+    uv0 = rig.uv0()[0].reshape(px.shape[0], px.shape[1], 2)
+    both = (px[..., 3] > 0.5) & (tx[..., 3] > 0.5)
+    resolved = both & (npx.texel_footprint(uv0, size) * 0.5 <= 4.0)
+    assert resolved.sum() > 0.3 * both.sum()
+    err = npx.texel_error(px[..., :2][resolved], tx[..., :2][resolved], size)
+    flat = npx.texel_error(uv0[resolved], tx[..., :2][resolved], size)
+    view = analytic_surface_view(rig, uv0[both], "OBJECT")
+    hit, _ = npx.exact_hit(uv0[both], view, npx.HeightField(values), depth, reference=1.0 - midlevel)
+    exact = npx.texel_error(px[..., :2][both], hit, size)
+    return npx.error_summary(err), npx.error_summary(flat), npx.error_summary(exact)
+
+
+@pytest.mark.slow
+def test_pom64_physical_matches_true_displacement_on_stretched_scaled_plane():
+    rig = Rig(elevation=35, azimuth=25, resolution=96, **CASES["stretched_rotated"])
+    image, values = rig.image("smooth", smooth_field())
+    stats, flat, exact = _parallax_vs_displacement(rig, values, image, depth=0.08, midlevel=0.5)
+    assert flat["mean"] > 1.0, flat  # without parallax the UVs are off by texels: the check has teeth
+    assert stats["mean"] <= 0.05, stats
+    assert exact["mean"] <= 0.02, exact
+
+
+@pytest.mark.slow
+def test_pom64_physical_matches_true_displacement_on_tiled_floor():
+    from parallax_addon import render, scenes
+
+    scene = scenes.reset()
+    render.configure(scene, resolution=(96, 96))
+    scene.render.film_transparent = True
+    rig = Rig.__new__(Rig)  # the floor scene, with the Rig's probes
+    rig.scene = scene
+    rig.plane = scenes.plane("Floor", size=40.0, uv_corners=affine_corners(stretch=(1, 1), angle=0, tiles=20.0, origin=(0, 0)))
+    rig.camera = scenes.camera(elevation=18, azimuth=10, distance=7.0, lens=35)
+    image, values = rig.image("smooth", smooth_field())
+    stats, flat, exact = _parallax_vs_displacement(rig, values, image, depth=0.06, midlevel=1.0)
+    assert flat["mean"] > 1.0, flat
+    assert stats["mean"] <= 0.05, stats
+    assert exact["mean"] <= 0.02, exact  # up to the horizon, where displacement no longer resolves
+
+
+def test_true_displacement_switch_is_reversible_and_follows_updates(fresh):
+    import bpy
+
+    from parallax_addon import scenes
+
+    plane = scenes.plane()
+    mat = _uv_probe_material("m")
+    plane.data.materials.append(mat)
+    image = scenes.float_image("h", smooth_field(16))
+    before = api.snapshot(mat)
+    api.apply(mat, height=image, layers=16, units="OBJECT", scale=0.1, midlevel=0.5)
+    applied = api.snapshot(mat)
+    api.use_true_displacement(mat, True, dicing_rate=1.0)
+    disp = mat.node_tree.nodes["Parallax Displacement"]
+    assert mat.displacement_method == "DISPLACEMENT" and disp.space == "OBJECT"
+    assert disp.inputs["Midlevel"].default_value == pytest.approx(0.5)
+    assert api.parallax_node(mat).inputs["Parallax"].default_value == 0.0
+    assert plane.modifiers[-1].name == api.DICING_MODIFIER
+    assert api.settings(mat)["true_displacement"]
+    api.update(mat, scale=0.2, layers=8)  # the displacement node follows
+    assert mat.node_tree.nodes["Parallax Displacement"].inputs["Scale"].default_value == pytest.approx(0.2)
+    assert plane.modifiers[-1].name == api.DICING_MODIFIER
+    api.update(mat, scale=0.1, layers=16)
+    api.use_true_displacement(mat, False)
+    assert api.snapshot(mat) == applied and not plane.modifiers
+    api.use_true_displacement(mat, True)
+    api.remove(mat)  # straight from displacement mode
+    assert api.snapshot(mat) == before and mat.displacement_method == "BUMP"
+    assert not [g for g in bpy.data.node_groups if g.get("px_kind")]
+
+
+def test_physical_units_bad_input_names_the_fix(fresh):
+    from parallax_addon import scenes
+
+    plane = scenes.plane()
+    mat = _uv_probe_material("m")
+    plane.data.materials.append(mat)
+    image = scenes.float_image("h", smooth_field(16))
+    with pytest.raises(api.ParallaxError, match="not both"):
+        api.apply(mat, height=image, units="WORLD", reference=0.2, midlevel=0.5)
+    with pytest.raises(api.ParallaxError, match="invert=True"):
+        api.apply(mat, height=image, units="WORLD", scale=-0.1)
+    with pytest.raises(api.ParallaxError, match="units"):
+        api.apply(mat, height=image, units="METRES")
+    before = api.snapshot(mat)
+    assert api.STATE_PROP not in mat, "a failed apply changes nothing"
+    api.apply(mat, height=image, units="UV")
+    with pytest.raises(api.ParallaxError, match="units='OBJECT'"):
+        api.use_true_displacement(mat, True)
+    api.remove(mat)
+    assert api.snapshot(mat) == before
