@@ -1,12 +1,25 @@
 """Operators: each calls the scripting API with the material's Parallax settings and nothing more."""
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatVectorProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty
 
 from . import api, predict, preferences, properties
-from .preferences import LAYERED, METHOD_ITEMS
+from .preferences import LAYERED, METHOD_ITEMS, PHYSICAL
 
 _NO_MATERIAL = "No active material: select an object that has one"
+
+
+def _run(operator, call, undo=None, where=None):
+    """Run call(); on a ParallaxError run undo(), report the error (prefixed by where(), if given) and
+    return {'CANCELLED'} (nothing changed, so no undo step), else {'FINISHED'}."""
+    try:
+        call()
+    except api.ParallaxError as err:
+        if undo is not None:
+            undo()
+        operator.report({"ERROR"}, f"{where()}: {err}" if where is not None else str(err))
+        return {"CANCELLED"}
+    return {"FINISHED"}
 
 
 def _material_or_message(cls, context, applied):
@@ -67,63 +80,95 @@ class PARALLAX_OT_apply(bpy.types.Operator):
                 self.report({"WARNING"}, "Every material of the selected objects already has parallax")
                 return {"CANCELLED"}
         done = []
-        try:
+
+        def apply_all():
             for material in materials:
-                api.apply(material, **properties.apply_kwargs(material))
+                api.apply(material, **properties.api_kwargs(material))
                 done.append(material)
-        except api.ParallaxError as err:
-            for applied in done:  # all or nothing: a cancelled operator leaves no undo step
+
+        def undo():  # all or nothing: a cancelled operator leaves no undo step
+            for applied in done:
                 api.remove(applied)
-            self.report({"ERROR"}, f"{material.name}: {err}")
-            return {"CANCELLED"}
-        self.report({"INFO"}, f"Parallax applied to {', '.join(m.name for m in done)}")
-        return {"FINISHED"}
+
+        # The error names the material it came from: the first one not done.
+        result = _run(self, apply_all, undo, where=lambda: materials[len(done)].name)
+        if result == {"FINISHED"}:
+            self.report({"INFO"}, f"Parallax applied to {', '.join(m.name for m in done)}")
+        return result
 
 
-class PARALLAX_OT_update(bpy.types.Operator):
-    """Apply changed settings: layers, method or height rebuild the group; scale and reference only set its inputs"""
+class _OnParallax:
+    """Base of the operators that change a material's parallax: undoable; poll needs an applied material."""
 
-    bl_idname = "parallax.update"
-    bl_label = "Update Parallax"
     bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
 
     @classmethod
     def poll(cls, context):
         return _material_or_message(cls, context, applied=True) is not None
 
+
+class PARALLAX_OT_update(_OnParallax, bpy.types.Operator):
+    """Apply the changed settings in place; only method, layers, units, UV map or height rebuild the group"""
+
+    bl_idname = "parallax.update"
+    bl_label = "Update Parallax"
+
     def execute(self, context):
         material = properties.active_material(context)
-        try:
-            if properties.needs_reapply(material):
-                api.make_spec(**properties.spec_kwargs(material))  # validate before removing anything
-                api.remove(material)
-                api.apply(material, **properties.apply_kwargs(material))
-            else:
-                api.update(material, **properties.update_kwargs(material))
-        except api.ParallaxError as err:
-            self.report({"ERROR"}, str(err))
-            return {"CANCELLED"}
-        return {"FINISHED"}
+        return _run(self, lambda: api.update(material, **properties.api_kwargs(material)))
 
 
-class PARALLAX_OT_remove(bpy.types.Operator):
+class PARALLAX_OT_remove(_OnParallax, bpy.types.Operator):
     """Remove the parallax node group and restore the material exactly as it was before Apply"""
 
     bl_idname = "parallax.remove"
     bl_label = "Remove Parallax"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
+
+    def execute(self, context):
+        material = properties.active_material(context)
+        return _run(self, lambda: api.remove(material))
+
+
+class PARALLAX_OT_true_displacement(_OnParallax, bpy.types.Operator):
+    """Switch the material between parallax and true displacement (Cycles) of the same height, depth and midlevel"""
+
+    bl_idname = "parallax.true_displacement"
+    bl_label = "True Displacement"
+
+    enable: BoolProperty(
+        name="Enable",
+        description="On: a Displacement node moves the surface and the parallax passes its UV through; "
+        "off: back to parallax, with every change undone",
+        default=True,
+    )
+    dicing_rate: FloatProperty(
+        name="Dicing Rate",
+        description="Adaptive subdivision to add to the objects using the material, in pixels per "
+        "micropolygon; 0 adds none (the mesh must then be dense enough)",
+        default=1.0,
+        min=0.0,
+        soft_max=8.0,
+        subtype="PIXEL",
+    )
 
     @classmethod
     def poll(cls, context):
-        return _material_or_message(cls, context, applied=True) is not None
+        if not super().poll(context):
+            return False
+        material = properties.active_material(context)
+        applied = properties.applied_settings(material)
+        if applied is None:
+            cls.poll_message_set(f"The parallax node of {material.name!r} was deleted or replaced: press Remove")
+            return False
+        if applied["units"] not in PHYSICAL:
+            cls.poll_message_set("True displacement needs Object or World units: set Units and press Update")
+            return False
+        return True
 
     def execute(self, context):
-        try:
-            api.remove(properties.active_material(context))
-        except api.ParallaxError as err:
-            self.report({"ERROR"}, str(err))
-            return {"CANCELLED"}
-        return {"FINISHED"}
+        material = properties.active_material(context)
+        rate = self.dicing_rate if self.dicing_rate > 0 else None
+        return _run(self, lambda: api.use_true_displacement(material, self.enable, dicing_rate=rate))
 
 
 class PARALLAX_OT_auto_layers(bpy.types.Operator):
@@ -171,14 +216,12 @@ class PARALLAX_OT_auto_layers(bpy.types.Operator):
             s.min_layers = min(s.min_layers, layers)
         else:
             s.layers = layers
-        try:
-            if api.STATE_PROP in material:
-                api.update(material, **properties.update_kwargs(material))
-            else:
-                api.apply(material, **properties.apply_kwargs(material))
-        except api.ParallaxError as err:
-            s.layers, s.min_layers, s.max_layers = before  # cancelled: leave the settings as they were
-            self.report({"ERROR"}, str(err))
+
+        def restore():  # cancelled: leave the settings as they were
+            s.layers, s.min_layers, s.max_layers = before
+
+        call = api.update if api.STATE_PROP in material else api.apply
+        if _run(self, lambda: call(material, **properties.api_kwargs(material)), restore) == {"CANCELLED"}:
             return {"CANCELLED"}
         level = {"INFO"} if met else {"WARNING"}
         verdict = "within" if met else "still over"
@@ -223,26 +266,29 @@ class PARALLAX_OT_add_node(bpy.types.Operator):
     def execute(self, context):
         prefs = preferences.get(context)
         material = properties.active_material(context)
-        try:
-            group = api.build_group(
-                self.method,
-                layers=prefs.layers,
-                height=properties.height_of(material),
-                scale=prefs.scale,
-                refine_steps=prefs.refine_steps,
-            )
-        except api.ParallaxError as err:
-            self.report({"ERROR"}, str(err))
-            return {"CANCELLED"}
         tree = context.space_data.edit_tree
-        for node in tree.nodes:
-            node.select = False
-        node = tree.nodes.new("ShaderNodeGroup")
-        node.node_tree = group
-        node.location = self.location
-        node.width = 200
-        tree.nodes.active = node
-        return {"FINISHED"}
+
+        def add():
+            group = api.build_group(  # refine steps: the method's default (api.DEFAULT_REFINE)
+                self.method, layers=prefs.layers, height=properties.height_of(material), scale=prefs.scale,
+                units=prefs.units,
+            )
+            for node in tree.nodes:
+                node.select = False
+            node = tree.nodes.new("ShaderNodeGroup")
+            node.node_tree = group
+            node.location = self.location
+            node.width = 200
+            tree.nodes.active = node
+
+        return _run(self, add)
 
 
-CLASSES = (PARALLAX_OT_apply, PARALLAX_OT_update, PARALLAX_OT_remove, PARALLAX_OT_auto_layers, PARALLAX_OT_add_node)
+CLASSES = (
+    PARALLAX_OT_apply,
+    PARALLAX_OT_update,
+    PARALLAX_OT_remove,
+    PARALLAX_OT_true_displacement,
+    PARALLAX_OT_auto_layers,
+    PARALLAX_OT_add_node,
+)

@@ -4,7 +4,9 @@ error and the operator buttons. Both panels draw the same thing."""
 import bpy
 
 from . import api, numpy_parallax, predict, properties
-from .preferences import LAYERED, REFINED
+from .preferences import LAYERED, PHYSICAL, REFINED
+
+SCALE_LABELS = {"UV": "Depth (UV)", "OBJECT": "Scale (Displacement node)", "WORLD": "Scale (Displacement node)"}
 
 
 def node_counts(tree):
@@ -54,8 +56,10 @@ def draw_settings(layout, context, material):
             col.prop(s, "layers")
     if s.method in REFINED:
         col.prop(s, "refine_steps")
-    col.prop(s, "scale")
-    col.prop(s, "reference")
+    col.prop(s, "units")
+    col.prop(s, "scale", text=SCALE_LABELS[s.units])
+    # One stored value: the reference plane, shown as the Displacement node's Midlevel in physical units.
+    col.prop(s, "midlevel" if s.units in PHYSICAL else "reference")
 
     box = layout.box()
     box.prop(s, "height_source")
@@ -80,9 +84,21 @@ def draw_settings(layout, context, material):
         col.prop(s, "uv_map")
     col.prop(s, "clip_edges")
 
+    applied = properties.applied_settings(material)
+    _draw_true_displacement(layout.box(), s, applied)
     _draw_cost(layout.box(), material, s)
     _draw_error(layout.box(), context, material, s)
-    _draw_buttons(layout, material)
+    _draw_buttons(layout, material, applied)
+
+
+def _draw_true_displacement(box, s, applied):
+    on = bool(applied and applied["true_displacement"])
+    box.prop(s, "dicing_rate")
+    op = box.operator("parallax.true_displacement", text="True Displacement", icon="MOD_DISPLACE", depress=on)
+    op.enable = not on
+    op.dicing_rate = s.dicing_rate
+    if on:
+        box.label(text="Cycles displaces the mesh; the parallax passes its UV through", icon="INFO")
 
 
 def _draw_cost(box, material, s):
@@ -108,13 +124,13 @@ def _draw_error(box, context, material, s):
     row.operator("parallax.auto_layers", text="Auto Layers")
 
 
-def _draw_buttons(layout, material):
+def _draw_buttons(layout, material, applied):
     if api.STATE_PROP not in material:
         row = layout.row(align=True)
         row.operator("parallax.apply", text="Apply", icon="CHECKMARK").target = "ACTIVE"
         row.operator("parallax.apply", text="Apply to Selected").target = "SELECTED"
         return
-    pending = properties.pending_changes(material) if api.parallax_node(material) is not None else False
+    pending = properties.pending_changes(material) if applied is not None else False
     if isinstance(pending, str):
         layout.label(text=pending, icon="ERROR")
     elif pending:
@@ -124,9 +140,21 @@ def _draw_buttons(layout, material):
     row.operator("parallax.remove", text="Remove", icon="X")
 
 
-class PARALLAX_PT_shader_editor(bpy.types.Panel):
-    bl_idname = "PARALLAX_PT_shader_editor"
+class _ParallaxPanel:
+    """What both panels share: the label and draw_settings for the material `material_of` picks."""
+
     bl_label = "Parallax"
+
+    @staticmethod
+    def material_of(context):
+        return properties.active_material(context)
+
+    def draw(self, context):
+        draw_settings(self.layout, context, self.material_of(context))
+
+
+class PARALLAX_PT_shader_editor(_ParallaxPanel, bpy.types.Panel):
+    bl_idname = "PARALLAX_PT_shader_editor"
     bl_space_type = "NODE_EDITOR"
     bl_region_type = "UI"
     bl_category = "Parallax"
@@ -140,24 +168,21 @@ class PARALLAX_PT_shader_editor(bpy.types.Panel):
             and properties.active_material(context) is not None
         )
 
-    def draw(self, context):
-        draw_settings(self.layout, context, properties.active_material(context))
 
-
-class PARALLAX_PT_material(bpy.types.Panel):
+class PARALLAX_PT_material(_ParallaxPanel, bpy.types.Panel):
     bl_idname = "PARALLAX_PT_material"
-    bl_label = "Parallax"
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
     bl_context = "material"
     bl_options = {"DEFAULT_CLOSED"}  # noqa: RUF012  (Blender reads a set)
 
+    @staticmethod
+    def material_of(context):
+        return context.material
+
     @classmethod
     def poll(cls, context):
         return getattr(context, "material", None) is not None
-
-    def draw(self, context):
-        draw_settings(self.layout, context, context.material)
 
 
 CLASSES = (PARALLAX_PT_shader_editor, PARALLAX_PT_material)

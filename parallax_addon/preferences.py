@@ -1,4 +1,9 @@
-"""Add-on preferences: the defaults that new materials' Parallax settings and the Add menu start from."""
+"""Add-on preferences: the defaults that new materials' Parallax settings and the Add menu start from.
+
+The settings that have a preference are declared once, in SHARED: the preferences get them with their
+defaults, the material settings (properties.py) get them with get/set callbacks that read the preference
+until the material's own value is set.
+"""
 
 import bpy
 from bpy.props import EnumProperty, FloatProperty, IntProperty
@@ -15,19 +20,97 @@ METHOD_ITEMS = [
     ("relief", "Relief", "Layer march followed by binary-search refinement steps", 4),
     ("secant", "Secant", "Layer march followed by secant (regula falsi) refinement steps", 5),
 ]
+UNITS_ITEMS = [
+    (
+        "UV",
+        "UV",
+        "Scale is the relief depth in UV units (the tutorial's height scale): 0.05 is a twentieth of the "
+        "texture's width, whatever the size of the mesh",
+        0,
+    ),
+    (
+        "OBJECT",
+        "Object",
+        "Scale is the Scale of a Displacement node in Object space: the depth in the object's own units, "
+        "so it grows with the object's scale; True Displacement shows the same relief",
+        1,
+    ),
+    (
+        "WORLD",
+        "World",
+        "Scale is the Scale of a Displacement node in World space: the depth in scene units (metres), "
+        "whatever the object's scale; True Displacement shows the same relief",
+        2,
+    ),
+]
+PHYSICAL = ("OBJECT", "WORLD")
 LAYERED = ("steep", "pom", "relief", "secant")
 REFINED = ("relief", "secant")
 
 
 class Defaults:
     """The built-in defaults, used where the preferences are not available (add-on not enabled through
-    the Preferences, e.g. registered directly from a source checkout)."""
+    the Preferences, e.g. registered directly from a source checkout). Refine steps have no preference:
+    they follow the method (api.DEFAULT_REFINE) until a material sets its own."""
 
     method = "pom"
+    units = "UV"
     layers = 32
     scale = 0.05
-    refine_steps = 6
     error_budget = 0.5
+
+
+# name: (property function, its keyword arguments but the default, which Defaults gives)
+SHARED = {
+    "method": (EnumProperty, {"name": "Method", "items": METHOD_ITEMS}),
+    "units": (EnumProperty, {"name": "Units", "description": "What Scale measures", "items": UNITS_ITEMS}),
+    "layers": (IntProperty, {"name": "Layers", "description": "Layer count of the ray march", "min": 1, "max": 256}),
+    "scale": (
+        FloatProperty,
+        {
+            "name": "Scale",
+            "description": "Relief depth: in UV units, or the Displacement node's Scale in Object or World space "
+            "(see Units)",
+            "min": 0.0,
+            "soft_max": 0.2,
+            "precision": 3,
+            "step": 0.1,
+        },
+    ),
+    "error_budget": (
+        FloatProperty,
+        {
+            "name": "Error Budget",
+            "description": "Auto Layers picks the fewest layers whose predicted 95th-percentile error is within "
+            "this many texels",
+            "min": 0.001,
+            "soft_max": 4.0,
+            "precision": 2,
+        },
+    ),
+}
+
+
+def shared_properties(fallback=None):
+    """The SHARED properties as an annotations dict. fallback(name, items) returns extra keyword
+    arguments for each (the material's get/set); None gives the preferences' plain properties."""
+    out = {}
+    for name, (prop, kwargs) in SHARED.items():
+        kwargs = dict(kwargs, default=getattr(Defaults, name))
+        if fallback is not None:
+            kwargs.update(fallback(name, kwargs.get("items")))
+        out[name] = prop(**kwargs)
+    return out
+
+
+def with_shared_properties(fallback=None):
+    """Class decorator: the SHARED properties first, then the class's own annotations."""
+
+    def decorate(cls):
+        cls.__annotations__ = {**shared_properties(fallback), **cls.__dict__.get("__annotations__", {})}
+        return cls
+
+    return decorate
 
 
 def get(context=None):
@@ -38,43 +121,15 @@ def get(context=None):
     return prefs if prefs is not None else Defaults
 
 
+@with_shared_properties()
 class ParallaxPreferences(bpy.types.AddonPreferences):
     bl_idname = ADDON_ID
-
-    method: EnumProperty(name="Method", items=METHOD_ITEMS, default=Defaults.method)
-    layers: IntProperty(
-        name="Layers", description="Default layer count of the layered methods", default=Defaults.layers, min=1, max=256
-    )
-    scale: FloatProperty(
-        name="Height Scale",
-        description="Default relief depth in UV units",
-        default=Defaults.scale,
-        min=0.0,
-        soft_max=0.2,
-        precision=3,
-        step=0.1,
-    )
-    refine_steps: IntProperty(
-        name="Refine Steps",
-        description="Default refinement steps of Relief and Secant after the layer march",
-        default=Defaults.refine_steps,
-        min=0,
-        max=32,
-    )
-    error_budget: FloatProperty(
-        name="Error Budget",
-        description="Default error budget of Auto Layers: the 95th percentile of the predicted error, in texels",
-        default=Defaults.error_budget,
-        min=0.001,
-        soft_max=4.0,
-        precision=2,
-    )
 
     def draw(self, _context):
         layout = self.layout
         layout.use_property_split = True
         layout.label(text="Defaults for new materials and the Add > Parallax menu")
-        for name in ("method", "layers", "scale", "refine_steps", "error_budget"):
+        for name in SHARED:
             layout.prop(self, name)
 
 

@@ -1,67 +1,75 @@
 """The material's Parallax settings (Material.parallax) and their translation into api keyword arguments.
 
-Method, layers, height scale, refine steps and error budget start from the add-on preferences: until a
-material's own value is set, it reads the preference (so the panel shows what Apply will use).
+Method, units, layers, scale and error budget start from the add-on preferences (preferences.SHARED):
+until a material's own value is set, it reads the preference, so the panel shows what Apply will use.
+Refine steps likewise follow the method's default (api.DEFAULT_REFINE). Midlevel is the reference plane
+seen from the other side (1 - reference) and stores nothing of its own.
 """
 
-import json
 import re
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
 from . import api, preferences
-from .preferences import METHOD_ITEMS
 
-_METHODS = [item[0] for item in METHOD_ITEMS]
 _HEIGHT_WORDS = re.compile(r"height|disp|depth|bump|parallax", re.IGNORECASE)
 
 
-def _from_preferences(name, enum_ids=None):
+def _from_preferences(name, items=None):
     """get/set callbacks that store the value on the material and fall back to the preference."""
     key = "px_" + name
+    numbers = {item[0]: item[3] for item in items} if items else None
+    ids = {n: i for i, n in numbers.items()} if items else None
 
     def getter(self):
         value = self.get(key)
         if value is None:
             value = getattr(preferences.get(), name)
-        return enum_ids.index(value) if enum_ids else value
+        return numbers[value] if items else value
 
     def setter(self, value):
-        self[key] = enum_ids[value] if enum_ids else value
+        self[key] = ids[value] if items else value
 
     return {"get": getter, "set": setter}
+
+
+def _refine_get(self):
+    return self.get("px_refine_steps", api.DEFAULT_REFINE.get(self.method, 0))
+
+
+def _refine_set(self, value):
+    self["px_refine_steps"] = value
+
+
+def _midlevel_get(self):
+    return 1.0 - self.reference
+
+
+def _midlevel_set(self, value):
+    self.reference = 1.0 - value
 
 
 def _shader_group(_self, tree):
     return tree.bl_idname == "ShaderNodeTree" and not tree.get("px_kind")
 
 
+@preferences.with_shared_properties(_from_preferences)
 class ParallaxMaterialSettings(bpy.types.PropertyGroup):
-    method: EnumProperty(name="Method", items=METHOD_ITEMS, **_from_preferences("method", _METHODS))
+    # method, units, layers, scale and error_budget: preferences.SHARED
     adaptive: BoolProperty(
         name="Adaptive", description="Vary the layer count with the view angle, from Min (head-on) to Max (grazing)"
-    )
-    layers: IntProperty(
-        name="Layers", description="Layer count of the ray march", min=1, max=256, **_from_preferences("layers")
     )
     min_layers: IntProperty(name="Min Layers", description="Layers when seen head-on", default=8, min=1, max=256)
     max_layers: IntProperty(name="Max Layers", description="Layers at grazing angles", default=32, min=1, max=256)
     refine_steps: IntProperty(
         name="Refine Steps",
-        description="Binary (Relief) or secant (Secant) steps after the layer march",
+        description="Binary (Relief) or secant (Secant) steps after the layer march; until set, the method's "
+        "default (Relief 6, Secant 3)",
         min=0,
         max=32,
-        **_from_preferences("refine_steps"),
-    )
-    scale: FloatProperty(
-        name="Height Scale",
-        description="Relief depth in UV units (the group's Scale input)",
-        min=0.0,
-        soft_max=0.2,
-        precision=3,
-        step=0.1,
-        **_from_preferences("scale"),
+        get=_refine_get,
+        set=_refine_set,
     )
     reference: FloatProperty(
         name="Reference Plane",
@@ -69,6 +77,15 @@ class ParallaxMaterialSettings(bpy.types.PropertyGroup):
         default=0.0,
         min=0.0,
         max=1.0,
+    )
+    midlevel: FloatProperty(
+        name="Midlevel",
+        description="The height that stays on the polygon, as on the Displacement node: 1 = the polygon is the "
+        "top, 0.5 = half sinks, half rises (the Reference Plane seen from the other side: 1 - Reference)",
+        min=0.0,
+        max=1.0,
+        get=_midlevel_get,
+        set=_midlevel_set,
     )
     height_source: EnumProperty(
         name="Height Source",
@@ -110,14 +127,15 @@ class ParallaxMaterialSettings(bpy.types.PropertyGroup):
     clip_edges: BoolProperty(
         name="Clip Edges", description="Make the surface transparent where the displaced UV leaves [0, 1]"
     )
-    error_budget: FloatProperty(
-        name="Error Budget",
-        description="Auto Layers picks the fewest layers whose predicted 95th-percentile error is within this "
-        "many texels",
-        min=0.001,
-        soft_max=4.0,
+    dicing_rate: FloatProperty(
+        name="Dicing Rate",
+        description="True Displacement gives the objects using the material an adaptive subdivision of this many "
+        "pixels per micropolygon (Cycles); 0 adds none and displaces the mesh as it is",
+        default=1.0,
+        min=0.0,
+        soft_max=8.0,
         precision=2,
-        **_from_preferences("error_budget"),
+        subtype="PIXEL",
     )
 
 
@@ -164,16 +182,12 @@ def height_of(material):
     if s.height_source == "GROUP":
         return s.height_group
     image = s.height_image or detect_height_image(material)
-    if image is None and api.parallax_node(material) is not None:
-        try:
-            image = bpy.data.images.get(api.settings(material)["height"]["image"])
-        except api.ParallaxError:  # the node's group was replaced by hand: nothing to learn from it
-            image = None
-    return image
+    applied = applied_settings(material) if image is None else None
+    return bpy.data.images.get(applied["height"]["image"]) if applied else image
 
 
 def spec_kwargs(material):
-    """The group settings as api keyword arguments (api.make_spec / api.update)."""
+    """The group settings as api keyword arguments (api.make_spec)."""
     s = material.parallax
     return {
         "method": s.method,
@@ -183,7 +197,8 @@ def spec_kwargs(material):
         "min_layers": s.min_layers,
         "max_layers": s.max_layers,
         "refine_steps": s.refine_steps,
-        "uv_map": s.uv_map or None,
+        "units": s.units,
+        "uv_map": s.uv_map,  # "" (the active map) is a value too: api.update switches back to it
         "channel": s.channel,
         "convention": s.convention,
         "invert": s.invert,
@@ -192,43 +207,41 @@ def spec_kwargs(material):
     }
 
 
-def apply_kwargs(material):
-    """Everything api.apply takes, from the material's settings."""
+def api_kwargs(material):
+    """Everything api.apply and api.update take, from the material's settings."""
     s = material.parallax
     return dict(spec_kwargs(material), scale=s.scale, reference=s.reference, clip_edges=s.clip_edges)
 
 
-def update_kwargs(material):
-    """Everything api.update takes, from the material's settings."""
-    s = material.parallax
-    return dict(spec_kwargs(material), scale=s.scale, reference=s.reference)
-
-
-def applied_clip_edges(material):
-    """Whether the applied parallax has edge clipping (api.apply's clip_edges)."""
-    state = json.loads(material[api.STATE_PROP])
-    return any(name.startswith("Parallax Clip") for name in state["nodes"])
-
-
-def needs_reapply(material):
-    """api.update keeps the nodes apply() added, so a change of edge clipping or of the UV map (which
-    apply() wires into the material) needs remove() and apply() instead."""
-    s = material.parallax
-    applied = api.settings(material)
-    return applied_clip_edges(material) != s.clip_edges or applied["uv_map"] != s.uv_map
+def applied_settings(material):
+    """api.settings(material), or None when the material has no (intact) parallax."""
+    if api.parallax_node(material) is None:
+        return None
+    try:
+        return api.settings(material)
+    except api.ParallaxError:  # the node's group was replaced by hand
+        return None
 
 
 def pending_changes(material):
     """True when the settings differ from what is applied, False when not, or an api error message."""
     try:
-        spec = api.make_spec(**spec_kwargs(material)).canonical()
+        wanted = api.make_spec(**spec_kwargs(material)).canonical()
         applied = api.settings(material)
     except api.ParallaxError as err:
         return str(err)
     s = material.parallax
-    values = {k: applied.pop(k) for k in ("scale", "reference", "midlevel", "clip_edges", "true_displacement")}
-    close = abs(values["scale"] - s.scale) < 1e-6 and abs(values["reference"] - s.reference) < 1e-6
-    return not (close and applied == spec and applied_clip_edges(material) == s.clip_edges)
+    values = {k: applied.pop(k) for k in ("scale", "reference", "midlevel", "clip_edges", "uv_map")}
+    applied.pop("true_displacement")  # a switch of its own (the True Displacement button), not a setting
+    wanted.pop("uv_map")  # settings() reports the map the material reads, whatever the units
+    same = (
+        applied == wanted
+        and abs(values["scale"] - s.scale) < 1e-6
+        and abs(values["reference"] - s.reference) < 1e-6
+        and values["clip_edges"] == s.clip_edges
+        and values["uv_map"] == s.uv_map
+    )
+    return not same
 
 
 def register_pointer():

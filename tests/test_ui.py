@@ -82,37 +82,44 @@ class Recorder:
     column = row = box = split = column_flow = grid_flow = _child
 
     def prop(self, data, name, **kwargs):
-        self._icon(kwargs)
+        self._check("prop", kwargs)
         self.log.append(("prop", data, name))
+        if "text" in kwargs:
+            self.log.append(("text", name, kwargs["text"]))
 
     def prop_search(self, data, name, search_data, search_name, **kwargs):
-        self._icon(kwargs)
+        self._check("prop_search", kwargs)
         self.log.append(("prop", data, name))
         self.log.append(("search", search_data, search_name))
 
     def operator(self, idname, **kwargs):
-        self._icon(kwargs)
-        self.log.append(("operator", idname, None))
+        self._check("operator", kwargs)
         module, name = idname.split(".")
         assert getattr(bpy.types, f"{module.upper()}_OT_{name}", None) is not None, f"no operator {idname}"
-        return OperatorProps(getattr(getattr(bpy.ops, module), name).get_rna_type())
+        props = OperatorProps(getattr(getattr(bpy.ops, module), name).get_rna_type(), kwargs)
+        self.log.append(("operator", idname, props))
+        return props
 
     def label(self, text="", **kwargs):
-        self._icon(kwargs)
+        self._check("label", kwargs)
         self.log.append(("label", text, None))
 
     def separator(self, **kwargs):
         pass
 
     def menu(self, idname, **kwargs):
-        self._icon(kwargs)
+        self._check("menu", kwargs)
         assert getattr(bpy.types, idname, None) is not None, f"no menu {idname}"
         self.log.append(("menu", idname, None))
 
     @staticmethod
-    def _icon(kwargs):
+    def _check(function, kwargs):
+        """Every keyword is a parameter of that UILayout function, every icon a real one."""
+        parameters = bpy.types.UILayout.bl_rna.functions[function].parameters
+        for key in kwargs:
+            assert key in parameters, f"UILayout.{function} has no parameter {key!r}"
         if "icon" in kwargs:
-            icons = bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items.keys()
+            icons = parameters["icon"].enum_items.keys()
             assert kwargs["icon"] in icons, f"unknown icon {kwargs['icon']!r}"
 
     def props(self):
@@ -121,22 +128,36 @@ class Recorder:
     def names(self, kind):
         return [data if kind != "prop" else name for k, data, name in self.log if k == kind]
 
+    def texts(self):
+        """{property name: the text= it was drawn with}."""
+        return {name: text for kind, name, text in self.log if kind == "text"}
+
+    def operators(self, idname):
+        """The OperatorProps of every button for `idname`, in drawing order."""
+        return [props for kind, name, props in self.log if kind == "operator" and name == idname]
+
 
 class OperatorProps:
-    def __init__(self, rna):
+    """The properties a draw() sets on an operator button, checked against the operator's own."""
+
+    def __init__(self, rna, layout_kwargs):
         object.__setattr__(self, "rna", rna)
+        object.__setattr__(self, "layout_kwargs", layout_kwargs)
+        object.__setattr__(self, "values", {})
 
     def __setattr__(self, name, value):
         assert name in self.rna.properties, f"operator {self.rna.identifier} has no property {name!r}"
+        self.values[name] = value
 
 
 class FakePanel:
-    def __init__(self):
+    def __init__(self, panel_cls):
         self.layout = Recorder()
+        self.material_of = panel_cls.material_of
 
 
 def draw(panel_cls, context):
-    fake = FakePanel()
+    fake = FakePanel(panel_cls)
     panel_cls.draw(fake, context)
     return fake.layout
 
@@ -218,9 +239,11 @@ def test_settings_follow_preferences_until_set(scene):
 
 CONTROLS = {
     "method",
+    "units",
     "layers",
     "scale",
     "reference",
+    "dicing_rate",
     "height_source",
     "height_image",
     "channel",
@@ -240,8 +263,9 @@ def test_material_panel_binds_real_properties(scene):
     assert_bound(layout)
     names = {name for _, name in layout.props()}
     assert CONTROLS <= names
-    assert "refine_steps" not in names  # POM has no refinement
-    assert set(layout.names("operator")) == {"parallax.apply", "parallax.auto_layers"}
+    assert "refine_steps" not in names and "midlevel" not in names  # POM has no refinement; UV units
+    assert layout.texts()["scale"] == "Depth (UV)"
+    assert set(layout.names("operator")) == {"parallax.apply", "parallax.auto_layers", "parallax.true_displacement"}
     labels = " ".join(layout.names("label"))
     assert "Texture reads per point: 33" in labels
     assert "Predicted error (Camera): mean" in labels
@@ -278,6 +302,48 @@ def test_panel_after_apply_shows_cost_and_buttons(scene):
         scene["mat"].parallax.layers = 9
         layout = draw(panels.PARALLAX_PT_material, bpy.context)
         assert "Settings changed: press Update" in layout.names("label")
+
+
+def test_panel_physical_units_show_midlevel(scene):
+    s = scene["mat"].parallax
+    for units, scale_text, depth_control in (("UV", "Depth (UV)", "reference"),
+                                            ("OBJECT", "Scale (Displacement node)", "midlevel"),
+                                            ("WORLD", "Scale (Displacement node)", "midlevel")):
+        s.units = units
+        with override(scene):
+            layout = draw(panels.PARALLAX_PT_material, bpy.context)
+        assert_bound(layout)
+        names = [name for _, name in layout.props()]
+        assert depth_control in names and ({"reference", "midlevel"} - {depth_control}).isdisjoint(names)
+        assert layout.texts()["scale"] == scale_text
+    s.reference = 0.2
+    assert s.midlevel == pytest.approx(0.8)
+    s.midlevel = 0.1
+    assert s.reference == pytest.approx(0.9) and "px_midlevel" not in s  # stored once, as the reference
+
+
+def test_units_tooltips_say_what_scale_means():
+    items = properties.ParallaxMaterialSettings.bl_rna.properties["units"].enum_items
+    assert [i.identifier for i in items] == ["UV", "OBJECT", "WORLD"]
+    assert "UV units" in items["UV"].description
+    assert "Displacement node in Object space" in items["OBJECT"].description
+    assert "World space" in items["WORLD"].description and "scene units" in items["WORLD"].description
+
+
+def test_preferences_and_material_share_one_definition():
+    prefs = preferences.ParallaxPreferences.bl_rna.properties
+    material = properties.ParallaxMaterialSettings.bl_rna.properties
+    fields = ("type", "name", "description", "subtype")
+    for name in preferences.SHARED:
+        p, m = prefs[name], material[name]
+        assert [getattr(p, f) for f in fields] == [getattr(m, f) for f in fields], name
+        if p.type in ("INT", "FLOAT"):
+            assert (p.hard_min, p.hard_max, p.soft_max) == (m.hard_min, m.hard_max, m.soft_max), name
+        if p.type == "ENUM":
+            assert p.enum_items.keys() == m.enum_items.keys(), name
+        default = getattr(preferences.Defaults, name)
+        assert p.default == default if p.type == "ENUM" else p.default == pytest.approx(default), name
+    assert "refine_steps" not in prefs  # its default is the method's: api.DEFAULT_REFINE
 
 
 def test_shader_editor_panel(scene):
@@ -330,7 +396,23 @@ def test_apply_uses_the_settings(scene):
     assert (got["method"], got["layers"], got["refine_steps"]) == ("secant", 12, 2)
     assert got["height"]["convention"] == "DEPTH" and got["height"]["image"] == "tiles_height"
     assert got["scale"] == pytest.approx(0.03) and got["reference"] == pytest.approx(0.5)
-    assert properties.applied_clip_edges(mat)
+    assert got["clip_edges"] and got["units"] == "UV" and not got["true_displacement"]
+    assert not properties.pending_changes(mat)
+
+
+def test_apply_uses_physical_units_and_midlevel(scene):
+    mat = scene["mat"]
+    s = mat.parallax
+    s.units, s.scale, s.midlevel = "WORLD", 0.2, 0.25
+    assert s.reference == pytest.approx(0.75)  # one stored value
+    with override(scene):
+        bpy.ops.parallax.apply()
+    got = api.settings(mat)
+    assert got["units"] == "WORLD" and got["scale"] == pytest.approx(0.2)
+    assert got["midlevel"] == pytest.approx(0.25) and got["reference"] == pytest.approx(0.75)
+    assert not properties.pending_changes(mat)
+    s.midlevel = 0.5
+    assert properties.pending_changes(mat) is True
 
 
 def test_poll_messages(scene):
@@ -407,20 +489,123 @@ def test_update_rebuilds_only_for_group_settings(scene):
         assert not properties.pending_changes(mat)
 
 
-def test_update_reapplies_for_clip_edges_and_uv_map(scene):
+def test_update_changes_clip_edges_and_uv_map_in_place(scene):
     mat = scene["mat"]
     original = api.snapshot(mat)
     scene["obj"].data.uv_layers.new(name="Second")
     with override(scene):
         bpy.ops.parallax.apply()
+        node = api.parallax_node(mat)
+        node["px_test_tag"] = 1  # a remove() and apply() would make a new node without it
+        applied = api.snapshot(mat)
+
         mat.parallax.clip_edges = True
         mat.parallax.uv_map = "Second"
-        bpy.ops.parallax.update()
-        assert properties.applied_clip_edges(mat) and api.settings(mat)["uv_map"] == "Second"
-        uv_node = mat.node_tree.nodes["Parallax UV"]
+        assert properties.pending_changes(mat) is True
+        assert bpy.ops.parallax.update() == {"FINISHED"}
+        node = api.parallax_node(mat)
+        assert node.get("px_test_tag") == 1
+        got = api.settings(mat)
+        assert got["clip_edges"] and got["uv_map"] == "Second" and not properties.pending_changes(mat)
+        uv_node = node.inputs["UV"].links[0].from_node
         assert uv_node.bl_idname == "ShaderNodeUVMap" and uv_node.uv_map == "Second"
+        after = api.snapshot(mat)
+        added = set(after["nodes"]) - set(applied["nodes"])
+        assert added == {"Parallax Clip", "Parallax Clip Transparent"}, added
+        for name in ("Image Texture", "Principled BSDF", "Material Output", "Parallax"):
+            assert after["nodes"][name] == applied["nodes"][name], name
+
+        mat.parallax.clip_edges = False
+        mat.parallax.uv_map = ""
+        assert bpy.ops.parallax.update() == {"FINISHED"}
+        assert api.parallax_node(mat).get("px_test_tag") == 1
+        assert api.snapshot(mat) == applied  # back to what apply() made, exactly
         bpy.ops.parallax.remove()
     assert api.snapshot(mat) == original
+
+
+def test_update_reports_api_errors_and_changes_nothing(scene):
+    mat = scene["mat"]
+    mat.parallax.units = "OBJECT"
+    with override(scene):
+        bpy.ops.parallax.apply()
+        bpy.ops.parallax.true_displacement(enable=True, dicing_rate=0.0)
+        before = api.snapshot(mat)
+        mat.parallax.units = "UV"
+        with pytest.raises(RuntimeError, match="true displacement is on and needs physical units"):
+            bpy.ops.parallax.update()
+    assert api.snapshot(mat) == before and api.settings(mat)["units"] == "OBJECT"
+
+
+def test_refine_steps_follow_the_api_default_until_set(scene):
+    s = scene["mat"].parallax
+    for method, steps in api.DEFAULT_REFINE.items():
+        s.method = method
+        assert s.refine_steps == steps
+    s.method = "secant"
+    with override(scene):
+        bpy.ops.parallax.apply()
+    assert api.settings(scene["mat"])["refine_steps"] == api.DEFAULT_REFINE["secant"]
+    s.refine_steps = 5
+    s.method = "relief"
+    assert s.refine_steps == 5  # the user's value stays
+
+
+def test_true_displacement_operator_toggles_and_restores(scene):
+    mat = scene["mat"]
+    original = api.snapshot(mat)
+    with override(scene):
+        bpy.ops.parallax.apply()
+        assert not bpy.ops.parallax.true_displacement.poll()
+        with pytest.raises(RuntimeError, match="needs Object or World units"):
+            bpy.ops.parallax.true_displacement()
+        bpy.ops.parallax.remove()
+        mat.parallax.units, mat.parallax.scale, mat.parallax.midlevel = "OBJECT", 0.1, 0.5
+        bpy.ops.parallax.apply()
+        applied = api.snapshot(mat)
+
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
+        (button,) = layout.operators("parallax.true_displacement")
+        assert button.values == {"enable": True, "dicing_rate": pytest.approx(1.0)}
+        assert not button.layout_kwargs["depress"]
+        assert layout.texts()["scale"] == "Scale (Displacement node)"
+
+        assert bpy.ops.parallax.true_displacement(enable=True, dicing_rate=0.5) == {"FINISHED"}
+        assert api.settings(mat)["true_displacement"]
+        (mod,) = [m for m in scene["obj"].modifiers if m.name == api.DICING_MODIFIER]
+        assert mat.displacement_method == "DISPLACEMENT"
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
+        (button,) = layout.operators("parallax.true_displacement")
+        assert button.values["enable"] is False and button.layout_kwargs["depress"]
+
+        assert bpy.ops.parallax.true_displacement(enable=False) == {"FINISHED"}
+        assert not api.settings(mat)["true_displacement"]
+        assert not scene["obj"].modifiers
+        assert api.snapshot(mat) == applied
+        bpy.ops.parallax.remove()
+    assert api.snapshot(mat) == original
+
+
+def test_apply_update_remove_round_trip_restores_exactly(scene):
+    """Every control changed and applied through the operators, then Remove: the material as it was."""
+    mat = scene["mat"]
+    original, method = api.snapshot(mat), mat.displacement_method
+    scene["obj"].data.uv_layers.new(name="Second")
+    s = mat.parallax
+    with override(scene):
+        s.units, s.clip_edges = "OBJECT", True
+        bpy.ops.parallax.apply()
+        bpy.ops.parallax.true_displacement(enable=True, dicing_rate=1.0)
+        s.method, s.adaptive, s.uv_map, s.midlevel = "relief", True, "Second", 0.5
+        s.clip_edges, s.units = False, "WORLD"
+        assert bpy.ops.parallax.update() == {"FINISHED"}
+        got = api.settings(mat)
+        assert (got["method"], got["adaptive"], got["uv_map"], got["units"]) == ("relief", True, "Second", "WORLD")
+        assert got["true_displacement"] and not got["clip_edges"] and not properties.pending_changes(mat)
+        assert bpy.ops.parallax.remove() == {"FINISHED"}
+    assert api.snapshot(mat) == original
+    assert not scene["obj"].modifiers and mat.displacement_method == method
+    assert not [g for g in bpy.data.node_groups if g.get("px_kind")]
 
 
 def test_auto_layers_picks_the_fewest_within_budget(scene):
@@ -460,9 +645,12 @@ def test_add_menu_adds_a_group_node(scene):
     assert len(tree.nodes) == count + 1
     group = tree.nodes.active.node_tree
     spec = api.group_spec(group)
-    assert (spec.method, spec.layers, spec.refine_steps) == ("relief", 32, 6)
+    assert (spec.method, spec.layers, spec.refine_steps) == ("relief", 32, api.DEFAULT_REFINE["relief"])
     assert spec.height.image == "tiles_height"
     assert group.interface.items_tree["Scale"].default_value == pytest.approx(preferences.Defaults.scale)
+    with override(scene, screen=screen, area=area, space_data=space):
+        assert bpy.ops.parallax.add_node(method="secant") == {"FINISHED"}
+    assert api.group_spec(tree.nodes.active.node_tree).refine_steps == api.DEFAULT_REFINE["secant"]
 
     scene["obj"].data.materials[0] = textured_material("NoHeight", None)
     editor = override(scene, screen=screen, area=area, space_data=space, material=None)
