@@ -4,10 +4,14 @@ Rays are cast from the camera through a jittered grid over the part of the frame
 (mathutils BVH over the meshes that use it; other objects do not occlude). At each hit the camera
 direction is taken into the face's tangent frame, built from the mesh's UV derivatives (tangent along +U,
 bitangent along +V with its sign, as the Normal Map node returns them), giving the same (uv, view) pairs
-the node group sees. numpy_parallax.trace with the settings is compared with numpy_parallax.exact_hit
-on the height image's pixels; the result is the texel error's mean and 95th percentile.
+the node group sees. With physical units (Object / World) the view is instead the group's surface view
+(numpy_parallax.surface_view): the direction in the dual basis of the face's UV gradients and the
+Displacement node's direction, so that Scale is the Displacement node's. numpy_parallax.trace with the
+settings is compared with numpy_parallax.exact_hit on the height image's pixels; the result is the texel
+error's mean and 95th percentile.
 
-Evaluated with the base meshes (modifiers are not applied) and at most MAX_POINTS points, so one
+Evaluated with the base meshes (modifiers are not applied), flat face normals (smooth shading bends
+the frames the group sees a little) and at most MAX_POINTS points, so one
 prediction takes well under a second. Results are cached until the inputs change.
 """
 
@@ -74,8 +78,9 @@ def _uv_layer(mesh, uv_map):
 
 
 def _triangles(obj, material, uv_map):
-    """World positions (T, 3, 3), UVs (T, 3, 2), frames (T, 3, 3: tangent, bitangent, normal) and a mask of
-    the triangles that use `material`, for one mesh object."""
+    """World positions (T, 3, 3), UVs (T, 3, 2), frames (T, 3, 3: tangent, bitangent, normal), surface
+    gradients of u and v (T, 2, 3), displacement directions per unit of Scale (T, 2, 3: World, Object
+    space) and a mask of the triangles that use `material`, for one mesh object."""
     mesh = obj.data
     if len(mesh.loop_triangles) == 0 and len(mesh.polygons):
         mesh.calc_loop_triangles()
@@ -104,15 +109,22 @@ def _triangles(obj, material, uv_map):
     det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
     ok = np.abs(det) > 1e-12
     det = np.where(ok, det, 1.0)[:, None]
-    tangent = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) / det
-    bitangent = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) / det
-    tangent = _unit(tangent - normal * np.sum(tangent * normal, axis=1, keepdims=True))
-    sign = np.where(np.sum(np.cross(normal, tangent) * bitangent, axis=1) < 0, -1.0, 1.0)
+    tangent_raw = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) / det  # dP/du
+    bitangent_raw = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) / det  # dP/dv
+    tangent = _unit(tangent_raw - normal * np.sum(tangent_raw * normal, axis=1, keepdims=True))
+    sign = np.where(np.sum(np.cross(normal, tangent) * bitangent_raw, axis=1) < 0, -1.0, 1.0)
     frames = np.stack([tangent, np.cross(normal, tangent) * sign[:, None], normal], axis=1)
+    # Gradients of u and v along the face: the dual basis of (dP/du, dP/dv, N), rows of its inverse.
+    basis = np.stack([tangent_raw, bitangent_raw, normal], axis=2)
+    basis[~ok] = np.eye(3)
+    grads = np.linalg.inv(basis)[:, :2]
+    # Object space displaces along M @ normalize(M^T N) per unit of Scale (parts.surface_view).
+    w_object = _unit(normal @ m[:3, :3]) @ m[:3, :3].T
+    directions = np.stack([normal, w_object], axis=1)
     slots = [s.material for s in obj.material_slots]
     ours = np.array([i < len(slots) and slots[i] == material for i in range(max(len(slots), 1))])
     mine = ours[np.clip(mat_index, 0, len(ours) - 1)] & ok
-    return p, t_uv, frames, mine
+    return p, t_uv, frames, grads, directions, mine
 
 
 def _unit(v):
@@ -132,10 +144,10 @@ def _geometry(material, scene, uv_map):
         parts = [t for t in (_triangles(o, material, uv_map) for o in objects) if t is not None]
         if not parts:
             return None
-        p, t_uv, frames, mine = (np.concatenate(x) for x in zip(*parts))
+        p, t_uv, frames, grads, directions, mine = (np.concatenate(x) for x in zip(*parts))
         flat = p.reshape(-1, 3)
         bvh = BVHTree.FromPolygons(flat.tolist(), np.arange(len(flat)).reshape(-1, 3).tolist(), all_triangles=True)
-        return p, t_uv, frames, mine, bvh
+        return p, t_uv, frames, grads, directions, mine, bvh
 
     return key, _memo(key, compute)
 
@@ -196,13 +208,16 @@ def _rays(cam, scene, fx, fy):
     return origins, _unit(dirs)
 
 
-def cast(material, cam, scene, fx, fy, uv_map=""):
-    """(uv (N, 2), tangent-space view (N, 3), index (N,)) where the rays through camera-frame coordinates
-    fx, fy (0..1) first hit the material; index says which ray each hit belongs to."""
+def cast(material, cam, scene, fx, fy, uv_map="", units="UV"):
+    """(uv (N, 2), view (N, 3), cos (N,), index (N,)) where the rays through camera-frame coordinates
+    fx, fy (0..1) first hit the material; index says which ray each hit belongs to. view is the group's:
+    the tangent-space view for UV units, the surface view for OBJECT / WORLD; cos is the cosine between
+    the direction to the camera and the face normal (what adaptive layer counts use)."""
+    nothing = np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, int)
     _, geo = _geometry(material, scene, uv_map)
     if geo is None:
-        return np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0, int)
-    p, t_uv, frames, mine, bvh = geo
+        return nothing
+    p, t_uv, frames, grads, directions, mine, bvh = geo
     origins, dirs = _rays(cam, scene, np.asarray(fx, np.float64), np.asarray(fy, np.float64))
     hits, tris, index = [], [], []
     far = cam.data.clip_end
@@ -213,23 +228,31 @@ def cast(material, cam, scene, fx, fy, uv_map=""):
             tris.append(tri)
             index.append(k)
     if not hits:
-        return np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0, int)
+        return nothing
     tris, index = np.array(tris), np.array(index)
     uv = _barycentric_uv(p[tris], t_uv[tris], np.array(hits, np.float64))
-    view = np.einsum("nij,nj->ni", frames[tris], -dirs[index])  # toward the camera, in the face's frame
-    return uv, view, index
+    incoming = -dirs[index]  # toward the camera
+    normal = frames[tris, 2]
+    cos = np.sum(incoming * normal, axis=1)
+    if units == "UV":
+        view = np.einsum("nij,nj->ni", frames[tris], incoming)  # in the face's tangent frame
+    else:
+        w = directions[tris, 0 if units == "WORLD" else 1]
+        view = npx.surface_view(incoming, grads[tris, 0], grads[tris, 1], normal, w)
+    return uv, view, cos, index
 
 
-def view_samples(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0):
-    """(key, samples): samples is (uv (N, 2), tangent-space view (N, 3)) at up to max_points of the
-    material's pixels that `cam` sees (jittered grid over the frame), or None; key names them in the cache."""
+def view_samples(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0, units="UV"):
+    """(key, samples): samples is (uv (N, 2), view (N, 3), cos (N,)) as cast() gives them, at up to
+    max_points of the material's pixels that `cam` sees (jittered grid over the frame), or None; key
+    names them in the cache."""
     key, geo = _geometry(material, scene, uv_map)
     if geo is None:
         return key, None
-    full_key = ("samples", key, _camera_key(scene, cam), max_points, seed)
+    full_key = ("samples", key, _camera_key(scene, cam), max_points, seed, units)
 
     def compute():
-        p, _, _, mine, _ = geo
+        p, mine = geo[0], geo[5]
         xy, depth = _frame_coords(cam, scene, p[mine].reshape(-1, 3))
         if not len(xy):
             return None
@@ -246,13 +269,13 @@ def view_samples(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0)
         gx, gy = np.meshgrid(np.arange(nx), np.arange(ny))
         fx = lo[0] + (gx.ravel() + rng.random(gx.size)) / nx * (hi[0] - lo[0])
         fy = lo[1] + (gy.ravel() + rng.random(gy.size)) / ny * (hi[1] - lo[1])
-        uv, view, _ = cast(material, cam, scene, fx, fy, uv_map)
-        keep = view[:, 2] >= MIN_VIEW_Z
-        uv, view = uv[keep], view[keep]
+        uv, view, cos, _ = cast(material, cam, scene, fx, fy, uv_map, units)
+        keep = cos >= MIN_VIEW_Z
+        uv, view, cos = uv[keep], view[keep], cos[keep]
         if len(uv) > max_points:
             pick = np.sort(rng.choice(len(uv), max_points, replace=False))
-            uv, view = uv[pick], view[pick]
-        return (uv, view) if len(uv) else None
+            uv, view, cos = uv[pick], view[pick], cos[pick]
+        return (uv, view, cos) if len(uv) else None
 
     return full_key, _memo(full_key, compute)
 
@@ -291,7 +314,7 @@ def height_field(image, channel="R", convention="HEIGHT", invert=False, interpol
 
 
 def _inputs(material, cameras, scene, max_points):
-    """(uv, view, field, exact uv, cache key) for the material and cameras, or a reason string."""
+    """(uv, view, cos, field, exact uv, cache key) for the material and cameras, or a reason string."""
     from .properties import height_of
 
     s = material.parallax
@@ -304,13 +327,14 @@ def _inputs(material, cameras, scene, max_points):
     if not cameras:
         return "the scene has no camera"
     per_camera = max(64, max_points // len(cameras))
-    keyed = [view_samples(material, c, scene, s.uv_map, per_camera) for c in cameras]
+    keyed = [view_samples(material, c, scene, s.uv_map, per_camera, units=s.units) for c in cameras]
     keys = tuple(k for k, x in keyed if x is not None)
     samples = [x for _, x in keyed if x is not None]
     if not samples:
         return "no camera sees the material"
     uv = np.concatenate([x[0] for x in samples])
     view = np.concatenate([x[1] for x in samples])
+    cos = np.concatenate([x[2] for x in samples])
     field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension)
     exact_key = (
         "exact",
@@ -327,11 +351,11 @@ def _inputs(material, cameras, scene, max_points):
         s.reference,
     )
     exact = _memo(exact_key, lambda: npx.exact_hit(uv, view, field, s.scale, s.reference)[0])
-    return uv, view, field, exact, exact_key
+    return uv, view, cos, field, exact, exact_key
 
 
 def _error(inputs, method, layers, min_layers, max_layers, refine_steps, adaptive, scale, reference):
-    uv, view, field, exact, _ = inputs
+    uv, view, cos, field, exact, _ = inputs
     result = npx.trace(
         method,
         uv,
@@ -343,6 +367,7 @@ def _error(inputs, method, layers, min_layers, max_layers, refine_steps, adaptiv
         max_layers=max_layers if adaptive else None,
         refine_steps=refine_steps,
         reference=reference,
+        cos=cos,
     )
     return npx.error_summary(npx.texel_error(result.uv, exact, field.size))
 
