@@ -71,7 +71,8 @@ def test_installed_extension_applies_and_removes(installed):
     assert addon_utils.check(MODULE) == (True, True), f"{MODULE} did not install or enable"
     assert bpy.types.PARALLAX_OT_apply.__module__.startswith(MODULE + ".parallax_addon")
     prefs = bpy.context.preferences.addons[MODULE].preferences
-    assert type(prefs).bl_idname == MODULE and prefs.layers == 32
+    assert type(prefs).bl_idname == MODULE and prefs.layers == 32 and prefs.units == "UV"
+    assert bpy.types.PARALLAX_OT_true_displacement.__module__.startswith(MODULE + ".parallax_addon")
 
     obj = scenes.plane()
     yy, xx = np.mgrid[0:32, 0:32] / 32
