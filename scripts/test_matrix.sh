@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The test matrix: the full suite on Blender 5.0, the smoke subset (-m smoke) on the 4.2 and 4.5 LTS lines.
-# One venv per Blender under $MATRIX_DIR (default .venv/matrix, ignored by git), created on first use.
+# One venv per Blender under $MATRIX_DIR (default .venv/matrix, ignored by git), created on first use;
+# the full-suite one also gets the rest of requirements.txt.
 #
 #   bash scripts/test_matrix.sh              # all three
 #   BLENDERS="4.2.23" bash scripts/test_matrix.sh
@@ -15,6 +16,12 @@ BLENDERS=${BLENDERS:-"4.2.23 4.5.15 5.0.1"}
 FULL=${FULL:-5.0.1}            # the version that runs the whole suite
 NUMPY=${NUMPY:-1.26.4}         # bpy 4.2 does not pin numpy and breaks with numpy 2
 PYTEST=${PYTEST:-8.4.2}
+
+# requirements.txt beyond bpy, numpy and pytest (e.g. matplotlib for the bench plots): the full-suite
+# venv gets them too, reinstalled whenever that list changes.
+extras() {
+    sed -e 's/#.*//' -e 's/[[:space:]]*$//' requirements.txt | grep -v -E '^(bpy|numpy|pytest)([=<>!~ ]|$)' | grep -v '^$'
+}
 
 mkdir -p "$MATRIX_DIR"
 failed=()
@@ -33,6 +40,17 @@ for version in $BLENDERS; do
         fi
     fi
     if [ "$version" = "$FULL" ]; then
+        want=$(extras | sha1sum | cut -c1-12)
+        if [ "$(cat "$venv/.extras" 2>/dev/null)" != "$want" ]; then
+            mapfile -t pkgs < <(extras)
+            echo "== $venv: installing ${pkgs[*]:-no extras}"
+            if [ ${#pkgs[@]} -eq 0 ] || "$venv/bin/python" -m pip install --quiet "${pkgs[@]}"; then
+                echo "$want" > "$venv/.extras"
+            else
+                failed+=("$version (extras)")
+                continue
+            fi
+        fi
         echo "== bpy $version: full suite"
         args=(-q -p no:cacheprovider)
     else

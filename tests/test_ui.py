@@ -489,6 +489,7 @@ def test_update_rebuilds_only_for_group_settings(scene):
         assert not properties.pending_changes(mat)
 
 
+@pytest.mark.smoke
 def test_update_changes_clip_edges_and_uv_map_in_place(scene):
     mat = scene["mat"]
     original = api.snapshot(mat)
@@ -551,6 +552,7 @@ def test_refine_steps_follow_the_api_default_until_set(scene):
     assert s.refine_steps == 5  # the user's value stays
 
 
+@pytest.mark.smoke
 def test_true_displacement_operator_toggles_and_restores(scene):
     mat = scene["mat"]
     original = api.snapshot(mat)
@@ -586,6 +588,7 @@ def test_true_displacement_operator_toggles_and_restores(scene):
     assert api.snapshot(mat) == original
 
 
+@pytest.mark.smoke
 def test_apply_update_remove_round_trip_restores_exactly(scene):
     """Every control changed and applied through the operators, then Remove: the material as it was."""
     mat = scene["mat"]
