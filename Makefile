@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench-build package test-matrix assets clean
+.PHONY: demo test test-fast bench bench-quick bench-numpy bench-build package test-matrix assets clean
 
 $(STAMP): requirements.txt
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,15 @@ test: $(STAMP)
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not eevee and not slow"
+
+bench: $(STAMP)
+	$(PY) -m parallax_addon bench --out out/bench
+
+bench-quick: $(STAMP)
+	$(PY) -m parallax_addon bench --quick --out out/bench-quick
+
+bench-numpy: $(STAMP)
+	$(PY) -m parallax_addon bench --numpy --out out/bench
 
 bench-build: $(STAMP)
 	$(PY) -m parallax_addon bench-build

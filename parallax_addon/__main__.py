@@ -1,4 +1,4 @@
-"""Command line: `python -m parallax_addon {demo,bench-build}` (bpy as a Python module)."""
+"""Command line: `python -m parallax_addon {demo,bench,bench-build}` (bpy as a Python module)."""
 
 import argparse
 import sys
@@ -16,6 +16,15 @@ def main(argv=None):
     demo.add_argument("--scale", type=float, default=0.04)
     bench_build = sub.add_parser("bench-build", help="group build time and node count per method/layers")
     bench_build.add_argument("--repeats", type=int, default=3)
+    bench = sub.add_parser("bench", help="run time against error: parallax vs true displacement (Cycles)")
+    bench.add_argument("--out", default="out/bench")
+    bench.add_argument("--quick", action="store_true", help="2 scenes, 2 configs, small renders (CI)")
+    bench.add_argument("--numpy", action="store_true", help="numpy sweep: error against reads, exact hit")
+    bench.add_argument("--height", action="append", help="bundled asset name or image path (repeatable)")
+    bench.add_argument("--scene", action="append", choices=("closeup", "floor", "cylinder"))
+    bench.add_argument("--samples", type=int, help="samples of the timed renders (full 8, quick 1)")
+    bench.add_argument("--repeats", type=int, help="timed renders per config (full 3, quick 1)")
+    bench.add_argument("--no-eevee", action="store_true", help="skip EEVEE compile times")
     args = parser.parse_args(argv)
 
     if args.command == "demo":
@@ -23,6 +32,16 @@ def main(argv=None):
 
         job.run(out=args.out, asset=args.asset, resolution=args.resolution, samples=args.samples,
                 layers=args.layers, scale=args.scale)
+    elif args.command == "bench" and args.numpy:
+        from . import bench_numpy
+
+        bench_numpy.run(out=args.out, heights=args.height, quick=args.quick)
+    elif args.command == "bench":
+        from . import bench
+
+        rows = bench.run(out=args.out, quick=args.quick, heights=args.height, scene_names=args.scene,
+                         samples=args.samples, repeats=args.repeats, eevee="off" if args.no_eevee else "auto")
+        return 0 if rows else 1
     elif args.command == "bench-build":
         from . import bench_build
 

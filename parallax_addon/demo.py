@@ -88,15 +88,7 @@ def side_by_side(path, a, b):
     """POM | displacement | 4x absolute difference, as an 8-bit PNG."""
     diff = np.abs(a - b) * 4.0
     diff[..., 3] = 1.0
-    strip = np.concatenate([a, b, diff], axis=1)
-    strip = np.clip(strip, 0.0, 1.0)
-    h, w = strip.shape[:2]
-    image = bpy.data.images.new("side_by_side", w, h, alpha=True)
-    image.pixels.foreach_set(strip.astype(np.float32).ravel())
-    image.filepath_raw = path
-    image.file_format = "PNG"
-    image.save()
-    bpy.data.images.remove(image)
+    render.save_png(path, np.concatenate([a, b, diff], axis=1))
 
 
 def run(out="out/demo", asset="bricks", resolution=256, samples=16, layers=32, scale=0.04, pixel_size=0.5):

@@ -67,3 +67,17 @@ def read_exr(path):
         return buf.reshape(h, w, 4)
     finally:
         bpy.data.images.remove(image)
+
+
+def save_png(path, rgba):
+    """Write an (H, W, 4) float array (row 0 at the bottom, values clipped to [0, 1]) as an 8-bit PNG."""
+    rgba = np.clip(np.asarray(rgba, np.float32), 0.0, 1.0)
+    h, w = rgba.shape[:2]
+    image = bpy.data.images.new("px_png", w, h, alpha=True)
+    try:
+        image.pixels.foreach_set(rgba.ravel())
+        image.filepath_raw = path
+        image.file_format = "PNG"
+        image.save()
+    finally:
+        bpy.data.images.remove(image)

@@ -34,6 +34,44 @@ def plane(name="Plane", size=2.0, uv_corners=None, location=(0, 0, 0), rotation=
     return obj
 
 
+def cylinder(name="Cylinder", radius=0.5, height=2.0, segments=48, u_tiles=3.0, v_tiles=2.0, location=(0, 0, 0)):
+    """An open, smooth-shaded cylinder along z with a seam at +x: u runs 0..u_tiles around it and v
+    0..v_tiles up it (choose the tiles so a texel is about square: u_tiles / v_tiles = 2 pi r / h)."""
+    verts, faces, uvs = [], [], []
+    for k in range(segments + 1):  # the seam column is duplicated so u can run to u_tiles
+        a = 2 * math.pi * k / segments
+        verts += [(radius * math.cos(a), radius * math.sin(a), -height / 2), (radius * math.cos(a), radius * math.sin(a), height / 2)]
+    for k in range(segments):
+        faces.append((2 * k, 2 * k + 2, 2 * k + 3, 2 * k + 1))
+        uvs += [(k / segments * u_tiles, 0), ((k + 1) / segments * u_tiles, 0),
+                ((k + 1) / segments * u_tiles, v_tiles), (k / segments * u_tiles, v_tiles)]
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(verts, [], faces)
+    uv = mesh.uv_layers.new(name="UVMap")
+    for i, loop in enumerate(mesh.loops):
+        uv.data[loop.index].uv = uvs[i]
+    mesh.shade_smooth()
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.location = location
+    bpy.context.view_layer.update()
+    return obj
+
+
+def sun(elevation=40.0, azimuth=60.0, energy=3.0):
+    """A hard-edged sun (angle 0): with no bounces its lighting is noise-free at one sample."""
+    light = bpy.data.lights.new("Sun", "SUN")
+    light.energy = energy
+    light.angle = 0.0
+    obj = bpy.data.objects.new("Sun", light)
+    bpy.context.scene.collection.objects.link(obj)
+    e, a = math.radians(elevation), math.radians(azimuth)
+    direction = Vector((math.cos(e) * math.sin(a), -math.cos(e) * math.cos(a), math.sin(e)))
+    obj.rotation_euler = direction.to_track_quat("Z", "Y").to_euler()
+    return obj
+
+
 def look_at(obj, target):
     direction = Vector(target) - obj.location
     obj.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()

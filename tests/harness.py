@@ -3,7 +3,7 @@ the numpy oracle needs (the undisplaced UV and the tangent-space view vector).""
 
 import numpy as np
 
-from parallax_addon import render, scenes
+from parallax_addon import geometry, render, scenes
 from node_groups import parts
 
 RES = 128  # height map size in texels
@@ -112,41 +112,6 @@ def analytic_view(rig, uv0, cover):
     return np.stack([inc @ t_axis, inc @ b_axis, inc @ normal], axis=1)
 
 
-def plane_frame(obj):
-    """World geometry of a scenes.plane with affine UVs: (p0, u0, jac, grad, normal).
-
-    jac (3x2) holds dP/du, dP/dv; grad (2x3) the surface gradients of u and v (the rows of the
-    pseudo-inverse of jac), so grad @ (P - p0) + u0 is the UV of a world point P on the plane."""
-    mesh = obj.data
-    world = np.array(obj.matrix_world)
-    verts = np.array([world @ np.array([*v.co, 1.0]) for v in mesh.vertices])[:, :3]
-    uvl = mesh.uv_layers.active.data
-    uvs = np.array([uvl[loop.index].uv for loop in mesh.loops], dtype=np.float64)
-    idx = [loop.vertex_index for loop in mesh.loops]
-    p0, p1, p3 = verts[idx[0]], verts[idx[1]], verts[idx[3]]
-    u0 = uvs[0]
-    duv = np.stack([uvs[1] - u0, uvs[3] - u0], axis=1)
-    jac = np.stack([p1 - p0, p3 - p0], axis=1) @ np.linalg.inv(duv)
-    grad = np.linalg.pinv(jac)
-    normal = np.cross(p1 - p0, p3 - p0)
-    return p0, u0, jac, grad, normal / np.linalg.norm(normal)
-
-
 def analytic_surface_view(rig, uv0, units):
-    """The physical-units view vector (numpy_parallax.surface_view) from the scene geometry alone."""
-    from parallax_addon import numpy_parallax as npx
-
-    p0, u0, jac, grad, normal = plane_frame(rig.plane)
-    cam = np.array(rig.camera.matrix_world.translation)
-    pts = p0 + (uv0.astype(np.float64) - u0) @ jac.T
-    inc = cam - pts
-    inc /= np.linalg.norm(inc, axis=1, keepdims=True)
-    m = np.array(rig.plane.matrix_world)[:3, :3]
-    if units == "WORLD":
-        w = normal
-    else:  # Cycles' Displacement node in Object space: M @ normalize(M^T @ N)
-        n_obj = m.T @ normal
-        w = m @ (n_obj / np.linalg.norm(n_obj))
-    n = len(pts)
-    tile = lambda v: np.broadcast_to(v, (n, 3))
-    return npx.surface_view(inc, tile(grad[0]), tile(grad[1]), tile(normal), tile(w))
+    """The physical-units view vector from the scene geometry alone (geometry.plane_surface_view)."""
+    return geometry.plane_surface_view(rig.plane, rig.camera, uv0, units)

@@ -1,0 +1,276 @@
+"""`python -m parallax_addon bench`: run time against error, parallax against true displacement.
+
+For each scene and height map it renders the reference (Cycles true displacement, adaptive dicing at
+0.5 px), then every configuration through the same material, switched with api.update and
+api.use_true_displacement, and measures:
+- UV error in texels against the reference (mean/p95/p99 over pixels both cover; pixels only one
+  covers counted apart; p95 again over pixels where 0.5 px dicing resolves the map, 4 texels or less
+  per micro-polygon; and p95 against the exact ray/height-field hit on the flat scenes, which no
+  dicing limits),
+- shaded error (RMSE, PSNR) of the lit material, noise-free at one sample (see bench_scenes),
+- render time (median of repeats, at `samples` samples), Cycles' peak memory (render stats),
+- nodes after flattening, height reads per shading point, group build time, EEVEE compile time.
+Writes bench.csv, bench.json, pareto.png and per-scene comparison images; prints the targets.
+"""
+
+import os
+import re
+import statistics
+import time
+
+import bpy
+import numpy as np
+
+from . import api, bench_report, bench_scenes, geometry, render, scenes
+from . import numpy_parallax as npx
+from .bench_build import node_counts
+
+FULL_CONFIGS = (
+    [("parallax", 1, 0), ("offset_limited", 1, 0)]
+    + [("steep", n, 0) for n in (8, 16, 32, 64)]
+    + [("pom", n, 0) for n in (8, 12, 16, 24, 32, 64)]
+    + [("relief", n, 6) for n in (8, 16, 32)]
+    + [("secant", n, 3) for n in (4, 8, 12, 16, 32)]
+)
+QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3)]
+DICING = (1.0, 0.5)  # true-displacement rows, pixels; the last is the reference
+RESOLVED_TEXELS = 4.0  # micro-polygon size (texels) up to which displacement resolves a map
+COLUMNS = [
+    "scene", "height", "config", "method", "layers", "refine_steps", "dicing_px",
+    "uv_mean", "uv_p95", "uv_p99", "uv_max", "uv_p95_resolved", "uv_p95_exact", "px_both", "px_only_test", "px_only_reference",
+    "shaded_rmse", "shaded_psnr_db", "render_s", "render_s_all", "cycles_mem_mb", "nodes", "reads",
+    "build_s", "eevee_compile_s", "resolution", "samples",
+]
+
+
+class Stats:
+    """Collects Cycles' render-stats strings ("Mem: 43M | ..." or "... Peak: 51.2M")."""
+
+    _mem = re.compile(r"(?:Mem|Peak)[: ]+([0-9.]+)([KMG])")
+
+    def __init__(self):
+        self.peak_mb = 0.0
+
+    def __call__(self, text, *_):
+        for value, unit in self._mem.findall(str(text)):
+            mb = float(value) * {"K": 1 / 1024, "M": 1.0, "G": 1024.0}[unit]
+            self.peak_mb = max(self.peak_mb, mb)
+
+
+def _render_exact(scene, material, obj):
+    """One exact render of `obj` wearing `material`; its own material list is put back after, since
+    api.use_true_displacement finds the objects to dice by their materials."""
+    before = list(obj.data.materials)
+    obj.data.materials.clear()
+    obj.data.materials.append(material)
+    try:
+        px, _ = render.render_array(scene)
+    finally:
+        obj.data.materials.clear()
+        for m in before:
+            obj.data.materials.append(m)
+    return px
+
+
+def _timed(scene, material, obj, samples, repeats):
+    """Median wall time of full renders (sync, tessellation, BVH and shading) and Cycles' peak memory."""
+    obj.data.materials.clear()
+    obj.data.materials.append(material)
+    scene.cycles.samples = samples
+    stats = Stats()
+    bpy.app.handlers.render_stats.append(stats)
+    times = []
+    try:
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            bpy.ops.render.render(write_still=False, scene=scene.name)
+            times.append(time.perf_counter() - t0)
+    finally:
+        bpy.app.handlers.render_stats.remove(stats)
+        scene.cycles.samples = 1
+    return statistics.median(times), times, stats.peak_mb
+
+
+def _eevee_compile(scene, material, obj):
+    """EEVEE shader compile time: the first render of a changed material minus a second render."""
+    engine = scene.render.engine
+    render.configure(scene, engine="EEVEE", resolution=(scene.render.resolution_x, scene.render.resolution_y))
+    obj.data.materials.clear()
+    obj.data.materials.append(material)
+    try:
+        t0 = time.perf_counter()
+        bpy.ops.render.render(write_still=False, scene=scene.name)
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        bpy.ops.render.render(write_still=False, scene=scene.name)
+        second = time.perf_counter() - t0
+    finally:
+        render.configure(scene, engine="CYCLES", resolution=(scene.render.resolution_x, scene.render.resolution_y))
+        scene.render.film_transparent = True
+        scene.render.engine = engine
+    return max(first - second, 0.0)
+
+
+def _shaded_error(a, b):
+    """RMSE over RGB of pixels either covers (background is black), and PSNR for a peak of 1."""
+    cover = (a[..., 3] > 0.5) | (b[..., 3] > 0.5)
+    diff = (a[..., :3] - b[..., :3])[cover]
+    rmse = float(np.sqrt(np.mean(diff * diff))) if diff.size else float("nan")
+    psnr = float(20 * np.log10(1.0 / rmse)) if rmse > 0 else float("inf")
+    return rmse, psnr
+
+
+def _uv_errors(uv, ref, size, resolved):
+    a, b = uv[..., 3] > 0.5, ref[..., 3] > 0.5
+    both = a & b
+    err = npx.texel_error(uv[..., :2], ref[..., :2], size)
+    s = npx.error_summary(err[both])
+    r = npx.error_summary(err[both & resolved])
+    return {
+        "uv_mean": s["mean"], "uv_p95": s["p95"], "uv_p99": s["p99"], "uv_max": s["max"],
+        "uv_p95_resolved": r["p95"], "px_both": int(both.sum()),
+        "px_only_test": int((a & ~b).sum()), "px_only_reference": int((b & ~a).sum()),
+    }, err, both
+
+
+def _exact_hits(scene, mat, obj, height, scene_def):
+    """The exact first hit per pixel on a flat surface (numpy, float64, from the geometry alone), or
+    None for curved ones. Independent of dicing, so it says whether parallax or displacement is off."""
+    if scene_def.name not in ("closeup", "floor"):
+        return None
+    probe = bench_scenes.uv_probe(mat)
+    probe.node_tree.nodes[api.NODE_NAME].inputs["Parallax"].default_value = 0.0
+    flat = _render_exact(scene, probe, obj)
+    bpy.data.materials.remove(probe)
+    cover = flat[..., 3] > 0.5
+    uv0 = flat[..., :2][cover]
+    view = geometry.plane_surface_view(obj, scene.camera, uv0, "OBJECT")
+    field = npx.HeightField(scenes.image_channel(height))
+    hit, _ = npx.exact_hit(uv0, view, field, scene_def.depth, reference=0.0)
+    out = np.full(flat.shape[:2] + (2,), np.nan)
+    out[cover] = hit
+    return out
+
+
+def _material_nodes(material):
+    total = 0
+    for node in material.node_tree.nodes:
+        if node.bl_idname == "ShaderNodeGroup" and node.node_tree:
+            total += node_counts(node.node_tree)[1]
+        elif node.bl_idname != "NodeFrame":
+            total += 1
+    return total
+
+
+def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
+    resolution = tuple(max(32, r // 4) for r in scene_def.resolution) if quick else scene_def.resolution
+    scene, obj = bench_scenes.build(scene_def, resolution)
+    height = bench_scenes.load_height(height_name)
+    name = os.path.splitext(os.path.basename(height_name))[0].replace("_height", "")
+    albedo = bench_scenes.albedo_for(height, name)
+    normal = bench_scenes.normal_image(height, scene_def, name)
+    mat = bench_scenes.lit_material("Bench", albedo, normal, height, scene_def)
+    obj.data.materials.append(mat)
+    size = tuple(height.size)
+    rows, images = [], {}
+    exact = _exact_hits(scene, mat, obj, height, scene_def)
+
+    def exact_p95(uv):
+        if exact is None:
+            return float("nan")
+        ok = (uv[..., 3] > 0.5) & np.isfinite(exact[..., 0])
+        return npx.error_summary(npx.texel_error(uv[..., :2][ok], exact[ok], size))["p95"]
+
+    def measure(label, method, layers, refine, dicing, build_s, eevee_s):
+        shaded = _render_exact(scene, mat, obj)
+        probe = bench_scenes.uv_probe(mat)
+        uv = _render_exact(scene, probe, obj)
+        bpy.data.materials.remove(probe)
+        t, times, mem = _timed(scene, mat, obj, samples, repeats)
+        spec = None if dicing else api.group_spec(api.parallax_node(mat).node_tree)
+        return dict(
+            scene=scene_def.name, height=name, config=label, method=method, layers=layers,
+            refine_steps=refine, dicing_px=dicing, render_s=t, render_s_all=";".join(f"{x:.3f}" for x in times),
+            cycles_mem_mb=mem, nodes=_material_nodes(mat), reads=0 if dicing else spec.reads,
+            build_s=build_s, eevee_compile_s=eevee_s, resolution=f"{resolution[0]}x{resolution[1]}",
+            samples=samples,
+        ), shaded, uv
+
+    # Reference and the coarser true-displacement row.
+    reference = None
+    for dicing in sorted(DICING):  # 0.5 first: it is the reference
+        api.use_true_displacement(mat, True, dicing_rate=dicing)
+        bench_scenes.set_normal_map(mat, False)
+        row, shaded, uv = measure(f"displacement {dicing:g}px", "displacement", 0, 0, dicing, float("nan"), float("nan"))
+        api.use_true_displacement(mat, False)
+        bench_scenes.set_normal_map(mat, True)
+        if reference is None:
+            reference = (shaded, uv)
+            footprint = npx.texel_footprint(uv[..., :2], size)
+            resolved = np.nan_to_num(footprint, nan=np.inf) * min(DICING) <= RESOLVED_TEXELS
+        errors, _, _ = _uv_errors(uv, reference[1], size, resolved)
+        row.update(errors, uv_p95_exact=exact_p95(uv))
+        row["shaded_rmse"], row["shaded_psnr_db"] = _shaded_error(shaded, reference[0])
+        rows.append(row)
+        images[row["config"]] = (shaded, uv)
+        log(row)
+
+    for method, layers, refine in (QUICK_CONFIGS if quick else FULL_CONFIGS):
+        label = f"{method} {layers}" + (f"+{refine}" if refine else "") if layers > 1 or method in ("steep", "pom") else method
+        api.purge_unused_groups()
+        t0 = time.perf_counter()
+        api.update(mat, method=method, layers=layers, refine_steps=refine if method in ("relief", "secant") else None)
+        build_s = time.perf_counter() - t0
+        eevee_s = _eevee_compile(scene, mat, obj) if eevee(label) else float("nan")
+        row, shaded, uv = measure(label, method, layers, refine, 0.0, build_s, eevee_s)
+        errors, err, both = _uv_errors(uv, reference[1], size, resolved)
+        row.update(errors, uv_p95_exact=exact_p95(uv))
+        row["shaded_rmse"], row["shaded_psnr_db"] = _shaded_error(shaded, reference[0])
+        rows.append(row)
+        images[label] = (shaded, uv)
+        log(row)
+    return rows, images, reference, size
+
+
+def run(out="out/bench", quick=False, heights=None, scene_names=None, samples=None, repeats=None, eevee="auto"):
+    """Run the benchmark; returns the rows. See the module docstring."""
+    os.makedirs(out, exist_ok=True)
+    heights = heights or (["bricks"] if quick else ["bricks", "toybox"])
+    scene_names = scene_names or (["closeup", "floor"] if quick else list(bench_scenes.SCENES))
+    samples = samples or (1 if quick else 8)
+    repeats = repeats or (1 if quick else 3)
+    measured_eevee = set()
+
+    def want_eevee(label):
+        # EEVEE compile time depends on the shader, not the scene: measure each config once.
+        if eevee == "off" or label in measured_eevee or (quick and label != "pom 16"):
+            return False
+        measured_eevee.add(label)
+        return True
+
+    t_start = time.perf_counter()
+    rows = []
+    print(f"bench: scenes {', '.join(scene_names)}; heights {', '.join(heights)}; "
+          f"{'quick' if quick else 'full'} run, {samples} samples x {repeats} repeats (Blender {bpy.app.version_string})")
+
+    def log(row):
+        print(f"  [{time.perf_counter() - t_start:6.1f} s] {row['scene']:8} {row['height']:7} {row['config']:18} "
+              f"uv p95 {row['uv_p95']:7.3f} tx  render {row['render_s']:6.3f} s  mem {row['cycles_mem_mb']:7.1f} MB  "
+              f"psnr {row['shaded_psnr_db']:5.1f} dB", flush=True)
+
+    for scene_name in scene_names:
+        for height in heights:
+            scene_rows, images, reference, size = run_scene(
+                bench_scenes.SCENES[scene_name], height, quick, samples, repeats, want_eevee, log)
+            rows += scene_rows
+            bench_report.images(out, scene_rows, images, reference, size)
+    # EEVEE compile times were measured once per config; copy them to that config's other rows.
+    compile_s = {r["config"]: r["eevee_compile_s"] for r in rows if np.isfinite(r["eevee_compile_s"])}
+    for r in rows:
+        r["eevee_compile_s"] = compile_s.get(r["config"], float("nan"))
+    targets = bench_report.targets(rows)
+    bench_report.write(out, rows, COLUMNS, targets, machine=bench_report.machine())
+    bench_report.pareto(out, rows)
+    bench_report.print_targets(targets)
+    print(f"bench: {len(rows)} rows in {time.perf_counter() - t_start:.1f} s; wrote {out}/bench.csv, bench.json, pareto.png")
+    return rows

@@ -1,0 +1,144 @@
+"""The benchmark's outputs: CSV and JSON, the targets, a Pareto plot and comparison images."""
+
+import csv
+import json
+import math
+import os
+import platform
+
+import numpy as np
+
+from . import render
+from . import numpy_parallax as npx
+
+TARGET_P95 = 0.5  # texels
+
+
+def machine():
+    import bpy
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((l.split(":", 1)[1].strip() for l in f if l.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, Cycles CPU, Blender {bpy.app.version_string}"
+
+
+def _clean(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def write(out, rows, columns, targets, machine):
+    with open(os.path.join(out, "bench.csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    with open(os.path.join(out, "bench.json"), "w") as f:
+        json.dump({"machine": machine, "rows": [{k: _clean(v) for k, v in r.items()} for r in rows],
+                   "targets": targets}, f, indent=1)
+
+
+def targets(rows):
+    """Per scene and height: the cheapest parallax config with UV p95 <= 0.5 texel, against the
+    issue's bars (floor: <= 1/2 the time and <= 1/4 the memory of 0.5 px displacement; close-up: no
+    slower than 1 px displacement)."""
+    found = []
+    for key in sorted({(r["scene"], r["height"]) for r in rows}):
+        group = [r for r in rows if (r["scene"], r["height"]) == key]
+        ref = next(r for r in group if r["method"] == "displacement" and r["dicing_px"] == 0.5)
+        coarse = next(r for r in group if r["method"] == "displacement" and r["dicing_px"] == 1.0)
+        ok = [r for r in group if r["method"] != "displacement" and r["uv_p95"] <= TARGET_P95]
+        best = min(ok, key=lambda r: r["render_s"]) if ok else None
+        t = {"scene": key[0], "height": key[1], "config": best["config"] if best else None,
+             "uv_p95": best["uv_p95"] if best else None,
+             "time_vs_0.5px": best["render_s"] / ref["render_s"] if best else None,
+             "mem_vs_0.5px": best["cycles_mem_mb"] / ref["cycles_mem_mb"] if best and ref["cycles_mem_mb"] else None,
+             "time_vs_1px": best["render_s"] / coarse["render_s"] if best else None}
+        if key[0] == "floor":
+            t["bar"] = "time <= 0.5x and memory <= 0.25x of 0.5 px displacement"
+            t["met"] = bool(best) and t["time_vs_0.5px"] <= 0.5 and (t["mem_vs_0.5px"] or 0) <= 0.25
+        elif key[0] == "closeup":
+            t["bar"] = "no slower than 1 px displacement"
+            t["met"] = bool(best) and t["time_vs_1px"] <= 1.0
+        else:
+            t["bar"] = "none (curved surfaces: where parallax stops matching)"
+            t["met"] = None
+        found.append(t)
+    return found
+
+
+def print_targets(found):
+    print("targets (cheapest parallax config with UV p95 <= 0.5 texel):")
+    for t in found:
+        if t["config"] is None:
+            print(f"  {t['scene']:8} {t['height']:7} no parallax config reaches p95 <= 0.5 texel; bar: {t['bar']}")
+            continue
+        verdict = {True: "MET", False: "NOT MET", None: "-"}[t["met"]]
+        mem = f"{t['mem_vs_0.5px']:.2f}x" if t["mem_vs_0.5px"] is not None else "n/a"
+        print(f"  {t['scene']:8} {t['height']:7} {t['config']:14} p95 {t['uv_p95']:.3f}: time {t['time_vs_0.5px']:.2f}x of 0.5 px, "
+              f"{t['time_vs_1px']:.2f}x of 1 px; memory {mem} of 0.5 px  [{verdict}: {t['bar']}]")
+
+
+def pareto(out, rows, path=None):
+    """Render time against UV p95 error, one line per method, one panel per scene and height."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = sorted({(r["scene"], r["height"]) for r in rows})
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
+    for ax, key in zip(axes[0], keys):
+        group = [r for r in rows if (r["scene"], r["height"]) == key]
+        for method in dict.fromkeys(r["method"] for r in group):
+            pts = sorted((r["render_s"], max(r["uv_p95"], 1e-4), r["config"]) for r in group if r["method"] == method)
+            xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+            style = dict(marker="s", linestyle="none", markersize=8) if method == "displacement" else dict(marker="o")
+            ax.plot(xs, ys, label=method, **style)
+            if method == "displacement":
+                for x, y, c in pts:
+                    ax.annotate(c.replace("displacement ", ""), (x, y), fontsize=7)
+        ax.axhline(TARGET_P95, color="grey", linewidth=0.8, linestyle="--")
+        ax.set_yscale("log")
+        ax.set_xlabel("render time (s)")
+        ax.set_ylabel("UV error p95 (texels)")
+        ax.set_title(f"{key[0]} / {key[1]}", fontsize=9)
+        ax.grid(True, alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    path = path or os.path.join(out, "pareto.png")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def images(out, scene_rows, images, reference, size):
+    """<scene>_<height>_compare.png: shaded parallax | shaded displacement | 4x difference, above a
+    UV-error heat map (0..1 texel, white > 1), for the cheapest config meeting p95 <= 0.5 texel
+    (else the most accurate one)."""
+    tests = [r for r in scene_rows if r["method"] != "displacement"]
+    ok = [r for r in tests if r["uv_p95"] <= TARGET_P95]
+    pick = min(ok, key=lambda r: r["render_s"]) if ok else min(tests, key=lambda r: r["uv_p95"])
+    shaded, uv = images[pick["config"]]
+    ref_shaded, ref_uv = reference
+    diff = np.abs(shaded - ref_shaded) * 4.0
+    diff[..., 3] = 1.0
+    err = npx.texel_error(uv[..., :2], ref_uv[..., :2], size)
+    both = (uv[..., 3] > 0.5) & (ref_uv[..., 3] > 0.5)
+    heat = np.zeros_like(shaded)
+    e = np.clip(np.where(both, err, 0.0), 0.0, 1.0)
+    heat[..., 0] = e
+    heat[..., 1] = np.where(err > 1.0, 1.0, e * 0.3)
+    heat[..., 2] = np.where(err > 1.0, 1.0, 1.0 - e) * both
+    heat[..., 3] = 1.0
+    top = np.concatenate([shaded, ref_shaded, diff], axis=1)
+    bottom = np.concatenate([heat, np.zeros_like(heat), np.zeros_like(heat)], axis=1)
+    bottom[..., 3] = 1.0
+    name = f"{pick['scene']}_{pick['height']}_compare.png"
+    render.save_png(os.path.join(out, name), np.concatenate([bottom, top], axis=0))  # row 0 is the bottom
+    return name

@@ -1,0 +1,142 @@
+"""The benchmark's scenes and its lit material.
+
+Each scene is a surface, a camera, a hard sun and a black world: with no bounces and an angle-0 sun,
+one Cycles sample per pixel gives noise-free shading, so the shaded error measures geometry, not noise.
+Depths are physical (the Displacement node's Object-space Scale) so parallax and true displacement
+render the same relief through api.use_true_displacement.
+"""
+
+import math
+import os
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from . import api, render, scenes
+
+ASSETS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets")
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    title: str
+    resolution: tuple  # full run; --quick uses a quarter of each side
+    depth: float  # Displacement Scale, object units (metres here)
+    density: tuple  # UV units per metre along u and v, for the matching normal map
+
+
+SCENES = {
+    "closeup": Scene("closeup", "2 m plane, camera at 35 degrees", (256, 256), 0.06, (0.5, 0.5)),
+    "floor": Scene("floor", "40 m floor tiled 20x, camera 1.7 m up, near grazing", (384, 216), 0.04, (0.5, 0.5)),
+    "cylinder": Scene("cylinder", "cylinder r 0.5 m, 3x2 tiles, camera at 20 degrees", (256, 256), 0.03,
+                      (3.0 / (2 * math.pi * 0.5), 1.0)),
+}
+
+
+def build(scene_def, resolution):
+    """Reset the file and build `scene_def`; returns (scene, surface object)."""
+    scene = scenes.reset()
+    render.configure(scene, resolution=resolution)
+    scene.render.film_transparent = True
+    world = bpy.data.worlds.new("World")
+    world.color = (0.0, 0.0, 0.0)
+    scene.world = world
+    scenes.sun(elevation=40, azimuth=60, energy=3.0)
+    if scene_def.name == "closeup":
+        obj = scenes.plane("Closeup", size=2.0)
+        scenes.camera(elevation=35, azimuth=20, distance=3.0, lens=50)
+    elif scene_def.name == "floor":
+        corners = [(0, 0), (20, 0), (20, 20), (0, 20)]
+        obj = scenes.plane("Floor", size=40.0, uv_corners=corners)
+        # 1.7 m eye height, looking at a point 12 m ahead: about 8 degrees above the floor.
+        scenes.camera(elevation=8.0, azimuth=15, distance=12.0, lens=35)
+    elif scene_def.name == "cylinder":
+        obj = scenes.cylinder(radius=0.5, height=2.0, segments=48, u_tiles=3.0, v_tiles=2.0)
+        scenes.camera(elevation=20, azimuth=0, distance=3.6, lens=50)
+    else:
+        raise ValueError(f"unknown scene {scene_def.name!r}; use one of {', '.join(SCENES)}")
+    return scene, obj
+
+
+def load_height(path_or_name):
+    """A bundled asset name (bricks, toybox) or a path to any image Blender reads; Non-Color."""
+    path = path_or_name
+    if not os.path.exists(path):
+        path = os.path.join(ASSETS, f"{path_or_name}_height.png")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"height map {path_or_name!r}: no such file and no bundled asset of that name")
+    image = bpy.data.images.load(path, check_existing=True)
+    image.colorspace_settings.name = "Non-Color"
+    return image
+
+
+def albedo_for(height_image, name):
+    """The asset's albedo if it has one, else a neutral grey shaded by the height (user maps)."""
+    path = os.path.join(ASSETS, f"{name}_albedo.png")
+    if os.path.exists(path):
+        return bpy.data.images.load(path, check_existing=True)
+    h = scenes.image_channel(height_image)
+    grey = 0.35 + 0.4 * h
+    return scenes.float_image(f"{name}_albedo", grey)
+
+
+def normal_image(height_image, scene_def, name):
+    """A tangent-space normal map that matches the physical relief of `scene_def`: the height
+    gradient per metre is depth * dh/dtexel * texels per metre, per axis (central differences)."""
+    h = scenes.image_channel(height_image).astype(np.float64)
+    rows, cols = h.shape
+    su = scene_def.depth * cols * scene_def.density[0]
+    sv = scene_def.depth * rows * scene_def.density[1]
+    dx = (np.roll(h, -1, axis=1) - np.roll(h, 1, axis=1)) * 0.5
+    dy = (np.roll(h, -1, axis=0) - np.roll(h, 1, axis=0)) * 0.5
+    n = np.stack([-su * dx, -sv * dy, np.ones_like(h)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    image = bpy.data.images.new(f"{name}_{scene_def.name}_normal", cols, rows, alpha=True, float_buffer=True, is_data=True)
+    image.colorspace_settings.name = "Non-Color"
+    rgba = np.ones((rows, cols, 4), np.float32)
+    rgba[..., :3] = n * 0.5 + 0.5
+    image.pixels.foreach_set(rgba.ravel())
+    image.pack()
+    return image
+
+
+def lit_material(name, albedo, normal, height, scene_def):
+    """Principled BSDF (albedo, matching normal map, roughness 0.6) with parallax applied in physical
+    units. The normal map only serves parallax; in true-displacement mode the geometry's own normals
+    are what it shades with, so the Normal Map node is bypassed there (see set_normal_map)."""
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nt = mat.node_tree
+    bsdf = nt.nodes["Principled BSDF"]
+    bsdf.inputs["Roughness"].default_value = 0.6
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = albedo
+    nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    ntex = nt.nodes.new("ShaderNodeTexImage")
+    ntex.name = "Bench Normal Texture"
+    ntex.image = normal
+    nmap = nt.nodes.new("ShaderNodeNormalMap")
+    nmap.name = "Bench Normal Map"
+    nt.links.new(ntex.outputs["Color"], nmap.inputs["Color"])
+    nt.links.new(nmap.outputs["Normal"], bsdf.inputs["Normal"])
+    api.apply(mat, height=height, method="pom", layers=16, units="OBJECT", scale=scene_def.depth, midlevel=1.0)
+    return mat
+
+
+def set_normal_map(material, enabled):
+    """Normal map on for parallax, off (strength 0) for true displacement."""
+    material.node_tree.nodes["Bench Normal Map"].inputs["Strength"].default_value = 1.0 if enabled else 0.0
+
+
+def uv_probe(material):
+    """A copy of `material` that emits the UV its textures read (the parallax node's UV output)."""
+    probe = material.copy()
+    nt = probe.node_tree
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.is_active_output)
+    emit = nt.nodes.new("ShaderNodeEmission")
+    nt.links.new(nt.nodes[api.NODE_NAME].outputs["UV"], emit.inputs["Color"])
+    nt.links.new(emit.outputs[0], out.inputs["Surface"])
+    return probe

@@ -1,0 +1,65 @@
+"""The benchmark runs as a user runs it (`python -m parallax_addon bench --quick`) and writes what the
+README promises: the CSV columns, JSON, the Pareto plot and the comparison images."""
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+from parallax_addon.bench import COLUMNS, QUICK_CONFIGS
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _run(*args, out):
+    proc = subprocess.run([sys.executable, "-m", "parallax_addon", "bench", *args, "--out", str(out)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return proc.stdout
+
+
+@pytest.mark.slow
+def test_bench_quick_writes_the_table(tmp_path):
+    log = _run("--quick", out=tmp_path)
+    with open(tmp_path / "bench.csv") as f:
+        reader = csv.DictReader(f)
+        assert reader.fieldnames == COLUMNS
+        rows = list(reader)
+    configs = {r["config"] for r in rows}
+    assert {"displacement 0.5px", "displacement 1px"} <= configs
+    assert len(rows) == 2 * (2 + len(QUICK_CONFIGS))  # two scenes
+    for r in rows:
+        assert float(r["render_s"]) > 0 and float(r["cycles_mem_mb"]) > 0 and int(r["nodes"]) > 0, r
+        assert math.isfinite(float(r["uv_p95"])) and math.isfinite(float(r["uv_p95_exact"])), r
+        if r["method"] == "displacement":
+            assert int(r["reads"]) == 0
+        else:
+            assert int(r["reads"]) > 1 and float(r["build_s"]) > 0
+            # parallax is within a texel of the exact hit on these flat scenes, wherever it renders
+            assert float(r["uv_p95_exact"]) < 1.0, r
+    ref = [r for r in rows if r["config"] == "displacement 0.5px"]
+    assert all(float(r["uv_p95"]) == 0.0 for r in ref), "the reference has no error against itself"
+    # true displacement needs far more memory than parallax on the grazing floor
+    floor = {r["config"]: r for r in rows if r["scene"] == "floor"}
+    assert float(floor["displacement 0.5px"]["cycles_mem_mb"]) > 4 * float(floor["pom 16"]["cycles_mem_mb"])
+    assert math.isfinite(float(floor["pom 16"]["eevee_compile_s"]))  # measured once, copied to every scene
+    data = json.loads((tmp_path / "bench.json").read_text())
+    assert data["machine"] and len(data["rows"]) == len(rows) and data["targets"]
+    for name in ("pareto.png", "closeup_bricks_compare.png", "floor_bricks_compare.png"):
+        assert (tmp_path / name).stat().st_size > 1000, name
+    assert "targets" in log
+
+
+def test_bench_numpy_quick(tmp_path):
+    log = _run("--numpy", "--quick", out=tmp_path)
+    with open(tmp_path / "numpy_sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["height"] for r in rows} == {"bricks", "toybox"}
+    pom = {(int(r["elevation"]), int(r["layers"])): float(r["p95"]) for r in rows if r["method"] == "pom" and r["height"] == "bricks"}
+    assert pom[(20, 64)] < pom[(20, 8)], "more layers must mean less error against the exact hit"
+    assert (tmp_path / "numpy_sweep_bricks.png").stat().st_size > 1000
+    assert "fewest reads" in log
