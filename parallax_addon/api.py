@@ -229,6 +229,7 @@ def settings(material):
         uv_map=state.get("uv_map", ""),
         clip_edges=bool(state.get("clip")),
         true_displacement=bool(state.get("displacement")),
+        dicing_rate=(state.get("displacement") or {}).get("dicing_rate"),
     )
     return out
 
@@ -448,11 +449,11 @@ def _displacement_on(material, tree, node, state, dicing_rate):
     link = _link_record(sock, sock.links[0].from_socket if sock.is_linked else None)
     tree.links.new(disp.outputs[0], sock)
     node.inputs["Parallax"].default_value = 0.0
-    modifiers = []
+    modifiers, legacy = [], None
     if dicing_rate is not None:
-        modifiers = _add_dicing(material, dicing_rate)
+        modifiers, legacy = _add_dicing(material, dicing_rate)
     state["displacement"] = {"nodes": added, "link": link, "method": material.displacement_method,
-                             "modifiers": modifiers, "dicing_rate": dicing_rate}
+                             "modifiers": modifiers, "dicing_rate": dicing_rate, "legacy": legacy}
     material.displacement_method = "DISPLACEMENT"
 
 
@@ -468,6 +469,15 @@ def _displacement_off(material, tree, state):
         mod = obj.modifiers.get(DICING_MODIFIER) if obj is not None else None
         if mod is not None:
             obj.modifiers.remove(mod)
+    if d.get("legacy"):  # 4.2-4.5 keep these on the scene and objects: put back what was there
+        scene = bpy.data.scenes.get(d["legacy"]["scene"])
+        if scene is not None:
+            scene.cycles.feature_set = d["legacy"]["feature_set"]
+            scene.cycles.dicing_rate = d["legacy"]["dicing_rate"]
+        for obj_name, was in d["legacy"]["objects"].items():
+            obj = bpy.data.objects.get(obj_name)
+            if obj is not None:
+                obj.cycles.use_adaptive_subdivision = was
     node = material.node_tree.nodes.get(state["node"])
     if node is not None:
         node.inputs["Parallax"].default_value = 1.0
@@ -477,8 +487,14 @@ DICING_MODIFIER = "Parallax Dicing"
 
 
 def _add_dicing(material, pixel_size):
-    """Adaptive subdivision (Cycles) as the last modifier of each mesh using `material`."""
+    """Adaptive subdivision (Cycles) as the last modifier of each mesh using `material`. Returns the
+    objects changed and, on 4.x, the scene and object settings it overrode (to restore them)."""
     names = []
+    legacy = None
+    if bpy.app.version < (5, 0, 0):
+        scene = bpy.context.scene
+        legacy = {"scene": scene.name, "feature_set": scene.cycles.feature_set,
+                  "dicing_rate": scene.cycles.dicing_rate, "objects": {}}
     for obj in bpy.data.objects:
         if obj.type != "MESH" or not any(s.material == material for s in obj.material_slots):
             continue
@@ -491,11 +507,12 @@ def _add_dicing(material, pixel_size):
             mod.adaptive_space = "PIXEL"
             mod.adaptive_pixel_size = pixel_size
         else:  # 4.2-4.5: experimental feature set, settings on the object and scene
+            legacy["objects"][obj.name] = obj.cycles.use_adaptive_subdivision
             bpy.context.scene.cycles.feature_set = "EXPERIMENTAL"
             obj.cycles.use_adaptive_subdivision = True
             bpy.context.scene.cycles.dicing_rate = pixel_size
         names.append(obj.name)
-    return names
+    return names, legacy
 
 
 def _depth_scale(value):
