@@ -13,7 +13,7 @@ def main(argv=None):
     demo.add_argument("--resolution", type=int, default=256)
     demo.add_argument("--samples", type=int, default=16)
     demo.add_argument("--layers", type=int, default=32)
-    demo.add_argument("--scale", type=float, default=0.04)
+    demo.add_argument("--scale", type=float, default=0.08, help="relief depth, metres (Object space)")
     bench_build = sub.add_parser("bench-build", help="group build time and node count per method/layers")
     bench_build.add_argument("--repeats", type=int, default=3)
     bench = sub.add_parser("bench", help="run time against error: parallax vs true displacement (Cycles)")

@@ -91,43 +91,31 @@ def side_by_side(path, a, b):
     render.save_png(path, np.concatenate([a, b, diff], axis=1))
 
 
-def run(out="out/demo", asset="bricks", resolution=256, samples=16, layers=32, scale=0.04, pixel_size=0.5):
+def run(out="out/demo", asset="bricks", resolution=256, samples=16, layers=32, scale=0.08, pixel_size=0.5):
+    """POM with `scale` metres of relief (Object space, as a Displacement node's Scale) on a 2 m plane,
+    then the same material switched to true displacement with api.use_true_displacement."""
     os.makedirs(out, exist_ok=True)
     scene, plane = build_scene(resolution, samples)
     height = load_asset(asset, "height")
-    world_depth = scale * 2.0  # the plane is 2 units per UV unit
 
-    pom = shaded_material("POM", asset)
-    node = api.apply(pom, height=height, method="pom", layers=layers, scale=scale)
-    plane.data.materials.append(pom)
+    mat = shaded_material("Bricks", asset)
+    node = api.apply(mat, height=height, method="pom", layers=layers, units="OBJECT", scale=scale, midlevel=1.0)
+    plane.data.materials.append(mat)
     pom_px, pom_s = render.render_array(scene, os.path.join(out, "pom.exr"), keep=True)
-    pom_uv = uv_readback(scene, plane, uv_probe(pom, node.name))
+    pom_uv = uv_readback(scene, plane, uv_probe(mat, node.name))
 
-    true = shaded_material("Displaced", asset)
-    disp = true.node_tree.nodes.new("ShaderNodeDisplacement")
-    disp.space = "OBJECT"
-    disp.inputs["Midlevel"].default_value = 1.0  # the polygon is the top, as reference plane 0
-    disp.inputs["Scale"].default_value = world_depth
-    htex = true.node_tree.nodes.new("ShaderNodeTexImage")
-    htex.image = height
-    true.node_tree.links.new(htex.outputs["Color"], disp.inputs["Height"])
-    out_node = next(n for n in true.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
-    true.node_tree.links.new(disp.outputs[0], out_node.inputs["Displacement"])
-    true.displacement_method = "DISPLACEMENT"
-    scenes.adaptive_subdivision(plane, pixel_size)
     plane.data.materials.clear()
-    plane.data.materials.append(true)
+    plane.data.materials.append(mat)
+    api.use_true_displacement(mat, True, dicing_rate=pixel_size)
     true_px, true_s = render.render_array(scene, os.path.join(out, "displacement.exr"), keep=True)
-    coords = true.node_tree.nodes.new("ShaderNodeTexCoord")
-    coords.name = "UVProbe"
-    true_uv = uv_readback(scene, plane, uv_probe(true, "UVProbe"))
+    true_uv = uv_readback(scene, plane, uv_probe(mat, node.name))
 
     both = (pom_uv[..., 3] > 0.5) & (true_uv[..., 3] > 0.5)
     size = height.size
     stats = npx.error_summary(npx.texel_error(pom_uv[..., :2][both], true_uv[..., :2][both], size))
     png = os.path.join(out, "pom_vs_displacement.png")
     side_by_side(png, pom_px, true_px)
-    print(f"asset {asset}: POM {layers} layers, scale {scale} UV, {resolution}px, {samples} spp (Cycles CPU)")
+    print(f"asset {asset}: POM {layers} layers, {scale} m relief (Object space), {resolution}px, {samples} spp (Cycles CPU)")
     print(f"UV error vs true displacement ({pixel_size} px adaptive): mean {stats['mean']:.4f} texel, "
           f"p95 {stats['p95']:.4f}, p99 {stats['p99']:.4f}, max {stats['max']:.3f} ({stats['n']} px)")
     print(f"render time: POM {pom_s:.2f} s, true displacement {true_s:.2f} s")
