@@ -28,9 +28,9 @@ from .bench_build import node_counts
 FULL_CONFIGS = (
     [("parallax", 1, 0), ("offset_limited", 1, 0)]
     + [("steep", n, 0) for n in (8, 16, 32, 64)]
-    + [("pom", n, 0) for n in (8, 12, 16, 24, 32, 64)]
-    + [("relief", n, 6) for n in (8, 16, 32)]
-    + [("secant", n, 3) for n in (4, 8, 12, 16, 32)]
+    + [("pom", n, 0) for n in (4, 6, 8, 12, 16, 24, 32, 64)]
+    + [("relief", 4, 3), ("relief", 8, 6), ("relief", 16, 6), ("relief", 32, 6)]
+    + [("secant", 4, 2), ("secant", 6, 2)] + [("secant", n, 3) for n in (4, 8, 12, 16, 32)]
 )
 QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3)]
 DICING = (1.0, 0.5)  # true-displacement rows, pixels; the last is the reference
@@ -91,29 +91,34 @@ def _timed(scene, material, obj, samples, repeats):
     return statistics.median(times), times, stats.peak_mb
 
 
-def _eevee_compile(scene, material, obj):
-    """EEVEE shader compile time: the first render of a changed material minus a second render."""
-    engine = scene.render.engine
-    render.configure(scene, engine="EEVEE", resolution=(scene.render.resolution_x, scene.render.resolution_y))
+def _eevee_compile(scene, material, obj, after=3):
+    """EEVEE shader compile time: the first (64 px) render of a changed material minus the median of
+    `after` more. EEVEE final renders wait for their shaders, so the first carries the compile; below
+    about 0.3 s it is within the spread of EEVEE's own render time on this software GL."""
+    size = (scene.render.resolution_x, scene.render.resolution_y)
+    render.configure(scene, engine="EEVEE", resolution=(64, 64))
+    before = list(obj.data.materials)
     obj.data.materials.clear()
     obj.data.materials.append(material)
+    times = []
     try:
-        t0 = time.perf_counter()
-        bpy.ops.render.render(write_still=False, scene=scene.name)
-        first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        bpy.ops.render.render(write_still=False, scene=scene.name)
-        second = time.perf_counter() - t0
+        for _ in range(1 + after):
+            t0 = time.perf_counter()
+            bpy.ops.render.render(write_still=False, scene=scene.name)
+            times.append(time.perf_counter() - t0)
     finally:
-        render.configure(scene, engine="CYCLES", resolution=(scene.render.resolution_x, scene.render.resolution_y))
+        render.configure(scene, engine="CYCLES", resolution=size)
         scene.render.film_transparent = True
-        scene.render.engine = engine
-    return max(first - second, 0.0)
+        obj.data.materials.clear()
+        for m in before:
+            obj.data.materials.append(m)
+    return max(times[0] - statistics.median(times[1:]), 0.0)
 
 
 def _shaded_error(a, b):
-    """RMSE over RGB of pixels either covers (background is black), and PSNR for a peak of 1."""
-    cover = (a[..., 3] > 0.5) | (b[..., 3] > 0.5)
+    """RMSE over RGB of the pixels both cover (those only one covers are counted in the px_only
+    columns), and PSNR for a peak of 1."""
+    cover = (a[..., 3] > 0.5) & (b[..., 3] > 0.5)
     diff = (a[..., :3] - b[..., :3])[cover]
     rmse = float(np.sqrt(np.mean(diff * diff))) if diff.size else float("nan")
     psnr = float(20 * np.log10(1.0 / rmse)) if rmse > 0 else float("inf")

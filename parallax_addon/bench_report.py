@@ -52,35 +52,48 @@ def targets(rows):
         group = [r for r in rows if (r["scene"], r["height"]) == key]
         ref = next(r for r in group if r["method"] == "displacement" and r["dicing_px"] == 0.5)
         coarse = next(r for r in group if r["method"] == "displacement" and r["dicing_px"] == 1.0)
-        ok = [r for r in group if r["method"] != "displacement" and r["uv_p95"] <= TARGET_P95]
-        best = min(ok, key=lambda r: r["render_s"]) if ok else None
-        t = {"scene": key[0], "height": key[1], "config": best["config"] if best else None,
-             "uv_p95": best["uv_p95"] if best else None,
-             "time_vs_0.5px": best["render_s"] / ref["render_s"] if best else None,
-             "mem_vs_0.5px": best["cycles_mem_mb"] / ref["cycles_mem_mb"] if best and ref["cycles_mem_mb"] else None,
-             "time_vs_1px": best["render_s"] / coarse["render_s"] if best else None}
-        if key[0] == "floor":
-            t["bar"] = "time <= 0.5x and memory <= 0.25x of 0.5 px displacement"
-            t["met"] = bool(best) and t["time_vs_0.5px"] <= 0.5 and (t["mem_vs_0.5px"] or 0) <= 0.25
-        elif key[0] == "closeup":
-            t["bar"] = "no slower than 1 px displacement"
-            t["met"] = bool(best) and t["time_vs_1px"] <= 1.0
-        else:
-            t["bar"] = "none (curved surfaces: where parallax stops matching)"
-            t["met"] = None
-        found.append(t)
+        found += [_target(key, group, ref, coarse, column) for column in ("uv_p95", "uv_p95_exact")
+                  if all(math.isfinite(r[column]) for r in group if r["method"] != "displacement")]
     return found
 
 
+def _target(key, group, ref, coarse, column):
+    """The cheapest config within TARGET_P95 on `column` (uv_p95: against the 0.5 px render;
+    uv_p95_exact: against the exact hit) and how it compares with the bar of its scene."""
+    ok = [r for r in group if r["method"] != "displacement" and r[column] <= TARGET_P95]
+    best = min(ok, key=lambda r: r["render_s"]) if ok else None
+    t = {"scene": key[0], "height": key[1], "against": column, "config": best["config"] if best else None,
+         "reference_vs_exact_p95": ref["uv_p95_exact"],
+         "uv_p95": best[column] if best else None,
+         "time_vs_0.5px": best["render_s"] / ref["render_s"] if best else None,
+         "mem_vs_0.5px": best["cycles_mem_mb"] / ref["cycles_mem_mb"] if best and ref["cycles_mem_mb"] else None,
+         "time_vs_1px": best["render_s"] / coarse["render_s"] if best else None}
+    if key[0] == "floor":
+        t["bar"] = "time <= 0.5x and memory <= 0.25x of 0.5 px displacement"
+        t["met"] = bool(best) and t["time_vs_0.5px"] <= 0.5 and (t["mem_vs_0.5px"] or 0) <= 0.25
+    elif key[0] == "closeup":
+        t["bar"] = "no slower than 1 px displacement"
+        t["met"] = bool(best) and t["time_vs_1px"] <= 1.0
+    else:
+        t["bar"] = "none (curved surfaces: where parallax stops matching)"
+        t["met"] = None
+    return t
+
+
 def print_targets(found):
-    print("targets (cheapest parallax config with UV p95 <= 0.5 texel):")
+    print("targets (cheapest parallax config with UV p95 <= 0.5 texel, against the 0.5 px displacement"
+          " render, and on flat scenes against the exact hit):")
     for t in found:
+        against = "vs 0.5px" if t["against"] == "uv_p95" else "vs exact"
         if t["config"] is None:
-            print(f"  {t['scene']:8} {t['height']:7} no parallax config reaches p95 <= 0.5 texel; bar: {t['bar']}")
+            ref = t["reference_vs_exact_p95"]
+            note = f" (the 0.5 px render is itself at p95 {ref:.3f} from the exact hit)" if math.isfinite(ref) else ""
+            print(f"  {t['scene']:8} {t['height']:7} {against}: no parallax config reaches p95 <= 0.5 texel{note}; "
+                  f"bar: {t['bar']}")
             continue
         verdict = {True: "MET", False: "NOT MET", None: "-"}[t["met"]]
         mem = f"{t['mem_vs_0.5px']:.2f}x" if t["mem_vs_0.5px"] is not None else "n/a"
-        print(f"  {t['scene']:8} {t['height']:7} {t['config']:14} p95 {t['uv_p95']:.3f}: time {t['time_vs_0.5px']:.2f}x of 0.5 px, "
+        print(f"  {t['scene']:8} {t['height']:7} {against}: {t['config']:14} p95 {t['uv_p95']:.3f}: time {t['time_vs_0.5px']:.2f}x of 0.5 px, "
               f"{t['time_vs_1px']:.2f}x of 1 px; memory {mem} of 0.5 px  [{verdict}: {t['bar']}]")
 
 
