@@ -43,3 +43,34 @@ def test_eevee_matches_numpy(rig, method, layers, field, interp):
     assert uv[c][inside].max() > 0.05, "EEVEE rendered nothing (shader failed to compile?)"
     assert np.percentile(err_uv, 95) <= 2 * HALF_UV, np.percentile(err_uv, [50, 95, 99])
     assert np.median(err_uv) <= HALF_UV
+
+
+def test_eevee_surface_view_matches_geometry(fresh):
+    """Physical units rest on the Bump node's surface gradient; EEVEE computes it with screen-space
+    derivatives instead of ray differentials, and must agree with the geometry too."""
+    from harness import analytic_surface_view
+    from node_groups import parts
+    from test_physical import CASES as PLANES
+
+    r = Rig(elevation=35, azimuth=25, resolution=48, **PLANES["stretched_rotated"])
+    uv0, cover = r.uv0()
+    render.configure(r.scene, engine="EEVEE", resolution=(48, 48))
+    r.scene.render.film_transparent = True
+    offset = 16.0  # the Combined pass clamps negatives: shift the vector into positive range
+
+    def connect(tree):
+        node = tree.nodes.new("ShaderNodeGroup")
+        node.node_tree = parts.surface_view("OBJECT")
+        tree.links.new(tree.nodes.new("ShaderNodeTexCoord").outputs["UV"], node.inputs["UV"])
+        add = tree.nodes.new("ShaderNodeVectorMath")
+        add.operation = "ADD"
+        add.inputs[1].default_value = (offset, offset, offset)
+        tree.links.new(node.outputs["View"], add.inputs[0])
+        return add.outputs[0]
+
+    got, shown = r.show(connect)
+    c = cover & shown
+    want = analytic_surface_view(r, uv0, "OBJECT")
+    err = np.abs(got[c] - offset - want[c])
+    assert c.sum() > 200
+    assert err.max() <= 4 * 2.0**-7, err.max()  # half-float spacing at 16-32 is 2^-6; rounding is half that

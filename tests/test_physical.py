@@ -71,18 +71,9 @@ def test_physical_trace_matches_numpy(method, layers):
 
 def _uv_probe_material(name):
     """A material that emits its UV, read through a Texture Coordinate node as a user would wire it."""
-    import bpy
+    from parallax_addon import scenes
 
-    mat = bpy.data.materials.new(name)
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    emit = nt.nodes.new("ShaderNodeEmission")
-    nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], emit.inputs["Color"])
-    nt.links.new(emit.outputs[0], out.inputs["Surface"])
-    return mat
+    return scenes.emission_material(name, lambda tree: tree.nodes.new("ShaderNodeTexCoord").outputs["UV"])
 
 
 def _parallax_vs_displacement(rig, values, image, depth, midlevel, layers=64):
