@@ -10,7 +10,8 @@ api.use_true_displacement, and measures:
 - shaded error (RMSE, PSNR) of the lit material, noise-free at one sample (see bench_scenes),
 - render time (median of repeats, at `samples` samples), Cycles' peak memory (render stats),
 - nodes after flattening, height reads per shading point, group build time, EEVEE compile time.
-Writes bench.csv, bench.json, pareto.png and per-scene comparison images; prints the targets.
+Writes bench.csv, bench.json, bench.md (the README's table), pareto.png and per-scene comparison
+images; prints the targets.
 """
 
 import os
@@ -28,7 +29,7 @@ from .bench_build import node_counts
 FULL_CONFIGS = (
     [("parallax", 1, 0), ("offset_limited", 1, 0)]
     + [("steep", n, 0) for n in (8, 16, 32, 64)]
-    + [("pom", n, 0) for n in (4, 6, 8, 12, 16, 24, 32, 64)]
+    + [("pom", n, 0) for n in (4, 6, 8, 12, 16, 24, 32, 64, 128)]
     + [("relief", 4, 3), ("relief", 8, 6), ("relief", 16, 6), ("relief", 32, 6)]
     + [("secant", 4, 2), ("secant", 6, 2)] + [("secant", n, 3) for n in (4, 8, 12, 16, 32)]
 )
@@ -274,7 +275,9 @@ def run(out="out/bench", quick=False, heights=None, scene_names=None, samples=No
     for r in rows:
         r["eevee_compile_s"] = compile_s.get(r["config"], float("nan"))
     targets = bench_report.targets(rows)
-    bench_report.write(out, rows, COLUMNS, targets, machine=bench_report.machine())
+    machine = bench_report.machine()
+    bench_report.write(out, rows, COLUMNS, targets, machine=machine)
+    bench_report.markdown(out, rows, targets, machine)
     bench_report.pareto(out, rows)
     bench_report.print_targets(targets)
     print(f"bench: {len(rows)} rows in {time.perf_counter() - t_start:.1f} s; wrote {out}/bench.csv, bench.json, pareto.png")

@@ -155,3 +155,41 @@ def images(out, scene_rows, images, reference, size):
     name = f"{pick['scene']}_{pick['height']}_compare.png"
     render.save_png(os.path.join(out, name), np.concatenate([bottom, top], axis=0))  # row 0 is the bottom
     return name
+
+
+README_CONFIGS = ("displacement 0.5px", "displacement 1px", "pom 4", "pom 8", "pom 16", "pom 32", "pom 128",
+                  "relief 8+6", "secant 4+2", "secant 8+3")
+EEVEE_FLOOR = 0.3  # s: EEVEE compile times below this are within its render-time spread here
+
+
+def _compile(seconds):
+    if seconds is None or not math.isfinite(seconds):
+        return "-"
+    return f"< {EEVEE_FLOOR}" if seconds < EEVEE_FLOOR else f"{seconds:.1f}"
+
+
+def markdown(out, rows, found, machine, configs=README_CONFIGS):
+    """bench.md: the README's table (a subset of configs per scene) and the targets, from the rows."""
+    def f(v, fmt):
+        return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
+
+    lines = [f"Machine: {machine}.", "",
+             "| scene | height | config | UV p95 vs 0.5 px (tx) | UV p95 vs exact (tx) | PSNR (dB) | render (s) "
+             "| Cycles mem (MB) | nodes | reads | EEVEE compile (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["config"] not in configs:
+            continue
+        lines.append(
+            f"| {r['scene']} | {r['height']} | {r['config']} | {f(r['uv_p95'], '.3f')} | {f(r['uv_p95_exact'], '.3f')} "
+            f"| {f(r['shaded_psnr_db'], '.1f')} | {f(r['render_s'], '.3f')} | {f(r['cycles_mem_mb'], '.0f')} "
+            f"| {r['nodes']} | {r['reads']} | {_compile(r['eevee_compile_s'])} |")
+    lines += ["", "| scene | height | against | cheapest config with p95 <= 0.5 tx | time vs 0.5 px | time vs 1 px "
+              "| memory vs 0.5 px | bar | met |", "|---|---|---|---|---|---|---|---|---|"]
+    for t in found:
+        lines.append(
+            f"| {t['scene']} | {t['height']} | {'0.5 px render' if t['against'] == 'uv_p95' else 'exact hit'} "
+            f"| {t['config'] or 'none'} | {f(t['time_vs_0.5px'], '.2f')} | {f(t['time_vs_1px'], '.2f')} "
+            f"| {f(t['mem_vs_0.5px'], '.3f')} | {t['bar']} | {({True: 'yes', False: 'no', None: '-'})[t['met']]} |")
+    with open(os.path.join(out, "bench.md"), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
