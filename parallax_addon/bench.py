@@ -103,6 +103,12 @@ def _eevee_compile(scene, material, obj, after=3):
     obj.data.materials.append(material)
     times = []
     try:
+        if not _eevee_compile.warm:  # the first EEVEE render of a process compiles the engine's shaders
+            node = material.node_tree.nodes[api.NODE_NAME]
+            node.inputs["Parallax"].default_value = 0.0
+            bpy.ops.render.render(write_still=False, scene=scene.name)
+            node.inputs["Parallax"].default_value = 1.0
+            _eevee_compile.warm = True
         for _ in range(1 + after):
             t0 = time.perf_counter()
             bpy.ops.render.render(write_still=False, scene=scene.name)
@@ -114,6 +120,9 @@ def _eevee_compile(scene, material, obj, after=3):
         for m in before:
             obj.data.materials.append(m)
     return max(times[0] - statistics.median(times[1:]), 0.0)
+
+
+_eevee_compile.warm = False
 
 
 def _shaded_error(a, b):
@@ -241,6 +250,10 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
 def run(out="out/bench", quick=False, heights=None, scene_names=None, samples=None, repeats=None, eevee="auto"):
     """Run the benchmark; returns the rows. See the module docstring."""
     os.makedirs(out, exist_ok=True)
+    # Driver shader caches on disk (Mesa here, NVIDIA's too) would hide EEVEE compile times on every
+    # run after the first; the GL context is made at the first EEVEE render, after this.
+    os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
+    os.environ.setdefault("__GL_SHADER_DISK_CACHE", "0")
     heights = heights or (["bricks"] if quick else ["bricks", "toybox"])
     scene_names = scene_names or (["closeup", "floor"] if quick else list(bench_scenes.SCENES))
     samples = samples or (1 if quick else 8)
