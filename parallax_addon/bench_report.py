@@ -105,8 +105,12 @@ def pareto(out, rows, path=None):
     import matplotlib.pyplot as plt
 
     keys = sorted({(r["scene"], r["height"]) for r in rows})
-    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
-    for ax, key in zip(axes[0], keys):
+    cols = min(len(keys), 3)
+    nrows = -(-len(keys) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols, 3.8 * nrows), squeeze=False)
+    for ax in axes.flat[len(keys):]:
+        ax.set_visible(False)
+    for ax, key in zip(axes.flat, keys):
         group = [r for r in rows if (r["scene"], r["height"]) == key]
         for method in dict.fromkeys(r["method"] for r in group):
             pts = sorted((r["render_s"], max(r["uv_p95"], 1e-4), r["config"]) for r in group if r["method"] == method)
@@ -122,7 +126,7 @@ def pareto(out, rows, path=None):
         ax.set_ylabel("UV error p95 (texels)")
         ax.set_title(f"{key[0]} / {key[1]}", fontsize=9)
         ax.grid(True, alpha=0.3)
-    axes[0][0].legend(fontsize=7)
+    axes.flat[0].legend(fontsize=7)
     fig.tight_layout()
     path = path or os.path.join(out, "pareto.png")
     fig.savefig(path, dpi=110)
