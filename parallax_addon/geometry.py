@@ -26,9 +26,10 @@ def plane_frame(obj):
     return p0, u0, jac, grad, normal / np.linalg.norm(normal)
 
 
-def plane_surface_view(obj, camera, uv0, units):
+def plane_surface_view(obj, camera, uv0, units, with_cos=False):
     """The physical-units view vector (numpy_parallax.surface_view) per UV on a flat object with
-    affine UVs, from its geometry and the camera alone: what the Surface View group must compute."""
+    affine UVs, from its geometry and the camera alone: what the Surface View group must compute.
+    with_cos=True also returns the cosine to the normal (the adaptive layer count's input)."""
     p0, u0, jac, grad, normal = plane_frame(obj)
     cam = np.array(camera.matrix_world.translation)
     pts = p0 + (uv0.astype(np.float64) - u0) @ jac.T
@@ -42,4 +43,5 @@ def plane_surface_view(obj, camera, uv0, units):
         w = m @ (n_obj / np.linalg.norm(n_obj))
     n = len(pts)
     tile = lambda v: np.broadcast_to(v, (n, 3))
-    return npx.surface_view(inc, tile(grad[0]), tile(grad[1]), tile(normal), tile(w))
+    view = npx.surface_view(inc, tile(grad[0]), tile(grad[1]), tile(normal), tile(w))
+    return (view, inc @ normal) if with_cos else view

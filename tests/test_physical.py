@@ -51,18 +51,25 @@ def test_surface_view_matches_geometry(case, units, elevation):
     assert np.percentile(rel, 99) < 2e-4, (rel.mean(), rel.max())
 
 
-@pytest.mark.parametrize("method,layers", [("pom", 32), ("relief", 16), ("parallax", None)])
+@pytest.mark.parametrize("method,layers", [("pom", 32), ("relief", 16), ("parallax", None), ("pom", "adaptive")])
 def test_physical_trace_matches_numpy(method, layers):
-    """The whole group in OBJECT units against numpy fed with the geometry's view vector."""
+    """The whole group in OBJECT units against numpy fed with the geometry's view vector (and, for
+    adaptive layers, the cosine to the normal, which physical units no longer carry in V.z)."""
+    from parallax_addon import geometry
+
     rig = Rig(elevation=35, azimuth=25, resolution=64, **CASES["stretched_rotated"])
     image, values = rig.image("smooth", smooth_field())
     uv0, cover = rig.uv0()
     depth, midlevel = 0.08, 0.5
-    group = api.build_group(method=method, layers=layers or 1, height=image, units="OBJECT")
+    adaptive = layers == "adaptive"
+    counts = dict(adaptive=True, min_layers=4, max_layers=24) if adaptive else dict(layers=layers or 1)
+    group = api.build_group(method=method, height=image, units="OBJECT", **counts)
     uv, _ = rig.group_output(group, depth, reference=1.0 - midlevel)
-    view = analytic_surface_view(rig, uv0, "OBJECT")
-    want = npx.trace(method, uv0[cover], view[cover], npx.HeightField(values), depth, layers=layers,
-                     refine_steps=api.DEFAULT_REFINE.get(method, 0), reference=1.0 - midlevel)
+    view, cos = geometry.plane_surface_view(rig.plane, rig.camera, uv0, "OBJECT", with_cos=True)
+    assert not adaptive or abs(view[cover, 2] - cos[cover]).max() > 0.1, "z must differ from cos here"
+    numpy_counts = dict(min_layers=4, max_layers=24, cos=cos[cover]) if adaptive else dict(layers=layers)
+    want = npx.trace(method, uv0[cover], view[cover], npx.HeightField(values), depth,
+                     refine_steps=api.DEFAULT_REFINE.get(method, 0), reference=1.0 - midlevel, **numpy_counts)
     err = npx.texel_error(uv[cover], want.uv, values.shape[::-1])
     moved = npx.texel_error(uv0[cover], want.uv, values.shape[::-1])
     assert moved.mean() > 1.0, "the relief must move the UVs for this check to mean anything"
