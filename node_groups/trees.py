@@ -63,21 +63,26 @@ def ensure_group(kind, settings, name, inputs, outputs, build, group=None):
 
 
 def _ensure_interface(group, inputs, outputs):
+    """Make the group's sockets exactly `outputs` then `inputs`, keeping every socket that already
+    matches (name, side, type): group nodes keep their values and links on those."""
     wanted = [(n, "OUTPUT", t, d) for n, t, d in outputs] + [(n, "INPUT", t, d) for n, t, d in inputs]
-    have = [
-        (item.name, item.in_out, item.socket_type)
-        for item in group.interface.items_tree
-        if item.item_type == "SOCKET"
-    ]
-    if have == [(n, io, _SOCKET_TYPES[t]) for n, io, t, _ in wanted]:
-        return
-    group.interface.clear()
-    for name, in_out, stype, default in wanted:
-        sock = group.interface.new_socket(name, in_out=in_out, socket_type=_SOCKET_TYPES[stype])
-        if default is not None and in_out == "INPUT":
-            sock.default_value = default
-        if stype == "VECTOR" and in_out == "INPUT":
-            sock.hide_value = True
+    by_key = {(n, io): (_SOCKET_TYPES[t], d) for n, io, t, d in wanted}
+    kept = {}
+    for item in [i for i in group.interface.items_tree if i.item_type == "SOCKET"]:
+        key = (item.name, item.in_out)
+        if key in kept or by_key.get(key, (None,))[0] != item.socket_type:
+            group.interface.remove(item)
+        else:
+            kept[key] = item
+    for position, (name, in_out, stype, default) in enumerate(wanted):
+        item = kept.get((name, in_out))
+        if item is None:
+            item = group.interface.new_socket(name, in_out=in_out, socket_type=_SOCKET_TYPES[stype])
+            if default is not None and in_out == "INPUT":
+                item.default_value = default
+            if stype == "VECTOR" and in_out == "INPUT":
+                item.hide_value = True
+        group.interface.move(item, position)
 
 
 class Tree:

@@ -566,6 +566,9 @@ def _require_node(material):
         raise ParallaxError(
             f"the parallax node of {material.name!r} was deleted or replaced; run api.remove() to clean up"
         )
+    if node.node_tree.get("px_version") != node_groups.GROUP_VERSION:
+        # Saved by an older version of the add-on: rebuild in place (links and values are kept).
+        _build(group_spec(node.node_tree), group=node.node_tree)
     return node
 
 

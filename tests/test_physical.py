@@ -192,3 +192,20 @@ def test_physical_units_bad_input_names_the_fix(fresh):
         api.use_true_displacement(mat, True)
     api.remove(mat)
     assert api.snapshot(mat) == before
+
+
+def test_groups_from_an_older_version_are_rebuilt_before_use(fresh):
+    """A .blend saved before the Parallax input existed: the first API call brings the group up to date."""
+    from parallax_addon import scenes
+
+    plane = scenes.plane()
+    mat = _uv_probe_material("m")
+    plane.data.materials.append(mat)
+    node = api.apply(mat, height=scenes.float_image("h", smooth_field(16)), units="OBJECT", scale=0.1)
+    group = node.node_tree
+    group["px_version"] = 1
+    group.interface.remove(group.interface.items_tree["Parallax"])
+    assert "Parallax" not in node.inputs
+    api.use_true_displacement(mat, True)
+    assert node.node_tree == group and node.inputs["Parallax"].default_value == 0.0
+    assert node.inputs["Scale"].default_value == pytest.approx(0.1), "values survive the rebuild"
