@@ -126,6 +126,7 @@ def apply(
     *,
     units="UV",
     midlevel=None,
+    from_displacement=False,
     **options,
 ):
     """Insert a parallax group into `material` and route every texture that read its UV through it.
@@ -138,17 +139,34 @@ def apply(
     reference: depth of the polygon inside the relief (0: the polygon is the top). With physical units
     give midlevel instead, as on the Displacement node (the height that stays on the polygon);
     reference = 1 - midlevel.
+
+    from_displacement=True takes height, channel, units, scale and midlevel from the Displacement node
+    that feeds the Material Output (its Height read from an Image Texture, directly or through a
+    Separate Color), and unlinks it from the output (remove() links it back): the material then shows
+    with parallax the relief it showed with displacement. use_true_displacement() switches back.
     """
     tree = _material_tree(material)
     if STATE_PROP in material:
         raise ParallaxError(
             f"material {material.name!r} already has parallax; use api.update() to change it or api.remove() first"
         )
+    displacement_link = None
+    if from_displacement:
+        taken, displacement_link = _from_displacement(tree)
+        clash = sorted(k for k in taken if k in options or (k == "height" and height is not None))
+        if clash:
+            raise ParallaxError(f"from_displacement=True sets {', '.join(clash)} from the Displacement node; "
+                                "drop them from the call or leave from_displacement off")
+        height = taken.pop("height")
+        scale, midlevel, units, reference = taken.pop("scale"), taken.pop("midlevel"), taken.pop("units"), None
+        options.update(taken)
     scale = _depth_scale(scale)
     reference = _reference(reference, midlevel, 0.0)
     _check_uv_map(material, uv_map)
     spec = make_spec(method, layers, height, uv_map=uv_map, units=units, **options)
     consumers = _uv_consumers(tree, uv_map or "")
+    if displacement_link is not None:  # the height texture stays on its own UV, for true displacement
+        consumers = [(n, sock) for n, sock in consumers if n != height]
     output = _surface_output(tree) if clip_edges else None
     group = _build(spec)
 
@@ -180,6 +198,9 @@ def apply(
         rewired.append(_link_record(socket, old))
         tree.links.new(node.outputs["UV"], socket)
 
+    if displacement_link is not None:
+        rewired.append(_link_record(displacement_link.to_socket, displacement_link.from_socket))
+        tree.links.remove(displacement_link)
     clip = []
     if output is not None:
         clip = _clip_edges(tree, output, node, rewired)
@@ -393,6 +414,41 @@ def _unclip(tree, state):
             tree.nodes.remove(tree.nodes[name])
     state["nodes"] = [n for n in state["nodes"] if n not in state["clip"]]
     state["clip"] = []
+
+
+def _from_displacement(tree):
+    """apply() settings from the Displacement node on the active Material Output, and its link."""
+    out = _output_node(tree)
+    sock = out.inputs["Displacement"]
+    hint = "or pass height=, scale=, midlevel= and units= yourself"
+    if not sock.is_linked or sock.links[0].from_node.bl_idname != "ShaderNodeDisplacement":
+        raise ParallaxError(f"from_displacement: the Material Output's Displacement is not fed by a Displacement node; {hint}")
+    disp = sock.links[0].from_node
+    for name in ("Midlevel", "Scale"):
+        if disp.inputs[name].is_linked:
+            raise ParallaxError(f"from_displacement: the Displacement node's {name} is linked, not a value; {hint}")
+    if disp.space not in ("OBJECT", "WORLD"):
+        raise ParallaxError(f"from_displacement: Displacement space {disp.space!r} is not supported (Object or World); {hint}")
+    height = disp.inputs["Height"]
+    link = height.links[0] if height.is_linked else None
+    src, channel = (link.from_node, "A" if link.from_socket.identifier == "Alpha" else "R") if link else (None, "R")
+    if src is not None and src.bl_idname in ("ShaderNodeSeparateColor", "ShaderNodeSeparateRGB"):
+        channel = {"Red": "R", "Green": "G", "Blue": "B", "R": "R", "G": "G", "B": "B"}.get(link.from_socket.name, "R")
+        if getattr(src, "mode", "RGB") != "RGB":
+            raise ParallaxError(f"from_displacement: the Separate Color node is in {src.mode} mode; use RGB, {hint}")
+        inner = src.inputs[0].links[0] if src.inputs[0].is_linked else None
+        src = inner.from_node if inner is not None else None
+    if src is None or src.bl_idname != "ShaderNodeTexImage" or src.image is None:
+        raise ParallaxError(f"from_displacement: the Displacement node's Height does not come from an Image Texture; {hint}")
+    vector = src.inputs["Vector"]
+    if vector.is_linked and vector.links[0].from_node.bl_idname not in ("ShaderNodeTexCoord", "ShaderNodeUVMap"):
+        raise ParallaxError(
+            f"from_displacement: the height texture {src.name!r} reads a transformed UV "
+            f"({vector.links[0].from_node.name!r}); parallax samples heights on the plain UV, {hint}")
+    # An Image Texture's Color into Height is Blender's colour-to-float; for greyscale maps that is R.
+    settings = dict(height=src, channel=channel, units=disp.space, scale=disp.inputs["Scale"].default_value,
+                    midlevel=disp.inputs["Midlevel"].default_value)
+    return settings, sock.links[0]
 
 
 def _output_node(tree):

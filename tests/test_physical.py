@@ -209,3 +209,73 @@ def test_groups_from_an_older_version_are_rebuilt_before_use(fresh):
     api.use_true_displacement(mat, True)
     assert node.node_tree == group and node.inputs["Parallax"].default_value == 0.0
     assert node.inputs["Scale"].default_value == pytest.approx(0.1), "values survive the rebuild"
+
+
+def _displaced_principled(image):
+    """A material the way artists set up displacement: albedo and a height map on the UV, the height
+    through a Displacement node (Object space, midlevel 0.5, scale 0.08)."""
+    import bpy
+
+    mat = bpy.data.materials.new("Displaced")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nt = mat.node_tree
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    albedo = nt.nodes.new("ShaderNodeTexImage")
+    albedo.name = "Albedo"
+    albedo.image = image
+    nt.links.new(albedo.outputs["Color"], nt.nodes["Principled BSDF"].inputs["Base Color"])
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.name = "Height"
+    tex.image = image
+    tex.interpolation = "Cubic"
+    disp = nt.nodes.new("ShaderNodeDisplacement")
+    disp.inputs["Midlevel"].default_value = 0.5
+    disp.inputs["Scale"].default_value = 0.08
+    nt.links.new(tex.outputs["Color"], disp.inputs["Height"])
+    nt.links.new(disp.outputs[0], out.inputs["Displacement"])
+    return mat
+
+
+def test_apply_from_an_existing_displacement_node(fresh):
+    from parallax_addon import scenes
+
+    plane = scenes.plane()
+    image = scenes.float_image("h", smooth_field(16))
+    mat = _displaced_principled(image)
+    plane.data.materials.append(mat)
+    before = api.snapshot(mat)
+    node = api.apply(mat, from_displacement=True, method="pom", layers=16)
+    s = api.settings(mat)
+    assert (s["units"], s["height"]["image"], s["height"]["interpolation"]) == ("OBJECT", "h", "Cubic")
+    assert s["scale"] == pytest.approx(0.08) and s["midlevel"] == pytest.approx(0.5)
+    out = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    assert not out.inputs["Displacement"].is_linked, "parallax replaces the displacement"
+    assert node.outputs["UV"].links[0].to_node.name == "Albedo"
+    assert not mat.node_tree.nodes["Height"].inputs["Vector"].is_linked, "the height map keeps its own UV"
+    api.use_true_displacement(mat, True)
+    ours = mat.node_tree.nodes["Parallax Displacement"]
+    assert (ours.space, ours.inputs["Scale"].default_value) == ("OBJECT", pytest.approx(0.08))
+    api.remove(mat)
+    assert api.snapshot(mat) == before
+
+
+def test_apply_from_displacement_explains_what_it_cannot_read(fresh):
+    from parallax_addon import scenes
+
+    plane = scenes.plane()
+    mat = _uv_probe_material("m")
+    plane.data.materials.append(mat)
+    with pytest.raises(api.ParallaxError, match="not fed by a Displacement node"):
+        api.apply(mat, from_displacement=True)
+    image = scenes.float_image("h", smooth_field(16))
+    mat = _displaced_principled(image)
+    plane.data.materials.append(mat)
+    mapping = mat.node_tree.nodes.new("ShaderNodeMapping")
+    mat.node_tree.links.new(mapping.outputs[0], mat.node_tree.nodes["Height"].inputs["Vector"])
+    with pytest.raises(api.ParallaxError, match="transformed UV"):
+        api.apply(mat, from_displacement=True)
+    mat.node_tree.nodes.remove(mapping)
+    with pytest.raises(api.ParallaxError, match="drop them"):
+        api.apply(mat, from_displacement=True, height=image)
+    assert api.STATE_PROP not in mat
