@@ -97,6 +97,36 @@ class PARALLAX_OT_apply(bpy.types.Operator):
         return result
 
 
+class PARALLAX_OT_from_displacement(bpy.types.Operator):
+    """Replace the material's Displacement node by parallax of the same height, space, scale and midlevel"""
+
+    bl_idname = "parallax.from_displacement"
+    bl_label = "Parallax from Displacement"
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
+
+    @classmethod
+    def poll(cls, context):
+        material = _material_or_message(cls, context, applied=False)
+        if material is None:
+            return False
+        if not properties.has_displacement(material):
+            cls.poll_message_set(f"Material {material.name!r} has no Displacement node on its Material Output")
+            return False
+        return True
+
+    def execute(self, context):
+        material = properties.active_material(context)
+        s = material.parallax
+        keep = {k: v for k, v in properties.spec_kwargs(material).items()
+                if k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "uv_map")}
+
+        def apply():
+            api.apply(material, from_displacement=True, clip_edges=s.clip_edges, **keep)
+            properties.adopt_applied(material)  # the panel now shows what was read from the node
+
+        return _run(self, apply)
+
+
 class _OnParallax:
     """Base of the operators that change a material's parallax: undoable; poll needs an applied material."""
 
@@ -286,6 +316,7 @@ class PARALLAX_OT_add_node(bpy.types.Operator):
 
 CLASSES = (
     PARALLAX_OT_apply,
+    PARALLAX_OT_from_displacement,
     PARALLAX_OT_update,
     PARALLAX_OT_remove,
     PARALLAX_OT_true_displacement,

@@ -129,6 +129,8 @@ def _draw_buttons(layout, material, applied):
         row = layout.row(align=True)
         row.operator("parallax.apply", text="Apply", icon="CHECKMARK").target = "ACTIVE"
         row.operator("parallax.apply", text="Apply to Selected").target = "SELECTED"
+        if properties.has_displacement(material):
+            layout.operator("parallax.from_displacement", text="Parallax from Displacement", icon="MOD_DISPLACE")
         return
     pending = properties.pending_changes(material) if applied is not None else False
     if isinstance(pending, str):

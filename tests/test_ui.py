@@ -790,3 +790,27 @@ def test_view_vectors_match_the_node_group_in_cycles(fresh, units):
     assert len(index) > 100
     got = pixels[..., :3].reshape(-1, 3)[index]
     assert np.abs(got - view).max() < 1e-4 * max(1.0, np.abs(view).max())
+
+
+def test_parallax_from_displacement_operator_adopts_the_node(scene):
+    mat, image = scene["mat"], scene["image"]
+    nt = mat.node_tree
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    disp = nt.nodes.new("ShaderNodeDisplacement")
+    disp.space = "WORLD"
+    disp.inputs["Midlevel"].default_value = 0.25
+    disp.inputs["Scale"].default_value = 0.03
+    nt.links.new(tex.outputs["Color"], disp.inputs["Height"])
+    with override(scene):
+        assert not bpy.ops.parallax.from_displacement.poll(), "no Displacement node on the output yet"
+        nt.links.new(disp.outputs[0], out.inputs["Displacement"])
+        assert bpy.ops.parallax.from_displacement.poll()
+        before = api.snapshot(mat)
+        assert bpy.ops.parallax.from_displacement() == {"FINISHED"}
+        s = mat.parallax
+        assert (s.units, s.height_image, round(s.scale, 6), round(s.midlevel, 6)) == ("WORLD", image, 0.03, 0.25)
+        assert properties.pending_changes(mat) is False, "the panel shows what is applied"
+        assert bpy.ops.parallax.remove() == {"FINISHED"}
+    assert api.snapshot(mat) == before
