@@ -49,5 +49,14 @@ def main(argv=None):
     return 0
 
 
+def _cli():
+    """main() with bad input reported as one line (what is wrong, how to fix it) and exit status 2."""
+    try:
+        return main()
+    except (FileNotFoundError, ValueError) as err:  # api.ParallaxError is a ValueError
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(_cli())

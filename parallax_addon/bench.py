@@ -256,6 +256,8 @@ def run(out="out/bench", quick=False, heights=None, scene_names=None, samples=No
     os.environ.setdefault("__GL_SHADER_DISK_CACHE", "0")
     heights = heights or (["bricks"] if quick else ["bricks", "toybox"])
     scene_names = scene_names or (["closeup", "floor"] if quick else list(bench_scenes.SCENES))
+    for height in heights:  # fail before the first render, not after an hour
+        bench_scenes.height_path(height)
     samples = samples or (1 if quick else 8)
     repeats = repeats or (1 if quick else 3)
     measured_eevee = set()

@@ -32,6 +32,9 @@ def load(name_or_path):
 
     assets = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets")
     path = name_or_path if os.path.exists(name_or_path) else os.path.join(assets, f"{name_or_path}_height.png")
+    if not os.path.exists(path):
+        raise FileNotFoundError(
+            f"height map {name_or_path!r}: no such file and no bundled asset of that name (bundled: bricks, toybox)")
     if path.endswith(".png") and os.path.dirname(os.path.abspath(path)) == assets:
         sys.path.insert(0, assets)
         try:
@@ -103,7 +106,7 @@ def run(out="out/bench", heights=None, quick=False):
         t0 = time.perf_counter()
         values = load(name)
         rows = sweep(values, count=count)
-        label = os.path.splitext(os.path.basename(name))[0]
+        label = os.path.splitext(os.path.basename(name))[0].replace("_height", "")  # as bench.py names it
         for r in rows:
             r["height"] = label
         all_rows += rows

@@ -60,14 +60,20 @@ def build(scene_def, resolution):
     return scene, obj
 
 
-def load_height(path_or_name):
-    """A bundled asset name (bricks, toybox) or a path to any image Blender reads; Non-Color."""
+def height_path(path_or_name):
+    """The file of a bundled asset name (bricks, toybox) or of a path; FileNotFoundError names both."""
     path = path_or_name
     if not os.path.exists(path):
         path = os.path.join(ASSETS, f"{path_or_name}_height.png")
     if not os.path.exists(path):
-        raise FileNotFoundError(f"height map {path_or_name!r}: no such file and no bundled asset of that name")
-    image = bpy.data.images.load(path, check_existing=True)
+        raise FileNotFoundError(
+            f"height map {path_or_name!r}: no such file and no bundled asset of that name (bundled: bricks, toybox)")
+    return path
+
+
+def load_height(path_or_name):
+    """A bundled asset name or a path to any image Blender reads, as a Non-Color image."""
+    image = bpy.data.images.load(height_path(path_or_name), check_existing=True)
     image.colorspace_settings.name = "Non-Color"
     return image
 

@@ -63,3 +63,12 @@ def test_bench_numpy_quick(tmp_path):
     assert pom[(20, 64)] < pom[(20, 8)], "more layers must mean less error against the exact hit"
     assert (tmp_path / "numpy_sweep_bricks.png").stat().st_size > 1000
     assert "fewest reads" in log
+
+
+@pytest.mark.parametrize("mode", [[], ["--numpy"]])
+def test_bench_names_a_missing_height_map_and_exits_2(tmp_path, mode):
+    proc = subprocess.run([sys.executable, "-m", "parallax_addon", "bench", "--quick", *mode, "--height", "nosuchmap",
+                           "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "nosuchmap" in proc.stderr and "bundled: bricks, toybox" in proc.stderr
+    assert not (tmp_path / "bench.csv").exists()
