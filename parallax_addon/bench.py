@@ -145,7 +145,7 @@ def _uv_errors(uv, ref, size, resolved):
         "uv_mean": s["mean"], "uv_p95": s["p95"], "uv_p99": s["p99"], "uv_max": s["max"],
         "uv_p95_resolved": r["p95"], "px_both": int(both.sum()),
         "px_only_test": int((a & ~b).sum()), "px_only_reference": int((b & ~a).sum()),
-    }, err, both
+    }
 
 
 def _exact_hits(scene, mat, obj, height, scene_def):
@@ -211,8 +211,16 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
             samples=samples,
         ), shaded, uv
 
+    def finish(row, shaded, uv):
+        """Errors against the reference (and the exact hit), then record and report the row."""
+        row.update(_uv_errors(uv, reference[1], size, resolved), uv_p95_exact=exact_p95(uv))
+        row["shaded_rmse"], row["shaded_psnr_db"] = _shaded_error(shaded, reference[0])
+        rows.append(row)
+        images[row["config"]] = (shaded, uv)
+        log(row)
+
     # Reference and the coarser true-displacement row.
-    reference = None
+    reference = resolved = None
     for dicing in sorted(DICING):  # 0.5 first: it is the reference
         api.use_true_displacement(mat, True, dicing_rate=dicing)
         bench_scenes.set_normal_map(mat, False)
@@ -223,27 +231,16 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
             reference = (shaded, uv)
             footprint = npx.texel_footprint(uv[..., :2], size)
             resolved = np.nan_to_num(footprint, nan=np.inf) * min(DICING) <= RESOLVED_TEXELS
-        errors, _, _ = _uv_errors(uv, reference[1], size, resolved)
-        row.update(errors, uv_p95_exact=exact_p95(uv))
-        row["shaded_rmse"], row["shaded_psnr_db"] = _shaded_error(shaded, reference[0])
-        rows.append(row)
-        images[row["config"]] = (shaded, uv)
-        log(row)
+        finish(row, shaded, uv)
 
     for method, layers, refine in (QUICK_CONFIGS if quick else FULL_CONFIGS):
-        label = f"{method} {layers}" + (f"+{refine}" if refine else "") if layers > 1 or method in ("steep", "pom") else method
+        label = method if method in ("parallax", "offset_limited") else f"{method} {layers}" + (f"+{refine}" if refine else "")
         api.purge_unused_groups()
         t0 = time.perf_counter()
         api.update(mat, method=method, layers=layers, refine_steps=refine if method in ("relief", "secant") else None)
         build_s = time.perf_counter() - t0
         eevee_s = _eevee_compile(scene, mat, obj) if eevee(label) else float("nan")
-        row, shaded, uv = measure(label, method, layers, refine, 0.0, build_s, eevee_s)
-        errors, err, both = _uv_errors(uv, reference[1], size, resolved)
-        row.update(errors, uv_p95_exact=exact_p95(uv))
-        row["shaded_rmse"], row["shaded_psnr_db"] = _shaded_error(shaded, reference[0])
-        rows.append(row)
-        images[label] = (shaded, uv)
-        log(row)
+        finish(*measure(label, method, layers, refine, 0.0, build_s, eevee_s))
     return rows, images, reference, size
 
 
