@@ -130,6 +130,8 @@ def height_sampler(height):
             t.set(tex.inputs["Vector"], uv)
             if height.channel == "A":
                 raw = tex.outputs["Alpha"]
+            elif height.channel == "L":
+                raw = tex.outputs["Color"]  # into a float socket: the implicit luminance conversion
             else:
                 # A dot product picks the channel exactly; a Separate Color node would also do, but
                 # Cycles keeps stack slots for its unused outputs and 128 layers overflow the SVM stack.

@@ -86,7 +86,8 @@ def build_group(method="pom", layers=32, height=None, scale=None, **options):
         "OBJECT" / "WORLD": the Scale of a Displacement node in that space, so parallax shows what true
         displacement would; the frame is derived per shading point from the UV input itself (no mesh
         data to keep current).
-    channel (R/G/B/A), convention (HEIGHT: 1 is the top; DEPTH: 0 is the top), invert,
+    channel (R/G/B/A, or L: luminance, the fastest, exact for greyscale maps), convention (HEIGHT:
+    1 is the top; DEPTH: 0 is the top), invert,
     interpolation, extension (default: the image node's, else Linear/REPEAT), uv_map ("" = active).
     scale: if given, the default of the group's Scale input (relief depth in `units`).
     Identical settings return the same group.
@@ -431,7 +432,8 @@ def _from_displacement(tree):
         raise ParallaxError(f"from_displacement: Displacement space {disp.space!r} is not supported (Object or World); {hint}")
     height = disp.inputs["Height"]
     link = height.links[0] if height.is_linked else None
-    src, channel = (link.from_node, "A" if link.from_socket.identifier == "Alpha" else "R") if link else (None, "R")
+    # Color into Height is Blender's colour-to-float (luminance): channel L is exactly that.
+    src, channel = (link.from_node, "A" if link.from_socket.identifier == "Alpha" else "L") if link else (None, "L")
     if src is not None and src.bl_idname in ("ShaderNodeSeparateColor", "ShaderNodeSeparateRGB"):
         channel = {"Red": "R", "Green": "G", "Blue": "B", "R": "R", "G": "G", "B": "B"}.get(link.from_socket.name, "R")
         if getattr(src, "mode", "RGB") != "RGB":
@@ -445,7 +447,6 @@ def _from_displacement(tree):
         raise ParallaxError(
             f"from_displacement: the height texture {src.name!r} reads a transformed UV "
             f"({vector.links[0].from_node.name!r}); parallax samples heights on the plain UV, {hint}")
-    # An Image Texture's Color into Height is Blender's colour-to-float; for greyscale maps that is R.
     settings = dict(height=src, channel=channel, units=disp.space, scale=disp.inputs["Scale"].default_value,
                     midlevel=disp.inputs["Midlevel"].default_value)
     return settings, sock.links[0]
@@ -478,7 +479,7 @@ def _displacement_on(material, tree, node, state, dicing_rate):
     if h.image:
         tex = new("ShaderNodeTexImage", "Height", 0, image=bpy.data.images[h.image],
                   interpolation=h.interpolation, extension=h.extension)
-        raw = tex.outputs["Alpha"] if h.channel == "A" else None
+        raw = {"A": tex.outputs["Alpha"], "L": tex.outputs["Color"]}.get(h.channel)
         if raw is None:
             pick = new("ShaderNodeVectorMath", "Channel", 260, operation="DOT_PRODUCT")
             pick.inputs[1].default_value = tuple(1.0 if c == h.channel else 0.0 for c in "RGB")

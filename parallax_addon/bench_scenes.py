@@ -128,7 +128,9 @@ def lit_material(name, albedo, normal, height, scene_def):
     nmap.name = "Bench Normal Map"
     nt.links.new(ntex.outputs["Color"], nmap.inputs["Color"])
     nt.links.new(nmap.outputs["Normal"], bsdf.inputs["Normal"])
-    api.apply(mat, height=height, method="pom", layers=16, units="OBJECT", scale=scene_def.depth, midlevel=1.0)
+    # Height maps here are greyscale: channel L (luminance) reads them exactly, one node per read fewer.
+    api.apply(mat, height=height, method="pom", layers=16, units="OBJECT", scale=scene_def.depth, midlevel=1.0,
+              channel="L")
     return mat
 
 

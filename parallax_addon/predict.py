@@ -23,6 +23,7 @@ from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
 from . import numpy_parallax as npx
+from . import scenes
 from .preferences import LAYERED
 
 MAX_POINTS = 1024
@@ -308,7 +309,12 @@ def height_field(image, channel="R", convention="HEIGHT", invert=False, interpol
     def compute():
         buf = np.empty(w * h * image.channels, np.float32)
         image.pixels.foreach_get(buf)
-        return buf.reshape(h, w, image.channels)[..., min("RGBA".index(channel), image.channels - 1)].copy()
+        px = buf.reshape(h, w, image.channels)
+        if channel == "L":  # luminance, as Blender converts a colour to a float
+            if image.channels < 3:
+                return px[..., 0].copy()
+            return (px[..., :3] @ np.asarray(scenes.LUMINANCE, np.float32)).astype(np.float32)
+        return px[..., min("RGBA".index(channel), image.channels - 1)].copy()
 
     return npx.HeightField(_memo(key, compute), convention, invert, interpolation, extension)
 

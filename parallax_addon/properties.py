@@ -103,7 +103,12 @@ class ParallaxMaterialSettings(bpy.types.PropertyGroup):
     height_group: PointerProperty(
         name="Height Group", type=bpy.types.NodeTree, poll=_shader_group, description="Procedural height"
     )
-    channel: EnumProperty(name="Channel", items=[(c, c, f"Read the {c} channel") for c in "RGBA"], default="R")
+    channel: EnumProperty(
+        name="Channel",
+        items=[(c, c, f"Read the {c} channel") for c in "RGBA"]
+        + [("L", "L", "Luminance (Blender's colour to float): the fastest, the same as R, G or B for greyscale maps")],
+        default="R",
+    )
     convention: EnumProperty(
         name="Convention",
         items=[

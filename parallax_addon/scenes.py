@@ -9,6 +9,9 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
+# Rec.709 luminance, Blender's colour-to-float in its default (linear Rec.709) working space.
+LUMINANCE = (0.2126, 0.7152, 0.0722)
+
 
 def reset():
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -118,7 +121,10 @@ def image_channel(image, channel="R"):
     w, h = image.size
     buf = np.empty(w * h * image.channels, dtype=np.float32)
     image.pixels.foreach_get(buf)
-    return buf.reshape(h, w, image.channels)[..., "RGBA".index(channel)].copy()
+    px = buf.reshape(h, w, image.channels)
+    if channel == "L":  # Blender's colour-to-float: luminance with the colour space's coefficients
+        return (px[..., :3] @ np.asarray(LUMINANCE, np.float32)).astype(np.float32)
+    return px[..., "RGBA".index(channel)].copy()
 
 
 def emission_material(name, connect):

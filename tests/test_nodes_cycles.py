@@ -65,3 +65,39 @@ def test_256_layers_render(rig):
     c = rig.cover
     expected = npx.trace("pom", rig.uv[c], rig.v[c], npx.HeightField(values), SCALE, layers=256)
     assert npx.error_summary(npx.texel_error(uv[c], expected.uv, (RES, RES)))["p99"] <= 0.01
+
+
+@pytest.mark.parametrize("method,layers", [("steep", 32), ("relief", 8), ("pom", 128)])
+def test_luminance_channel_equals_r_on_greyscale_maps(rig, method, layers):
+    """Channel L (Blender's colour-to-float, one node fewer per read) is R on a greyscale map, also
+    through the steep map's walls and at 128 layers (no extra SVM stack)."""
+    image, values = rig.images["steep"]
+    group = api.build_group(method=method, layers=layers, height=image, channel="L")
+    uv, _ = rig.group_output(group, SCALE)
+    c = rig.cover
+    expected = npx.trace(method, rig.uv[c], rig.v[c], npx.HeightField(values), SCALE, layers=layers,
+                         refine_steps=api.DEFAULT_REFINE.get(method, 0))
+    assert npx.error_summary(npx.texel_error(uv[c], expected.uv, (RES, RES)))["p99"] <= 0.01
+
+
+def test_luminance_channel_of_a_colour_map(rig):
+    """On a colour map, L is the luminance numpy's scenes.image_channel(..., "L") computes."""
+    import bpy
+
+    from parallax_addon import scenes
+
+    values = smooth_field()
+    h, w = values.shape
+    image = bpy.data.images.new("colour_height", w, h, alpha=True, float_buffer=True, is_data=True)
+    image.colorspace_settings.name = "Non-Color"
+    rgba = np.ones((h, w, 4), np.float32)
+    rgba[..., 0], rgba[..., 1], rgba[..., 2] = values, 1.0 - values, 0.25
+    image.pixels.foreach_set(rgba.ravel())
+    image.pack()
+    lum = scenes.image_channel(image, "L")
+    assert np.abs(lum - values).max() > 0.1, "a colour map whose luminance is not its R"
+    group = api.build_group(method="pom", layers=16, height=image, channel="L")
+    uv, _ = rig.group_output(group, SCALE)
+    c = rig.cover
+    expected = npx.trace("pom", rig.uv[c], rig.v[c], npx.HeightField(lum), SCALE, layers=16)
+    assert npx.error_summary(npx.texel_error(uv[c], expected.uv, (RES, RES)))["p99"] <= 0.01
