@@ -1,0 +1,50 @@
+"""Where a parallax group's render time goes, on the bench's close-up (256 px, 8 samples, bricks).
+
+    .venv/bin/python scripts/where_time_goes.py
+
+Prints the median of 5 Cycles renders for: the material with the trace compiled away (Parallax 0),
+one-read parallax, POM 8/32/64 with channel R and with channel L, and POM 64 with its image read
+replaced by the UV itself (a timing probe only: the result is wrong, the work per layer is not).
+"""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import bpy  # noqa: E402  (bpy before the add-on, which imports mathutils)
+
+from parallax_addon import api, bench, bench_scenes  # noqa: E402
+
+
+def main():
+    scene_def = bench_scenes.SCENES["closeup"]
+    scene, obj = bench_scenes.build(scene_def, scene_def.resolution)
+    height = bench_scenes.load_height("bricks")
+    mat = bench_scenes.lit_material("Bench", bench_scenes.albedo_for(height, "bricks"),
+                                    bench_scenes.normal_image(height, scene_def, "bricks"), height, scene_def)
+    obj.data.materials.append(mat)
+    node = api.parallax_node(mat)
+
+    def timed(label):
+        seconds = bench._timed(scene, mat, obj, samples=8, repeats=5)[0]
+        print(f"{label:55} {seconds:.3f} s", flush=True)
+
+    node.inputs["Parallax"].default_value = 0.0
+    timed("plain (Parallax 0: the trace is compiled away)")
+    node.inputs["Parallax"].default_value = 1.0
+    api.update(mat, method="parallax", channel="R")
+    timed("parallax, 1 read")
+    for layers in (8, 32, 64):
+        for channel in ("R", "L"):
+            api.update(mat, method="pom", layers=layers, channel=channel)
+            timed(f"pom {layers}, channel {channel}")
+    api.update(mat, method="pom", layers=64, channel="R")
+    sampler = next(g for g in bpy.data.node_groups if g.name.startswith(".PX Height"))
+    pick = next(n for n in sampler.nodes if n.bl_idname == "ShaderNodeVectorMath")
+    sampler.links.new(next(n for n in sampler.nodes if n.bl_idname == "NodeGroupInput").outputs["UV"], pick.inputs[0])
+    timed("pom 64, image read replaced by the UV (timing probe)")
+
+
+if __name__ == "__main__":
+    main()
