@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, field
 METHODS = ("parallax", "offset_limited", "steep", "pom", "relief", "secant")
 LAYERED = ("steep", "pom", "relief", "secant")
 REFINED = ("relief", "secant")
-# L: Blender's colour-to-float conversion (luminance), one node fewer per height read (about 10% of a
+# L: Blender's colour-to-float conversion (luminance), one node fewer per height read (10-15% of a
 # layer's cost); equal to R, G and B for greyscale maps, which most height maps are.
 CHANNELS = ("R", "G", "B", "A", "L")
 CONVENTIONS = ("HEIGHT", "DEPTH")
