@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench bench-quick bench-numpy bench-build package test-matrix assets clean
+.PHONY: demo test test-fast test-lts bench bench-quick bench-numpy bench-build package test-matrix assets clean
 
 $(STAMP): requirements.txt
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,10 @@ package: $(STAMP)
 
 test-matrix: $(STAMP)
 	bash scripts/test_matrix.sh
+
+# The smoke subset on the 4.2 and 4.5 LTS lines (CI runs it after `make test`).
+test-lts:
+	BLENDERS="4.2.23 4.5.15" bash scripts/test_matrix.sh
 
 assets: $(STAMP)
 	$(PY) assets/generate_assets.py
