@@ -42,7 +42,10 @@ def _build_top(t, spec, sampler, view, chunks, refiner):
 
     t.begin_frame("Tangent-space view")
     t.at(0, 0)
-    frame = t.group(view) if spec.units == "UV" else t.group(view, uv0)
+    if spec.units == "UV":
+        frame = t.group(view)
+    else:  # UV * Parallax: at Parallax 0 the Bump heights are constant and Cycles folds the Bumps away too
+        frame = t.group(view, t.vmath("SCALE", uv0, scale=t.i("Parallax")))
     vx, vy, vz = t.separate(frame.outputs["View"])
     cos = vz if spec.units == "UV" else frame.outputs["Cos"]
     t.at(1, 0)

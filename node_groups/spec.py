@@ -20,7 +20,7 @@ MAX_LAYERS = 256
 MAX_REFINE = 32
 
 # Bump when the generated trees change shape, so stored groups are rebuilt in place.
-GROUP_VERSION = 2
+GROUP_VERSION = 3
 
 
 class SpecError(ValueError):

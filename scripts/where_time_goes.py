@@ -2,7 +2,8 @@
 
     .venv/bin/python scripts/where_time_goes.py
 
-Prints the median of 5 Cycles renders for: the material with the trace compiled away (Parallax 0),
+Prints the median of 5 Cycles renders for: the material without parallax, and with POM 64 switched
+off (Parallax 0, which Cycles compiles away),
 one-read parallax, POM 8/32/64 with channel R and with channel L, and POM 64 with its image read
 replaced by the UV itself (a timing probe only: the result is wrong, the work per layer is not).
 """
@@ -30,8 +31,13 @@ def main():
         seconds = bench._timed(scene, mat, obj, samples=8, repeats=5)[0]
         print(f"{label:55} {seconds:.3f} s", flush=True)
 
+    settings = api.settings(mat)
+    api.remove(mat)
+    timed("the material without parallax")
+    node = api.apply(mat, height=height, method="pom", layers=64, units="OBJECT", scale=settings["scale"],
+                     midlevel=settings["midlevel"], channel="R")
     node.inputs["Parallax"].default_value = 0.0
-    timed("plain (Parallax 0: the trace is compiled away)")
+    timed("pom 64 with Parallax 0 (the trace is compiled away)")
     node.inputs["Parallax"].default_value = 1.0
     api.update(mat, method="parallax", channel="R")
     timed("parallax, 1 read")
