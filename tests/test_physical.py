@@ -83,6 +83,16 @@ def _uv_probe_material(name):
     return scenes.emission_material(name, lambda tree: tree.nodes.new("ShaderNodeTexCoord").outputs["UV"])
 
 
+def _probe_plane():
+    """A plane wearing a UV-emitting material, and a small height image: (plane, material, image)."""
+    from parallax_addon import scenes
+
+    plane = scenes.plane()
+    mat = _uv_probe_material("m")
+    plane.data.materials.append(mat)
+    return plane, mat, scenes.float_image("h", smooth_field(16))
+
+
 def _parallax_vs_displacement(rig, values, image, depth, midlevel, layers=64):
     """Render the same material with parallax and with api.use_true_displacement (0.5 px dicing).
 
@@ -144,12 +154,7 @@ def test_pom64_physical_matches_true_displacement_on_tiled_floor():
 def test_true_displacement_switch_is_reversible_and_follows_updates(fresh):
     import bpy
 
-    from parallax_addon import scenes
-
-    plane = scenes.plane()
-    mat = _uv_probe_material("m")
-    plane.data.materials.append(mat)
-    image = scenes.float_image("h", smooth_field(16))
+    plane, mat, image = _probe_plane()
     before = api.snapshot(mat)
     api.apply(mat, height=image, layers=16, units="OBJECT", scale=0.1, midlevel=0.5)
     applied = api.snapshot(mat)
@@ -173,12 +178,7 @@ def test_true_displacement_switch_is_reversible_and_follows_updates(fresh):
 
 
 def test_physical_units_bad_input_names_the_fix(fresh):
-    from parallax_addon import scenes
-
-    plane = scenes.plane()
-    mat = _uv_probe_material("m")
-    plane.data.materials.append(mat)
-    image = scenes.float_image("h", smooth_field(16))
+    plane, mat, image = _probe_plane()
     with pytest.raises(api.ParallaxError, match="not both"):
         api.apply(mat, height=image, units="WORLD", reference=0.2, midlevel=0.5)
     with pytest.raises(api.ParallaxError, match="invert=True"):
@@ -196,12 +196,8 @@ def test_physical_units_bad_input_names_the_fix(fresh):
 
 def test_groups_from_an_older_version_are_rebuilt_before_use(fresh):
     """A .blend saved before the Parallax input existed: the first API call brings the group up to date."""
-    from parallax_addon import scenes
-
-    plane = scenes.plane()
-    mat = _uv_probe_material("m")
-    plane.data.materials.append(mat)
-    node = api.apply(mat, height=scenes.float_image("h", smooth_field(16)), units="OBJECT", scale=0.1)
+    plane, mat, image = _probe_plane()
+    node = api.apply(mat, height=image, units="OBJECT", scale=0.1)
     group = node.node_tree
     group["px_version"] = 1
     group.interface.remove(group.interface.items_tree["Parallax"])
@@ -261,14 +257,9 @@ def test_apply_from_an_existing_displacement_node(fresh):
 
 
 def test_apply_from_displacement_explains_what_it_cannot_read(fresh):
-    from parallax_addon import scenes
-
-    plane = scenes.plane()
-    mat = _uv_probe_material("m")
-    plane.data.materials.append(mat)
+    plane, mat, image = _probe_plane()
     with pytest.raises(api.ParallaxError, match="not fed by a Displacement node"):
         api.apply(mat, from_displacement=True)
-    image = scenes.float_image("h", smooth_field(16))
     mat = _displaced_principled(image)
     plane.data.materials.append(mat)
     mapping = mat.node_tree.nodes.new("ShaderNodeMapping")
