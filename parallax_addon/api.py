@@ -417,6 +417,15 @@ def _unclip(tree, state):
     state["clip"] = []
 
 
+def has_displacement_node(material):
+    """Whether a Displacement node feeds the material's active output (what from_displacement reads)."""
+    try:
+        sock = _output_node(_material_tree(material)).inputs["Displacement"]
+    except ParallaxError:
+        return False
+    return sock.is_linked and sock.links[0].from_node.bl_idname == "ShaderNodeDisplacement"
+
+
 def _from_displacement(tree):
     """apply() settings from the Displacement node on the active Material Output, and its link."""
     out = _output_node(tree)
@@ -557,19 +566,27 @@ def _add_dicing(material, pixel_size):
             continue
         if obj.modifiers.get(DICING_MODIFIER) is not None:
             continue
-        mod = obj.modifiers.new(DICING_MODIFIER, "SUBSURF")
-        mod.subdivision_type = "SIMPLE"
-        if bpy.app.version >= (5, 0, 0):
-            mod.use_adaptive_subdivision = True
-            mod.adaptive_space = "PIXEL"
-            mod.adaptive_pixel_size = pixel_size
-        else:  # 4.2-4.5: experimental feature set, settings on the object and scene
+        if legacy is not None:
             legacy["objects"][obj.name] = obj.cycles.use_adaptive_subdivision
-            bpy.context.scene.cycles.feature_set = "EXPERIMENTAL"
-            obj.cycles.use_adaptive_subdivision = True
-            bpy.context.scene.cycles.dicing_rate = pixel_size
+        adaptive_subdivision(obj, pixel_size, DICING_MODIFIER)
         names.append(obj.name)
     return names, legacy
+
+
+def adaptive_subdivision(obj, pixel_size=0.5, name="Adaptive"):
+    """Cycles adaptive dicing of `obj` to `pixel_size` pixels: on 5.0 a last Subdivision modifier;
+    on 4.2-4.5 also the experimental feature set and the object and scene settings it needs."""
+    mod = obj.modifiers.new(name, "SUBSURF")
+    mod.subdivision_type = "SIMPLE"
+    if bpy.app.version >= (5, 0, 0):
+        mod.use_adaptive_subdivision = True
+        mod.adaptive_space = "PIXEL"
+        mod.adaptive_pixel_size = pixel_size
+    else:
+        bpy.context.scene.cycles.feature_set = "EXPERIMENTAL"
+        obj.cycles.use_adaptive_subdivision = True
+        bpy.context.scene.cycles.dicing_rate = pixel_size
+    return mod
 
 
 def _depth_scale(value):
@@ -704,11 +721,10 @@ def _uv_consumers(tree, uv_map):
 
 
 def _surface_output(tree):
-    outputs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]
-    active = [n for n in outputs if n.is_active_output] or outputs
-    if not active or not active[0].inputs["Surface"].is_linked:
+    out = _output_node(tree)
+    if not out.inputs["Surface"].is_linked:
         raise ParallaxError("clip_edges needs a Material Output with a linked Surface; connect a shader first")
-    return active[0]
+    return out
 
 
 def _clip_edges(tree, output, node, rewired):

@@ -153,7 +153,7 @@ def _exact_hits(scene, mat, obj, height, scene_def):
     None for curved ones. Independent of dicing, so it says whether parallax or displacement is off."""
     if scene_def.name not in ("closeup", "floor"):
         return None
-    probe = bench_scenes.uv_probe(mat)
+    probe = scenes.uv_probe(mat)
     probe.node_tree.nodes[api.NODE_NAME].inputs["Parallax"].default_value = 0.0
     flat = _render_exact(scene, probe, obj)
     bpy.data.materials.remove(probe)
@@ -198,7 +198,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
 
     def measure(label, method, layers, refine, dicing, build_s, eevee_s):
         shaded = _render_exact(scene, mat, obj)
-        probe = bench_scenes.uv_probe(mat)
+        probe = scenes.uv_probe(mat)
         uv = _render_exact(scene, probe, obj)
         bpy.data.materials.remove(probe)
         t, times, mem = _timed(scene, mat, obj, samples, repeats)

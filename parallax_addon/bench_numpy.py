@@ -30,11 +30,9 @@ def load(name_or_path):
     """Heights as float32 (H, W): a bundled asset (PNG, read without bpy) or any path bpy can read."""
     import sys
 
-    assets = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets")
-    path = name_or_path if os.path.exists(name_or_path) else os.path.join(assets, f"{name_or_path}_height.png")
-    if not os.path.exists(path):
-        raise FileNotFoundError(
-            f"height map {name_or_path!r}: no such file and no bundled asset of that name (bundled: bricks, toybox)")
+    from .bench_scenes import ASSETS as assets, height_path
+
+    path = height_path(name_or_path)
     if path.endswith(".png") and os.path.dirname(os.path.abspath(path)) == assets:
         sys.path.insert(0, assets)
         try:

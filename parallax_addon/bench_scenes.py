@@ -137,14 +137,3 @@ def lit_material(name, albedo, normal, height, scene_def):
 def set_normal_map(material, enabled):
     """Normal map on for parallax, off (strength 0) for true displacement."""
     material.node_tree.nodes["Bench Normal Map"].inputs["Strength"].default_value = 1.0 if enabled else 0.0
-
-
-def uv_probe(material):
-    """A copy of `material` that emits the UV its textures read (the parallax node's UV output)."""
-    probe = material.copy()
-    nt = probe.node_tree
-    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.is_active_output)
-    emit = nt.nodes.new("ShaderNodeEmission")
-    nt.links.new(nt.nodes[api.NODE_NAME].outputs["UV"], emit.inputs["Color"])
-    nt.links.new(emit.outputs[0], out.inputs["Surface"])
-    return probe

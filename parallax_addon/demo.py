@@ -73,17 +73,6 @@ def uv_readback(scene, plane, material):
     return px
 
 
-def uv_probe(shaded, node_name):
-    """A copy of a shaded material that emits the UV its textures read."""
-    probe = shaded.copy()
-    nt = probe.node_tree
-    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
-    emit = nt.nodes.new("ShaderNodeEmission")
-    nt.links.new(nt.nodes[node_name].outputs["UV"], emit.inputs["Color"])
-    nt.links.new(emit.outputs[0], out.inputs["Surface"])
-    return probe
-
-
 def side_by_side(path, a, b):
     """POM | displacement | 4x absolute difference, as an 8-bit PNG."""
     diff = np.abs(a - b) * 4.0
@@ -102,13 +91,13 @@ def run(out="out/demo", asset="bricks", resolution=256, samples=16, layers=32, s
     node = api.apply(mat, height=height, method="pom", layers=layers, units="OBJECT", scale=scale, midlevel=1.0)
     plane.data.materials.append(mat)
     pom_px, pom_s = render.render_array(scene, os.path.join(out, "pom.exr"), keep=True)
-    pom_uv = uv_readback(scene, plane, uv_probe(mat, node.name))
+    pom_uv = uv_readback(scene, plane, scenes.uv_probe(mat, node.name))
 
     plane.data.materials.clear()
     plane.data.materials.append(mat)
     api.use_true_displacement(mat, True, dicing_rate=pixel_size)
     true_px, true_s = render.render_array(scene, os.path.join(out, "displacement.exr"), keep=True)
-    true_uv = uv_readback(scene, plane, uv_probe(mat, node.name))
+    true_uv = uv_readback(scene, plane, scenes.uv_probe(mat, node.name))
 
     both = (pom_uv[..., 3] > 0.5) & (true_uv[..., 3] > 0.5)
     size = height.size

@@ -109,7 +109,7 @@ class PARALLAX_OT_from_displacement(bpy.types.Operator):
         material = _material_or_message(cls, context, applied=False)
         if material is None:
             return False
-        if not properties.has_displacement(material):
+        if not api.has_displacement_node(material):
             cls.poll_message_set(f"Material {material.name!r} has no Displacement node on its Material Output")
             return False
         return True

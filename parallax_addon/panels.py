@@ -129,7 +129,7 @@ def _draw_buttons(layout, material, applied):
         row = layout.row(align=True)
         row.operator("parallax.apply", text="Apply", icon="CHECKMARK").target = "ACTIVE"
         row.operator("parallax.apply", text="Apply to Selected").target = "SELECTED"
-        if properties.has_displacement(material):
+        if api.has_displacement_node(material):
             layout.operator("parallax.from_displacement", text="Parallax from Displacement", icon="MOD_DISPLACE")
         return
     pending = properties.pending_changes(material) if applied is not None else False

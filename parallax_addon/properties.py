@@ -218,17 +218,6 @@ def api_kwargs(material):
     return dict(spec_kwargs(material), scale=s.scale, reference=s.reference, clip_edges=s.clip_edges)
 
 
-def has_displacement(material):
-    """Whether a Displacement node feeds the material's active output (api.apply(from_displacement=True))."""
-    tree = material.node_tree
-    if tree is None:
-        return False
-    outputs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]
-    out = next((n for n in outputs if n.is_active_output), outputs[0] if outputs else None)
-    sock = out.inputs["Displacement"] if out is not None else None
-    return bool(sock and sock.is_linked and sock.links[0].from_node.bl_idname == "ShaderNodeDisplacement")
-
-
 def adopt_applied(material):
     """Set the material's Parallax settings to what is applied (after from_displacement filled them in)."""
     a = api.settings(material)

@@ -169,16 +169,12 @@ def displaced_material(name, image, depth, midlevel=1.0, emit_uv=True):
     return mat
 
 
-def adaptive_subdivision(obj, pixel_size=0.5):
-    """Cycles adaptive dicing to `pixel_size` pixels (5.0: on the modifier, which must come last)."""
-    mod = obj.modifiers.new("Adaptive", "SUBSURF")
-    mod.subdivision_type = "SIMPLE"
-    if bpy.app.version >= (5, 0, 0):
-        mod.use_adaptive_subdivision = True
-        mod.adaptive_space = "PIXEL"
-        mod.adaptive_pixel_size = pixel_size
-    else:  # 4.2-4.5: experimental feature set, settings on the object
-        bpy.context.scene.cycles.feature_set = "EXPERIMENTAL"
-        obj.cycles.use_adaptive_subdivision = True
-        bpy.context.scene.cycles.dicing_rate = pixel_size
-    return mod
+def uv_probe(material, node_name="Parallax"):
+    """A copy of `material` that emits the UV its textures read (the output of node `node_name`)."""
+    probe = material.copy()
+    nt = probe.node_tree
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.is_active_output)
+    emit = nt.nodes.new("ShaderNodeEmission")
+    nt.links.new(nt.nodes[node_name].outputs["UV"], emit.inputs["Color"])
+    nt.links.new(emit.outputs[0], out.inputs["Surface"])
+    return probe

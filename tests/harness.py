@@ -86,23 +86,9 @@ def analytic_view(rig, uv0, cover):
 
     Maps each pixel's UV back to its world point through the plane's affine UV -> world map, and
     projects the direction to the camera on dP/du, dP/dv (normalised) and the face normal."""
-    obj = rig.plane
-    mesh = obj.data
-    world = np.array(obj.matrix_world)
-    verts = np.array([world @ np.array([*v.co, 1.0]) for v in mesh.vertices])[:, :3]
-    uvl = mesh.uv_layers.active.data
-    uvs = np.array([uvl[loop.index].uv for loop in mesh.loops])
-    idx = [loop.vertex_index for loop in mesh.loops]
-    p0, p1, p3 = verts[idx[0]], verts[idx[1]], verts[idx[3]]
-    u0, u1, u3 = uvs[0], uvs[1], uvs[3]
-    # Solve [dPdu dPdv] [du dv]^T = dP for the two edges from corner 0.
-    duv = np.stack([u1 - u0, u3 - u0], axis=1)  # 2x2: columns are edge uv deltas
-    dp = np.stack([p1 - p0, p3 - p0], axis=1)  # 3x2
-    jac = dp @ np.linalg.inv(duv)  # 3x2: dP/du, dP/dv
+    p0, u0, jac, _, normal = geometry.plane_frame(rig.plane)
     t_axis = jac[:, 0] / np.linalg.norm(jac[:, 0])
     b_axis = jac[:, 1] / np.linalg.norm(jac[:, 1])
-    normal = np.cross(p1 - p0, p3 - p0)
-    normal /= np.linalg.norm(normal)
     cam = np.array(rig.camera.matrix_world.translation)
     pts = p0 + (uv0.astype(np.float64) - u0) @ jac.T
     inc = cam - pts

@@ -19,7 +19,7 @@ def truth():
     pom_uv, _ = rig.group_output(api.build_group(method="pom", layers=32, height=image), SCALE)
     rig.plane.data.materials.clear()
     rig.plane.data.materials.append(scenes.displaced_material("true", image, SCALE * 2.0))
-    scenes.adaptive_subdivision(rig.plane, 0.5)
+    api.adaptive_subdivision(rig.plane, 0.5)
     from parallax_addon import render
 
     px, _ = render.render_array(rig.scene)
