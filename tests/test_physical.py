@@ -270,3 +270,32 @@ def test_apply_from_displacement_explains_what_it_cannot_read(fresh):
     with pytest.raises(api.ParallaxError, match="drop them"):
         api.apply(mat, from_displacement=True, height=image)
     assert api.STATE_PROP not in mat
+
+
+def test_surface_view_follows_a_mapping_node_in_front_of_the_group():
+    """The frame is the surface gradient of whatever UV is plugged in: through a Mapping node that
+    scales U by 2 and V by 3, grad u and grad v scale with it."""
+    from parallax_addon import geometry
+
+    rig = Rig(elevation=35, azimuth=25, resolution=48, **CASES["stretched_rotated"])
+    uv0, cover = rig.uv0()
+
+    def connect(tree):
+        mapping = tree.nodes.new("ShaderNodeMapping")
+        mapping.inputs["Scale"].default_value = (2.0, 3.0, 1.0)
+        tree.links.new(tree.nodes.new("ShaderNodeTexCoord").outputs["UV"], mapping.inputs["Vector"])
+        node = tree.nodes.new("ShaderNodeGroup")
+        node.node_tree = parts.surface_view("WORLD")
+        tree.links.new(mapping.outputs[0], node.inputs["UV"])
+        return node.outputs["View"]
+
+    got, _ = rig.show(connect)
+    p0, u0, jac, grad, normal = geometry.plane_frame(rig.plane)
+    pts = p0 + (uv0.astype(np.float64) - u0) @ jac.T
+    inc = np.array(rig.camera.matrix_world.translation) - pts
+    inc /= np.linalg.norm(inc, axis=1, keepdims=True)
+    n = len(pts)
+    tile = lambda v: np.broadcast_to(v, (n, 3))
+    want = npx.surface_view(inc, tile(2.0 * grad[0]), tile(3.0 * grad[1]), tile(normal), tile(normal))
+    rel = np.linalg.norm(got[cover] - want[cover], axis=1) / np.linalg.norm(want[cover], axis=1)
+    assert np.percentile(rel, 99) < 2e-4, (rel.mean(), rel.max())
