@@ -1,8 +1,26 @@
-"""Node group builders for parallax mapping. Each builder is get-or-create and rebuilds in place."""
+"""Node group builders for parallax mapping. Each builder is get-or-create and rebuilds in place.
 
-from .spec import GROUP_VERSION, METHODS, GroupSpec, HeightSource, SpecError, spec_from_json
+Callers read a group's stored identity only through these functions (spec_of, is_current, ...), never
+through its ID property keys, which belong to trees.py."""
 
-__all__ = ["GROUP_VERSION", "METHODS", "GroupSpec", "HeightSource", "SpecError", "spec_from_json", "build", "find"]
+from .spec import (
+    DEFAULT_REFINE,
+    GROUP_VERSION,
+    LAYERED,
+    METHODS,
+    REFINED,
+    GroupSpec,
+    HeightSource,
+    SpecError,
+    reads_per_point,
+    spec_from_json,
+)
+
+__all__ = [
+    "DEFAULT_REFINE", "GROUP_VERSION", "LAYERED", "METHODS", "REFINED", "GroupSpec", "HeightSource", "SpecError",
+    "reads_per_point", "spec_from_json", "build", "find", "spec_of", "is_current", "is_generated", "node_counts",
+    "read_height",
+]
 
 
 def build(spec, group=None):
@@ -17,3 +35,46 @@ def find(spec):
     from . import methods, trees
 
     return trees.find_group(methods.KIND, trees.settings_key(methods.KIND, spec.canonical()))
+
+
+def is_generated(tree):
+    """Whether this add-on generated the node tree (a user-facing parallax group or an internal part)."""
+    from . import trees
+
+    return tree is not None and tree.get(trees.KIND_PROP) is not None
+
+
+def spec_of(group):
+    """The GroupSpec a user-facing parallax group was built from, or None for any other tree."""
+    from . import methods, trees
+
+    if group is None or group.get(trees.KIND_PROP) != methods.KIND or trees.SETTINGS_PROP not in group:
+        return None
+    return spec_from_json(group[trees.SETTINGS_PROP])
+
+
+def is_current(group):
+    """Whether the group was built by this version of the builders (else it is rebuilt on the next write)."""
+    from . import trees
+
+    return group.get(trees.VERSION_PROP) == GROUP_VERSION
+
+
+def node_counts(group):
+    """(nodes in the distinct trees it uses, nodes once every group node is expanded as Cycles flattens
+    it, not counting group inputs/outputs and frames)."""
+    from . import trees
+
+    return trees.node_counts(group)
+
+
+def read_height(tree, height, uv, top=1.0, origin=(0.0, 0.0)):
+    """Add to any shader tree (a material's too) the nodes that read `height` (a HeightSource) at the
+    socket `uv`, as parts.read_height does inside the groups; returns (output socket, nodes added).
+    top=1.0: the height a Displacement node takes; 0.0: the depth the trace uses."""
+    from . import parts, trees
+
+    writer = trees.Tree(tree, origin=origin)
+    writer.at(0, 0)
+    socket = parts.read_height(writer, height, uv, top=top)
+    return socket, writer.added

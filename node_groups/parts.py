@@ -109,42 +109,47 @@ def surface_view(units):
     )
 
 
-def height_sampler(height):
-    """UV -> depth for an image or a procedural group; clamped to [0, 1] like the numpy HeightField."""
-    flip = (height.convention == "HEIGHT") != bool(height.invert)
+def read_height(t, height, uv, top=0.0):
+    """Add the nodes that read one height sample at `uv` (a socket or None: the node's own default)
+    to the tree `t` writes; return the output socket. The one place a map is read:
+    top=0.0 gives the normalised depth the trace uses (0 = top of the relief), top=1.0 the height a
+    Displacement node takes (1 = top), both clamped to [0, 1] like the numpy HeightField."""
+    flip = (height.convention == "HEIGHT") != bool(height.invert)  # raw 1 is the top: depth = 1 - raw
     a, b = (-1.0, 1.0) if flip else (1.0, 0.0)
+    if top:
+        a, b = -a, 1.0 - b
+    col = t.col
+    if height.image:
+        image = bpy.data.images.get(height.image)
+        if image is None:
+            raise SpecError(f"height image {height.image!r} is not in this file; load it or pick another")
+        tex = t.add("ShaderNodeTexImage", image=image, interpolation=height.interpolation, extension=height.extension)
+        t.set(tex.inputs["Vector"], uv)
+        if height.channel == "A":
+            raw = tex.outputs["Alpha"]
+        elif height.channel == "L":
+            raw = tex.outputs["Color"]  # into a float socket: the implicit luminance conversion
+        else:
+            # A dot product picks the channel exactly; a Separate Color node would also do, but
+            # Cycles keeps stack slots for its unused outputs and 128 layers overflow the SVM stack.
+            t.at(col + 1, 0)
+            axis = tuple(1.0 if c == height.channel else 0.0 for c in "RGB")
+            raw = t.vmath("DOT_PRODUCT", tex.outputs["Color"], axis)
+    else:
+        source = bpy.data.node_groups.get(height.group)
+        if source is None:
+            raise SpecError(f"height node group {height.group!r} does not exist; create it or pick another")
+        raw = t.group(source, uv).outputs[0]
+    t.at(col + 2, 0)
+    return t.math("MULTIPLY_ADD", raw, a, b, clamp=True)
+
+
+def height_sampler(height):
+    """UV -> depth for an image or a procedural group (read_height as a group)."""
 
     def build(t):
-        uv = t.i("UV")
         t.at(0, 0)
-        if height.image:
-            image = bpy.data.images.get(height.image)
-            if image is None:
-                raise SpecError(f"height image {height.image!r} is not in this file; load it or pick another")
-            tex = t.add(
-                "ShaderNodeTexImage",
-                image=image,
-                interpolation=height.interpolation,
-                extension=height.extension,
-            )
-            t.set(tex.inputs["Vector"], uv)
-            if height.channel == "A":
-                raw = tex.outputs["Alpha"]
-            elif height.channel == "L":
-                raw = tex.outputs["Color"]  # into a float socket: the implicit luminance conversion
-            else:
-                # A dot product picks the channel exactly; a Separate Color node would also do, but
-                # Cycles keeps stack slots for its unused outputs and 128 layers overflow the SVM stack.
-                t.at(1, 0)
-                axis = tuple(1.0 if c == height.channel else 0.0 for c in "RGB")
-                raw = t.vmath("DOT_PRODUCT", tex.outputs["Color"], axis)
-        else:
-            source = bpy.data.node_groups.get(height.group)
-            if source is None:
-                raise SpecError(f"height node group {height.group!r} does not exist; create it or pick another")
-            raw = t.group(source, uv).outputs[0]
-        t.at(2, 0)
-        t.output(3, Depth=t.math("MULTIPLY_ADD", raw, a, b, clamp=True))
+        t.output(3, Depth=read_height(t, height, t.i("UV")))
 
     settings = {k: getattr(height, k) for k in height.__dataclass_fields__}
     return trees.ensure_group(

@@ -4,18 +4,51 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 
-METHODS = ("parallax", "offset_limited", "steep", "pom", "relief", "secant")
+# The vocabulary, written once: the API validates against these, the UI derives its enum items
+# (identifier, label, description) from them and the numpy module uses the same method names.
+METHOD_INFO = {
+    "parallax": ("Parallax", "Plain offset mapping: one height read, for shallow relief seen from above"),
+    "offset_limited": ("Offset Limited", "Offset mapping without the 1/V.z term: no swimming at grazing angles"),
+    "steep": ("Steep", "Steep parallax: march the layers, take the first one below the surface"),
+    "pom": ("Parallax Occlusion", "Steep parallax plus linear interpolation between the last two layers"),
+    "relief": ("Relief", "Layer march followed by binary-search refinement steps"),
+    "secant": ("Secant", "Layer march followed by secant (regula falsi) refinement steps"),
+}
+METHODS = tuple(METHOD_INFO)
 LAYERED = ("steep", "pom", "relief", "secant")
 REFINED = ("relief", "secant")
+DEFAULT_REFINE = {"relief": 6, "secant": 3}  # Policarpo's binary steps; HDRP's secant steps
 # L: Blender's colour-to-float conversion (luminance), one node fewer per height read (10-15% of a
 # layer's cost); equal to R, G and B for greyscale maps, which most height maps are.
-CHANNELS = ("R", "G", "B", "A", "L")
-CONVENTIONS = ("HEIGHT", "DEPTH")
-INTERPOLATIONS = ("Closest", "Linear", "Cubic", "Smart")
-EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
+CHANNEL_INFO = {
+    "R": ("R", "Read the red channel"),
+    "G": ("G", "Read the green channel"),
+    "B": ("B", "Read the blue channel"),
+    "A": ("A", "Read the alpha channel"),
+    "L": ("L", "Luminance (Blender's colour to float): the fastest, the same as R, G or B for greyscale maps"),
+}
+CHANNELS = tuple(CHANNEL_INFO)
+CONVENTION_INFO = {
+    "HEIGHT": ("Height", "1 (white) is the top of the relief"),
+    "DEPTH": ("Depth", "0 (black) is the top of the relief"),
+}
+CONVENTIONS = tuple(CONVENTION_INFO)
+INTERPOLATION_INFO = {i: (i, f"{i} image interpolation") for i in ("Linear", "Closest", "Cubic", "Smart")}
+INTERPOLATIONS = tuple(INTERPOLATION_INFO)
+EXTENSION_INFO = {e: (e.title(), f"{e.title()} the image outside [0, 1]") for e in ("REPEAT", "EXTEND", "CLIP", "MIRROR")}
+EXTENSIONS = tuple(EXTENSION_INFO)
 # UV: Scale is the relief depth in UV units (the tutorial's heightScale), frame from the UV map's tangents.
 # OBJECT / WORLD: Scale is the Displacement node's Scale in that space, frame from the UV's surface gradient.
-UNITS = ("UV", "OBJECT", "WORLD")
+UNIT_INFO = {
+    "UV": ("UV", "Scale is the relief depth in UV units (the tutorial's height scale): 0.05 is a twentieth of "
+           "the texture's width, whatever the size of the mesh"),
+    "OBJECT": ("Object", "Scale is the Scale of a Displacement node in Object space: the depth in the object's "
+               "own units, so it grows with the object's scale; True Displacement shows the same relief"),
+    "WORLD": ("World", "Scale is the Scale of a Displacement node in World space: the depth in scene units "
+              "(metres), whatever the object's scale; True Displacement shows the same relief"),
+}
+UNITS = tuple(UNIT_INFO)
+PHYSICAL = ("OBJECT", "WORLD")
 MAX_LAYERS = 256
 MAX_REFINE = 32
 
@@ -90,12 +123,8 @@ class GroupSpec:
 
     @property
     def reads(self):
-        """Height reads per shading point: one per layer plane and one per refinement step."""
-        if self.method not in LAYERED:
-            return 1
-        if self.method == "steep":
-            return self.steps  # the last plane's read feeds nothing and is dropped
-        return self.steps + 1 + (self.refine_steps if self.method in REFINED else 0)
+        """Height reads per shading point (reads_per_point)."""
+        return reads_per_point(self.method, self.steps, self.refine_steps)
 
     def canonical(self):
         """The settings that matter for this method, as a plain dict (unused ones at defaults)."""
@@ -123,6 +152,17 @@ class GroupSpec:
         if self.units != "UV":
             name += f" {self.units.title()}"
         return f"Parallax {name} ({self.height.image or self.height.group})"
+
+
+def reads_per_point(method, steps, refine_steps=0):
+    """Height reads per shading point of a method that unrolls `steps` layer steps: one per layer plane
+    and one per refinement step; steep drops the last plane's read, which feeds nothing; the
+    single-tap methods read once. The one formula the groups, the numpy module and the UI report."""
+    if method not in LAYERED:
+        return 1
+    if method == "steep":
+        return int(steps)
+    return int(steps) + 1 + (int(refine_steps) if method in REFINED else 0)
 
 
 def spec_from_json(text):

@@ -88,8 +88,10 @@ def _ensure_interface(group, inputs, outputs):
 class Tree:
     """A thin writer over one node tree: every call adds a node at the current column and row."""
 
-    def __init__(self, tree):
+    def __init__(self, tree, origin=(0.0, 0.0)):
         self.tree = tree
+        self.origin = origin
+        self.added = []  # every node this writer made, in order
         self.nodes = tree.nodes
         self.links = tree.links
         self.col = 0
@@ -116,10 +118,11 @@ class Tree:
         node = self.nodes.new(bl_idname)
         for k, v in props.items():
             setattr(node, k, v)
-        node.location = (self.col * COLUMN, -self.row * ROW)
+        node.location = (self.origin[0] + self.col * COLUMN, self.origin[1] - self.row * ROW)
         if self.frame is not None:
             node.parent = self.frame
         self.row += 1
+        self.added.append(node)
         return node
 
     # -- group sockets -----------------------------------------------------------------------------
@@ -192,3 +195,28 @@ class Tree:
         node = self.add("ShaderNodeSeparateXYZ")
         self.set(node.inputs[0], vector)
         return node.outputs
+
+
+def node_counts(group):
+    """(nodes in the distinct trees `group` uses, itself included; nodes after flattening every group
+    node, without group inputs/outputs and frames): what the panel and bench-build report."""
+    seen = {}
+
+    def walk(tree):
+        if tree.name_full not in seen:
+            seen[tree.name_full] = len(tree.nodes)
+            for node in tree.nodes:
+                if node.bl_idname == "ShaderNodeGroup" and node.node_tree:
+                    walk(node.node_tree)
+
+    def flat(tree):
+        total = 0
+        for node in tree.nodes:
+            if node.bl_idname == "ShaderNodeGroup" and node.node_tree:
+                total += flat(node.node_tree)
+            elif node.bl_idname not in ("NodeGroupInput", "NodeGroupOutput", "NodeFrame"):
+                total += 1
+        return total
+
+    walk(group)
+    return sum(seen.values()), flat(group)

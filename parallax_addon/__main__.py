@@ -1,4 +1,4 @@
-"""Command line: `python -m parallax_addon {demo,bench,bench-build}` (bpy as a Python module)."""
+"""Command line: `python -m parallax_addon <command>` (bpy as a Python module)."""
 
 import argparse
 import sys
@@ -28,24 +28,24 @@ def main(argv=None):
     args = parser.parse_args(argv)
 
     if args.command == "demo":
-        from . import demo as job
+        from .bench import demo as job
 
         job.run(out=args.out, asset=args.asset, resolution=args.resolution, samples=args.samples,
                 layers=args.layers, scale=args.scale)
     elif args.command == "bench" and args.numpy:
-        from . import bench_numpy
+        from .bench import numpy_sweep
 
-        bench_numpy.run(out=args.out, heights=args.height, quick=args.quick)
+        numpy_sweep.run(out=args.out, heights=args.height, quick=args.quick)
     elif args.command == "bench":
-        from . import bench
+        from .bench import run as bench
 
         rows = bench.run(out=args.out, quick=args.quick, heights=args.height, scene_names=args.scene,
                          samples=args.samples, repeats=args.repeats, eevee="off" if args.no_eevee else "auto")
         return 0 if rows else 1
     elif args.command == "bench-build":
-        from . import bench_build
+        from .bench import build_speed
 
-        bench_build.run(repeats=args.repeats)
+        build_speed.run(repeats=args.repeats)
     return 0
 
 

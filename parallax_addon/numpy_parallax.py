@@ -19,9 +19,11 @@ Conventions (shared with the node groups):
 
 import numpy as np
 
-METHODS = ("parallax", "offset_limited", "steep", "pom", "relief", "secant")
-INTERPOLATIONS = ("Closest", "Linear", "Cubic", "Smart")
-EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
+from ._deps import node_groups  # the vocabulary only (node_groups.spec is pure Python, no bpy)
+
+METHODS = node_groups.METHODS
+INTERPOLATIONS = node_groups.spec.INTERPOLATIONS
+EXTENSIONS = node_groups.spec.EXTENSIONS
 F32 = np.float32
 
 
@@ -277,12 +279,8 @@ def trace(
 
 def reads_per_point(method, layers=None, min_layers=None, max_layers=None, refine_steps=0):
     """Texture reads per shading point of a method's node group (the same count `trace` does)."""
-    if method in ("parallax", "offset_limited"):
-        return 1
-    steps = unroll_count(layers, min_layers, max_layers)
-    if method == "steep":
-        return steps
-    return steps + 1 + (int(refine_steps) if method in ("relief", "secant") else 0)
+    steps = 0 if method not in node_groups.LAYERED else unroll_count(layers, min_layers, max_layers)
+    return node_groups.reads_per_point(method, steps, refine_steps)
 
 
 # --------------------------------------------------------------------------------------------------

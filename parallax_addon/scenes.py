@@ -117,14 +117,17 @@ def float_image(name, values, alpha=None):
 
 
 def image_channel(image, channel="R"):
-    """One channel of an image as (H, W) float32, exactly as Blender holds it."""
+    """One channel of an image as (H, W) float32, exactly as Blender holds it (the one place pixels are
+    read as heights: tests, bench and the UI's prediction). L is luminance, Blender's colour-to-float."""
     w, h = image.size
     buf = np.empty(w * h * image.channels, dtype=np.float32)
     image.pixels.foreach_get(buf)
     px = buf.reshape(h, w, image.channels)
-    if channel == "L":  # Blender's colour-to-float: luminance with the colour space's coefficients
+    if channel == "L":
+        if image.channels < 3:
+            return px[..., 0].copy()
         return (px[..., :3] @ np.asarray(LUMINANCE, np.float32)).astype(np.float32)
-    return px[..., "RGBA".index(channel)].copy()
+    return px[..., min("RGBA".index(channel), image.channels - 1)].copy()
 
 
 def emission_material(name, connect):

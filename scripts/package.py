@@ -14,15 +14,20 @@ import tomllib
 import zipfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# What the extension zip ships (the README's Install section says the same): these files and folders
+# of the source tree, less SHIPPED_EXCEPT.
+SHIPPED = ("blender_manifest.toml", "__init__.py", "LICENSE", "parallax_addon/", "node_groups/")
+SHIPPED_EXCEPT = ("parallax_addon/bench/",)
 REQUIRED = (
     "blender_manifest.toml",
     "__init__.py",
     "parallax_addon/__init__.py",
-    "parallax_addon/registration.py",
+    "parallax_addon/ui/registration.py",
     "parallax_addon/_deps.py",
     "node_groups/__init__.py",
 )
-FORBIDDEN = ("tests/", "scripts/", ".venv/", ".git/", ".ci/", "out/", "dist/", "__pycache__/")
+FORBIDDEN = ("tests/", "scripts/", ".venv/", ".git/", ".ci/", "out/", "dist/", "__pycache__/", "assets/",
+             "parallax_addon/bench/")
 
 
 def bpy_scripts():
@@ -48,12 +53,30 @@ def cli(scripts, *args):
         sys.exit(f"blender_ext {args[0]} failed (exit {result.returncode})")
 
 
+def expected_files(root=ROOT):
+    """The source files the zip must hold: SHIPPED less SHIPPED_EXCEPT, as git tracks or would track them."""
+    out = set()
+    for entry in SHIPPED:
+        full = os.path.join(root, entry)
+        if not entry.endswith("/"):
+            out.add(entry)
+            continue
+        for folder, dirs, files in os.walk(full):
+            dirs[:] = [d for d in dirs if d != "__pycache__"]
+            for name in files:
+                if not name.endswith((".pyc", ".blend1")):
+                    out.add(os.path.relpath(os.path.join(folder, name), root).replace(os.sep, "/"))
+    return {p for p in out if not p.startswith(SHIPPED_EXCEPT)}
+
+
 def check_zip(path):
     names = zipfile.ZipFile(path).namelist()
     missing = [n for n in REQUIRED if n not in names]
     stray = sorted({n for n in names for bad in FORBIDDEN if n.startswith(bad) or f"/{bad}" in n})
-    if missing or stray:
-        sys.exit(f"{path}: missing {missing}, should not contain {stray}")
+    files = {n for n in names if not n.endswith("/")}
+    want = expected_files()
+    if missing or stray or files != want:
+        sys.exit(f"{path}: missing {missing + sorted(want - files)}, should not contain {stray + sorted(files - want)}")
     return names
 
 

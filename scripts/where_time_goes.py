@@ -15,7 +15,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import bpy  # noqa: E402  (bpy before the add-on, which imports mathutils)
 
-from parallax_addon import api, bench, bench_scenes  # noqa: E402
+from parallax_addon import api  # noqa: E402
+from parallax_addon.bench import run as bench, setups as bench_scenes  # noqa: E402
 
 
 def main():

@@ -3,7 +3,8 @@ the numpy oracle needs (the undisplaced UV and the tangent-space view vector).""
 
 import numpy as np
 
-from parallax_addon import geometry, render, scenes
+from parallax_addon import render, scenes
+from parallax_addon.bench import geometry
 from node_groups import parts
 
 RES = 128  # height map size in texels

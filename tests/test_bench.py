@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from parallax_addon.bench import COLUMNS, QUICK_CONFIGS
+from parallax_addon.bench.run import COLUMNS, QUICK_CONFIGS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -59,9 +59,17 @@ def test_zip_layout(installed):
     import zipfile
 
     names = zipfile.ZipFile(installed).namelist()
-    for required in ("__init__.py", "blender_manifest.toml", "parallax_addon/api.py", "node_groups/methods.py"):
+    for required in ("__init__.py", "blender_manifest.toml", "parallax_addon/api/__init__.py", "node_groups/methods.py"):
         assert required in names
     assert not [n for n in names if n.startswith(("tests/", "scripts/", ".venv/", ".git/")) or "__pycache__" in n]
+    package = _package_script()
+    assert {n for n in names if not n.endswith("/")} == package.expected_files()
+    assert not [n for n in names if n.startswith("parallax_addon/bench/")], "the demo and bench stay in the checkout"
+    # The README says what the zip ships, in the words of scripts/package.py.
+    with open(os.path.join(ROOT, "README.md")) as fh:
+        readme = fh.read()
+    shipped = ", ".join(f"`{p}`" for p in package.SHIPPED)
+    assert f"The zip ships {shipped}, less {', '.join(f'`{p}`' for p in package.SHIPPED_EXCEPT)}" in readme
 
 
 @pytest.mark.smoke

@@ -55,7 +55,7 @@ def test_surface_view_matches_geometry(case, units, elevation):
 def test_physical_trace_matches_numpy(method, layers):
     """The whole group in OBJECT units against numpy fed with the geometry's view vector (and, for
     adaptive layers, the cosine to the normal, which physical units no longer carry in V.z)."""
-    from parallax_addon import geometry
+    from parallax_addon.bench import geometry
 
     rig = Rig(elevation=35, azimuth=25, resolution=64, **CASES["stretched_rotated"])
     image, values = rig.image("smooth", smooth_field())
@@ -275,7 +275,7 @@ def test_apply_from_displacement_explains_what_it_cannot_read(fresh):
 def test_surface_view_follows_a_mapping_node_in_front_of_the_group():
     """The frame is the surface gradient of whatever UV is plugged in: through a Mapping node that
     scales U by 2 and V by 3, grad u and grad v scale with it."""
-    from parallax_addon import geometry
+    from parallax_addon.bench import geometry
 
     rig = Rig(elevation=35, azimuth=25, resolution=48, **CASES["stretched_rotated"])
     uv0, cover = rig.uv0()

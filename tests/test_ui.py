@@ -8,17 +8,15 @@ import numpy as np
 import pytest
 
 import parallax_addon
-from parallax_addon import (
-    api,
+from parallax_addon import api, numpy_parallax, scenes
+from parallax_addon.ui import (
     menus,
-    numpy_parallax,
     operators,
     panels,
     predict,
     preferences,
     properties,
     registration,
-    scenes,
 )
 
 
@@ -260,12 +258,16 @@ def test_material_panel_binds_real_properties(scene):
     with override(scene):
         assert panels.PARALLAX_PT_material.poll(bpy.context)
         layout = draw(panels.PARALLAX_PT_material, bpy.context)
+        assert "Predicted error: press Predict" in layout.names("label")  # draw() computes nothing
+        assert bpy.ops.parallax.predict_error() == {"FINISHED"}
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
     assert_bound(layout)
     names = {name for _, name in layout.props()}
     assert CONTROLS <= names
     assert "refine_steps" not in names and "midlevel" not in names  # POM has no refinement; UV units
     assert layout.texts()["scale"] == "Depth (UV)"
-    assert set(layout.names("operator")) == {"parallax.apply", "parallax.auto_layers", "parallax.true_displacement"}
+    assert set(layout.names("operator")) == {"parallax.apply", "parallax.auto_layers", "parallax.true_displacement",
+                                             "parallax.predict_error"}
     labels = " ".join(layout.names("label"))
     assert "Texture reads per point: 33" in labels
     assert "Predicted error (Camera): mean" in labels

@@ -10,17 +10,9 @@ import time
 import bpy
 import numpy as np
 
-from . import api, render, scenes
-from . import numpy_parallax as npx
-
-ASSETS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets")
-
-
-def load_asset(name, kind, non_color=True):
-    image = bpy.data.images.load(os.path.join(ASSETS, f"{name}_{kind}.png"), check_existing=True)
-    if non_color:
-        image.colorspace_settings.name = "Non-Color"
-    return image
+from .. import api, render, scenes
+from .. import numpy_parallax as npx
+from .setups import load_asset
 
 
 def shaded_material(name, asset):

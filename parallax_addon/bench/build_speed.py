@@ -5,34 +5,11 @@ import time
 import bpy
 import numpy as np
 
-from . import api, scenes
+from .. import api, scenes
+from .._deps import node_groups
 
 METHODS = ("parallax", "offset_limited", "steep", "pom", "relief", "secant")
 LAYERS = (8, 32, 64, 128, 256)
-
-
-def node_counts(group):
-    """(nodes in the distinct trees it uses, nodes after flattening every group node)."""
-    seen = {}
-
-    def walk(tree):
-        if tree.name not in seen:
-            seen[tree.name] = len(tree.nodes)
-            for node in tree.nodes:
-                if node.bl_idname == "ShaderNodeGroup" and node.node_tree:
-                    walk(node.node_tree)
-
-    def flat(tree):
-        total = 0
-        for node in tree.nodes:
-            if node.bl_idname == "ShaderNodeGroup" and node.node_tree:
-                total += flat(node.node_tree)
-            elif node.bl_idname not in ("NodeGroupInput", "NodeGroupOutput", "NodeFrame"):
-                total += 1
-        return total
-
-    walk(group)
-    return sum(seen.values()), flat(group)
 
 
 def run(repeats=3):
@@ -51,7 +28,7 @@ def run(repeats=3):
             t0 = time.perf_counter()
             api.build_group(method=method, layers=layers, height=image)  # reuse: a lookup
             warm = time.perf_counter() - t0
-            tree_nodes, flat_nodes = node_counts(group)
+            tree_nodes, flat_nodes = node_groups.node_counts(group)
             row = dict(method=method, layers=layers, build_s=float(np.median(cold)), reuse_s=warm,
                        tree_nodes=tree_nodes, flat_nodes=flat_nodes, reads=spec.reads)
             rows.append(row)

@@ -8,45 +8,12 @@ until the material's own value is set.
 import bpy
 from bpy.props import EnumProperty, FloatProperty, IntProperty
 
-# The add-on root is the package above this one: bl_ext.<repo>.<id> once installed as an extension.
-# In a source checkout parallax_addon is itself top-level and is its own root.
-ADDON_ID = __package__.rpartition(".")[0] or __package__
+from .vocabulary import METHOD_ITEMS, UNITS_ITEMS
 
-METHOD_ITEMS = [
-    ("parallax", "Parallax", "Plain offset mapping: one height read, for shallow relief seen from above", 0),
-    ("offset_limited", "Offset Limited", "Offset mapping without the 1/V.z term: no swimming at grazing angles", 1),
-    ("steep", "Steep", "Steep parallax: march the layers, take the first one below the surface", 2),
-    ("pom", "Parallax Occlusion", "Steep parallax plus linear interpolation between the last two layers", 3),
-    ("relief", "Relief", "Layer march followed by binary-search refinement steps", 4),
-    ("secant", "Secant", "Layer march followed by secant (regula falsi) refinement steps", 5),
-]
-UNITS_ITEMS = [
-    (
-        "UV",
-        "UV",
-        "Scale is the relief depth in UV units (the tutorial's height scale): 0.05 is a twentieth of the "
-        "texture's width, whatever the size of the mesh",
-        0,
-    ),
-    (
-        "OBJECT",
-        "Object",
-        "Scale is the Scale of a Displacement node in Object space: the depth in the object's own units, "
-        "so it grows with the object's scale; True Displacement shows the same relief",
-        1,
-    ),
-    (
-        "WORLD",
-        "World",
-        "Scale is the Scale of a Displacement node in World space: the depth in scene units (metres), "
-        "whatever the object's scale; True Displacement shows the same relief",
-        2,
-    ),
-]
-PHYSICAL = ("OBJECT", "WORLD")
-LAYERED = ("steep", "pom", "relief", "secant")
-REFINED = ("relief", "secant")
-
+# The add-on root is the package above parallax_addon: bl_ext.<repo>.<id> once installed as an
+# extension. In a source checkout parallax_addon is itself top-level and is its own root.
+_PACKAGE = __package__.rpartition(".")[0]  # parallax_addon (this module is in parallax_addon.ui)
+ADDON_ID = _PACKAGE.rpartition(".")[0] or _PACKAGE
 
 class Defaults:
     """The built-in defaults, used where the preferences are not available (add-on not enabled through

@@ -3,7 +3,7 @@ must not trust the node groups: the tests and the benchmark's exact-hit column."
 
 import numpy as np
 
-from . import numpy_parallax as npx
+from .. import numpy_parallax as npx
 
 
 def plane_frame(obj):

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from . import numpy_parallax as npx
+from .. import numpy_parallax as npx
 
 ELEVATIONS = (10, 20, 35, 60, 80)  # degrees above the surface
 SWEEP = {
@@ -30,7 +30,7 @@ def load(name_or_path):
     """Heights as float32 (H, W): a bundled asset (PNG, read without bpy) or any path bpy can read."""
     import sys
 
-    from .bench_scenes import ASSETS as assets, height_path
+    from .setups import ASSETS as assets, height_path
 
     path = height_path(name_or_path)
     if path.endswith(".png") and os.path.dirname(os.path.abspath(path)) == assets:
@@ -42,7 +42,7 @@ def load(name_or_path):
         return generate_assets.read_png_gray16(path).astype(np.float32)
     import bpy
 
-    from . import scenes
+    from .. import scenes
 
     image = bpy.data.images.load(path, check_existing=True)
     image.colorspace_settings.name = "Non-Color"

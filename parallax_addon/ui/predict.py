@@ -22,9 +22,10 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
-from . import numpy_parallax as npx
-from . import scenes
-from .preferences import LAYERED
+from .. import numpy_parallax as npx
+from .. import scenes
+from .properties import height_of
+from .vocabulary import LAYERED
 
 MAX_POINTS = 1024
 MIN_VIEW_Z = 0.05  # points seen within ~3 degrees of grazing are left out: no parallax method holds there
@@ -50,6 +51,34 @@ class Prediction:
 
 def clear_cache():
     _cache.clear()
+
+
+# The last prediction per material, for the panel to show: computed by an operator, never in draw().
+_shown = {}
+
+
+def _shown_key(material, scene):
+    """What the shown prediction depends on that the panel can check for free (not the meshes)."""
+    s = material.parallax
+    camera = scene.camera.name if scene.camera else ""
+    height = getattr(height_of(material), "name", "")
+    return (scene.name, camera, height, s.method, s.layers, s.adaptive, s.min_layers, s.max_layers,
+            s.refine_steps, s.units, s.scale, s.reference, s.channel, s.convention, s.invert,
+            s.interpolation, s.extension, s.uv_map)
+
+
+def store(material, scene, result):
+    """Keep `result` as the prediction the panel shows for `material`."""
+    _shown[material.session_uid] = (_shown_key(material, scene), result)
+
+
+def shown(material, scene):
+    """(the last stored Prediction or None, whether the settings are still those it was made for)."""
+    entry = _shown.get(material.session_uid)
+    if entry is None:
+        return None, False
+    key, result = entry
+    return result, key == _shown_key(material, scene)
 
 
 def _memo(key, compute):
@@ -303,35 +332,32 @@ def image_key(image):
 
 def height_field(image, channel="R", convention="HEIGHT", invert=False, interpolation="Linear", extension="REPEAT"):
     """numpy_parallax.HeightField over one channel of `image`'s pixels."""
-    w, h = image.size
     key = ("pixels", image_key(image), channel)
 
-    def compute():
-        buf = np.empty(w * h * image.channels, np.float32)
-        image.pixels.foreach_get(buf)
-        px = buf.reshape(h, w, image.channels)
-        if channel == "L":  # luminance, as Blender converts a colour to a float
-            if image.channels < 3:
-                return px[..., 0].copy()
-            return (px[..., :3] @ np.asarray(scenes.LUMINANCE, np.float32)).astype(np.float32)
-        return px[..., min("RGBA".index(channel), image.channels - 1)].copy()
-
-    return npx.HeightField(_memo(key, compute), convention, invert, interpolation, extension)
+    return npx.HeightField(_memo(key, lambda: scenes.image_channel(image, channel)), convention, invert,
+                           interpolation, extension)
 
 
-def _inputs(material, cameras, scene, max_points):
-    """(uv, view, cos, field, exact uv, cache key) for the material and cameras, or a reason string."""
-    from .properties import height_of
-
-    s = material.parallax
+def quick_reason(material, cameras):
+    """Why no prediction can be made, from what costs nothing to check (the panel shows it), or ""."""
     height = height_of(material)
     if not isinstance(height, bpy.types.Image):
         return "prediction needs a height image (node-group heights cannot be read as pixels)"
     if height.size[0] == 0 or height.size[1] == 0:
         return f"height image {height.name!r} has no pixels"
-    cameras = [c for c in cameras if c is not None and c.type == "CAMERA"]
-    if not cameras:
+    if not [c for c in cameras if c is not None and c.type == "CAMERA"]:
         return "the scene has no camera"
+    return ""
+
+
+def _inputs(material, cameras, scene, max_points):
+    """(uv, view, cos, field, exact uv, cache key) for the material and cameras, or a reason string."""
+    s = material.parallax
+    reason = quick_reason(material, cameras)
+    if reason:
+        return reason
+    height = height_of(material)
+    cameras = [c for c in cameras if c is not None and c.type == "CAMERA"]
     per_camera = max(64, max_points // len(cameras))
     keyed = [view_samples(material, c, scene, s.uv_map, per_camera, units=s.units) for c in cameras]
     keys = tuple(k for k, x in keyed if x is not None)

@@ -6,7 +6,7 @@ enable leaves Blender as it was.
 
 import bpy
 
-from . import menus, operators, panels, preferences, properties
+from . import handlers, menus, operators, panels, preferences, properties
 
 # (module, after its classes are registered, before they are unregistered)
 _STEPS = (
@@ -15,6 +15,7 @@ _STEPS = (
     (operators, None, None),
     (menus, menus.append, menus.remove),
     (panels, None, None),
+    (handlers, handlers.append, handlers.remove),
 )
 
 

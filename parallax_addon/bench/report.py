@@ -8,8 +8,8 @@ import platform
 
 import numpy as np
 
-from . import render
-from . import numpy_parallax as npx
+from .. import render
+from .. import numpy_parallax as npx
 
 TARGET_P95 = 0.5  # texels
 

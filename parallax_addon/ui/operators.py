@@ -3,8 +3,9 @@
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty
 
-from . import api, predict, preferences, properties
-from .preferences import LAYERED, METHOD_ITEMS, PHYSICAL
+from .. import api
+from . import predict, preferences, properties
+from .vocabulary import LAYERED, METHOD_ITEMS, PHYSICAL
 
 _NO_MATERIAL = "No active material: select an object that has one"
 
@@ -253,9 +254,36 @@ class PARALLAX_OT_auto_layers(bpy.types.Operator):
         call = api.update if api.STATE_PROP in material else api.apply
         if _run(self, lambda: call(material, **properties.api_kwargs(material)), restore) == {"CANCELLED"}:
             return {"CANCELLED"}
+        predict.store(material, scene, predict.predict(material, scene=scene))
         level = {"INFO"} if met else {"WARNING"}
         verdict = "within" if met else "still over"
         self.report(level, f"{layers} layers: predicted p95 {result.p95:.3f} texel, {verdict} {s.error_budget:g}")
+        return {"FINISHED"}
+
+
+class PARALLAX_OT_predict_error(bpy.types.Operator):
+    """Predict the UV error of the material's settings as the scene camera sees it; the panel shows the result"""
+
+    bl_idname = "parallax.predict_error"
+    bl_label = "Predict Error"
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (it changes no data; the undo step is empty)
+
+    @classmethod
+    def poll(cls, context):
+        if properties.active_material(context) is None:
+            cls.poll_message_set(_NO_MATERIAL)
+            return False
+        return True
+
+    def execute(self, context):
+        material = properties.active_material(context)
+        context.view_layer.update()  # current object matrices
+        result = predict.predict(material, scene=context.scene)
+        predict.store(material, context.scene, result)
+        if not result.ok:
+            self.report({"WARNING"}, "No error prediction: {}".format(result.reason))
+        else:
+            self.report({"INFO"}, "Predicted error: mean {:.3g}, p95 {:.3g} texel".format(result.mean, result.p95))
         return {"FINISHED"}
 
 
@@ -321,5 +349,6 @@ CLASSES = (
     PARALLAX_OT_remove,
     PARALLAX_OT_true_displacement,
     PARALLAX_OT_auto_layers,
+    PARALLAX_OT_predict_error,
     PARALLAX_OT_add_node,
 )

@@ -2,7 +2,7 @@
 
 import bpy
 
-from .preferences import METHOD_ITEMS
+from .vocabulary import METHOD_ITEMS
 
 # The shader Add menu's contents are NODE_MT_shader_node_add_all in Blender 4.0 to 5.0; NODE_MT_add is the
 # add menu of every node editor, the fallback for versions that name it differently.

@@ -3,31 +3,17 @@ error and the operator buttons. Both panels draw the same thing."""
 
 import bpy
 
-from . import api, numpy_parallax, predict, properties
-from .preferences import LAYERED, PHYSICAL, REFINED
+from .. import api, numpy_parallax
+from .._deps import node_groups
+from . import predict, properties
+from .vocabulary import LAYERED, PHYSICAL, REFINED
 
 SCALE_LABELS = {"UV": "Depth (UV)", "OBJECT": "Scale (Displacement node)", "WORLD": "Scale (Displacement node)"}
 
 
 def node_counts(tree):
     """(nodes in the distinct trees, nodes once every group is expanded as Cycles flattens it)."""
-    seen, memo = set(), {}
-
-    def visit(t):
-        if t.name in memo:
-            return memo[t.name]
-        seen.add(t.name)
-        total = 0
-        for node in t.nodes:
-            total += 1
-            if node.bl_idname == "ShaderNodeGroup" and node.node_tree is not None:
-                total += visit(node.node_tree)
-        memo[t.name] = total
-        return total
-
-    expanded = visit(tree)
-    unique = sum(len(bpy.data.node_groups[name].nodes) for name in seen if name in bpy.data.node_groups)
-    return unique, expanded
+    return node_groups.node_counts(tree)
 
 
 def reads_per_point(s):
@@ -110,16 +96,22 @@ def _draw_cost(box, material, s):
 
 
 def _draw_error(box, context, material, s):
-    result = predict.predict(material, scene=context.scene)
+    """The last prediction the Predict Error or Auto Layers operator made (draw computes nothing)."""
+    result, current = predict.shown(material, context.scene)
     camera = context.scene.camera
-    if result.ok:
-        box.label(
-            text=f"Predicted error ({camera.name}): mean {result.mean:.3g}, p95 {result.p95:.3g} texel",
-            icon="CAMERA_DATA",
-        )
+    reason = predict.quick_reason(material, [camera])
+    if reason:
+        box.label(text="No error prediction: {}".format(reason), icon="CAMERA_DATA")
+    elif result is None:
+        box.label(text="Predicted error: press Predict", icon="CAMERA_DATA")
+    elif not result.ok:
+        box.label(text="No error prediction: {}".format(result.reason), icon="CAMERA_DATA")
     else:
-        box.label(text=f"No error prediction: {result.reason}", icon="CAMERA_DATA")
+        text = "Predicted error ({}): mean {:.3g}, p95 {:.3g} texel".format(
+            camera.name if camera else "-", result.mean, result.p95)
+        box.label(text=text if current else text + " (before the last change)", icon="CAMERA_DATA")
     row = box.row(align=True)
+    row.operator("parallax.predict_error", text="Predict", icon="VIEWZOOM")
     row.prop(s, "error_budget")
     row.operator("parallax.auto_layers", text="Auto Layers")
 

@@ -7,7 +7,7 @@ api.use_true_displacement, and measures:
   covers counted apart; p95 again over pixels where 0.5 px dicing resolves the map, 4 texels or less
   per micro-polygon; and p95 against the exact ray/height-field hit on the flat scenes, which no
   dicing limits),
-- shaded error (RMSE, PSNR) of the lit material, noise-free at one sample (see bench_scenes),
+- shaded error (RMSE, PSNR) of the lit material, noise-free at one sample (see setups.py),
 - render time (median of repeats, at `samples` samples), Cycles' peak memory (render stats),
 - nodes after flattening, height reads per shading point, group build time, EEVEE compile time.
 Writes bench.csv, bench.json, bench.md (the README's table), pareto.png and per-scene comparison
@@ -22,9 +22,11 @@ import time
 import bpy
 import numpy as np
 
-from . import api, bench_report, bench_scenes, geometry, render, scenes
-from . import numpy_parallax as npx
-from .bench_build import node_counts
+from .. import api, render, scenes
+from . import geometry, setups
+from . import report as bench_report
+from .. import numpy_parallax as npx
+from .._deps import node_groups
 
 FULL_CONFIGS = (
     [("parallax", 1, 0), ("offset_limited", 1, 0)]
@@ -171,7 +173,7 @@ def _material_nodes(material):
     total = 0
     for node in material.node_tree.nodes:
         if node.bl_idname == "ShaderNodeGroup" and node.node_tree:
-            total += node_counts(node.node_tree)[1]
+            total += node_groups.node_counts(node.node_tree)[1]
         elif node.bl_idname != "NodeFrame":
             total += 1
     return total
@@ -179,12 +181,12 @@ def _material_nodes(material):
 
 def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
     resolution = tuple(max(32, r // 4) for r in scene_def.resolution) if quick else scene_def.resolution
-    scene, obj = bench_scenes.build(scene_def, resolution)
-    height = bench_scenes.load_height(height_name)
+    scene, obj = setups.build(scene_def, resolution)
+    height = setups.load_height(height_name)
     name = os.path.splitext(os.path.basename(height_name))[0].replace("_height", "")
-    albedo = bench_scenes.albedo_for(height, name)
-    normal = bench_scenes.normal_image(height, scene_def, name)
-    mat = bench_scenes.lit_material("Bench", albedo, normal, height, scene_def)
+    albedo = setups.albedo_for(height, name)
+    normal = setups.normal_image(height, scene_def, name)
+    mat = setups.lit_material("Bench", albedo, normal, height, scene_def)
     obj.data.materials.append(mat)
     size = tuple(height.size)
     rows, images = [], {}
@@ -223,10 +225,10 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
     reference = resolved = None
     for dicing in sorted(DICING):  # 0.5 first: it is the reference
         api.use_true_displacement(mat, True, dicing_rate=dicing)
-        bench_scenes.set_normal_map(mat, False)
+        setups.set_normal_map(mat, False)
         row, shaded, uv = measure(f"displacement {dicing:g}px", "displacement", 0, 0, dicing, float("nan"), float("nan"))
         api.use_true_displacement(mat, False)
-        bench_scenes.set_normal_map(mat, True)
+        setups.set_normal_map(mat, True)
         if reference is None:
             reference = (shaded, uv)
             footprint = npx.texel_footprint(uv[..., :2], size)
@@ -252,9 +254,9 @@ def run(out="out/bench", quick=False, heights=None, scene_names=None, samples=No
     os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
     os.environ.setdefault("__GL_SHADER_DISK_CACHE", "0")
     heights = heights or (["bricks"] if quick else ["bricks", "toybox"])
-    scene_names = scene_names or (["closeup", "floor"] if quick else list(bench_scenes.SCENES))
+    scene_names = scene_names or (["closeup", "floor"] if quick else list(setups.SCENES))
     for height in heights:  # fail before the first render, not after an hour
-        bench_scenes.height_path(height)
+        setups.height_path(height)
     samples = samples or (1 if quick else 8)
     repeats = repeats or (1 if quick else 3)
     measured_eevee = set()
@@ -279,7 +281,7 @@ def run(out="out/bench", quick=False, heights=None, scene_names=None, samples=No
     for scene_name in scene_names:
         for height in heights:
             scene_rows, images, reference, size = run_scene(
-                bench_scenes.SCENES[scene_name], height, quick, samples, repeats, want_eevee, log)
+                setups.SCENES[scene_name], height, quick, samples, repeats, want_eevee, log)
             rows += scene_rows
             bench_report.images(out, scene_rows, images, reference, size)
     # EEVEE compile times were measured once per config; copy them to that config's other rows.

@@ -13,9 +13,18 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from . import api, render, scenes
+from .. import api, render, scenes
 
-ASSETS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets")
+# The repository's assets/ folder: bench/ -> parallax_addon/ -> the repository root.
+ASSETS = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "assets")
+
+
+def load_asset(name, kind, non_color=True):
+    """A bundled map (assets/<name>_<kind>.png), Non-Color unless it is an albedo."""
+    image = bpy.data.images.load(os.path.join(ASSETS, f"{name}_{kind}.png"), check_existing=True)
+    if non_color:
+        image.colorspace_settings.name = "Non-Color"
+    return image
 
 
 @dataclass(frozen=True)

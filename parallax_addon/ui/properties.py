@@ -11,7 +11,10 @@ import re
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
-from . import api, preferences
+from .. import api
+from .._deps import node_groups
+from . import preferences
+from .vocabulary import CHANNEL_ITEMS, CONVENTION_ITEMS, EXTENSION_ITEMS, INTERPOLATION_ITEMS
 
 _HEIGHT_WORDS = re.compile(r"height|disp|depth|bump|parallax", re.IGNORECASE)
 
@@ -51,7 +54,7 @@ def _midlevel_set(self, value):
 
 
 def _shader_group(_self, tree):
-    return tree.bl_idname == "ShaderNodeTree" and not tree.get("px_kind")
+    return tree.bl_idname == "ShaderNodeTree" and not node_groups.is_generated(tree)
 
 
 @preferences.with_shared_properties(_from_preferences)
@@ -105,27 +108,23 @@ class ParallaxMaterialSettings(bpy.types.PropertyGroup):
     )
     channel: EnumProperty(
         name="Channel",
-        items=[(c, c, f"Read the {c} channel") for c in "RGBA"]
-        + [("L", "L", "Luminance (Blender's colour to float): the fastest, the same as R, G or B for greyscale maps")],
+        items=CHANNEL_ITEMS,
         default="R",
     )
     convention: EnumProperty(
         name="Convention",
-        items=[
-            ("HEIGHT", "Height", "1 (white) is the top of the relief"),
-            ("DEPTH", "Depth", "0 (black) is the top of the relief"),
-        ],
+        items=CONVENTION_ITEMS,
         default="HEIGHT",
     )
     invert: BoolProperty(name="Invert", description="Flip the height map")
     interpolation: EnumProperty(
         name="Interpolation",
-        items=[(i, i, f"{i} image interpolation") for i in ("Linear", "Closest", "Cubic", "Smart")],
+        items=INTERPOLATION_ITEMS,
         default="Linear",
     )
     extension: EnumProperty(
         name="Extension",
-        items=[(e, e.title(), f"{e.title()} the image outside [0, 1]") for e in ("REPEAT", "EXTEND", "CLIP", "MIRROR")],
+        items=EXTENSION_ITEMS,
         default="REPEAT",
     )
     uv_map: StringProperty(name="UV Map", description="UV map of the relief (empty: the active render UV map)")

@@ -1,0 +1,42 @@
+"""The scripting API: the one entry point the UI, the CLI and the tests share.
+
+    from parallax_addon import api
+    node = api.apply(material, height=bpy.data.images["bricks_height"], method="pom", layers=32)
+    api.update(material, layers=64)      # rebuilds the group; a scale change only sets a value
+    api.remove(material)                 # restores the material exactly as it was
+
+Physical depth, in the units of Blender's Displacement node:
+    api.apply(material, height=img, units="OBJECT", scale=0.1, midlevel=0.5)
+    api.use_true_displacement(material, True, dicing_rate=0.5)   # same relief, real geometry
+    api.use_true_displacement(material, False)                   # back to parallax
+
+Every function validates all of its input before it changes anything, and raises ParallaxError with a
+message that names the problem and the fix. Reading functions (settings, parallax_node, group_spec)
+change no data.
+
+The modules behind it, one job each: groups (settings and get-or-build), materials (apply, update,
+remove, settings), record (the change record remove() undoes), consumers (who reads the UV), clip
+(clip edges), displacement (true displacement and dicing), reading (an existing Output/Displacement).
+"""
+
+from ..snapshot import snapshot
+from .displacement import DICING_MODIFIER, adaptive_subdivision
+from .errors import ParallaxError
+from .groups import DEFAULT_REFINE, build_group, group_spec, make_spec, upgrade_groups
+from .materials import (
+    NODE_NAME,
+    apply,
+    has_displacement_node,
+    parallax_node,
+    remove,
+    settings,
+    update,
+    use_true_displacement,
+)
+from .record import STATE_PROP, has_record
+
+__all__ = [
+    "DEFAULT_REFINE", "DICING_MODIFIER", "NODE_NAME", "STATE_PROP", "ParallaxError", "adaptive_subdivision", "apply",
+    "build_group", "group_spec", "has_displacement_node", "has_record", "make_spec", "parallax_node", "remove",
+    "settings", "snapshot", "update", "upgrade_groups", "use_true_displacement",
+]

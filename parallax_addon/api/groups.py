@@ -1,0 +1,173 @@
+"""Parallax node groups as the API hands them out: validated settings, get-or-build, and clean-up of
+the groups a change left without users."""
+
+import bpy
+
+from .._deps import node_groups
+from .errors import ParallaxError, finite
+
+DEFAULT_REFINE = node_groups.DEFAULT_REFINE
+
+
+def make_spec(
+    method="pom",
+    layers=32,
+    height=None,
+    *,
+    adaptive=False,
+    min_layers=8,
+    max_layers=32,
+    refine_steps=None,
+    units="UV",
+    uv_map=None,
+    channel="R",
+    convention="HEIGHT",
+    invert=False,
+    interpolation=None,
+    extension=None,
+):
+    """Validated GroupSpec from keyword settings (see build_group)."""
+    source = height_source(height, channel, convention, invert, interpolation, extension)
+    if refine_steps is None:
+        refine_steps = DEFAULT_REFINE.get(method, 0)
+    spec = node_groups.GroupSpec(
+        method=method,
+        layers=layers,
+        adaptive=bool(adaptive),
+        min_layers=min_layers,
+        max_layers=max_layers,
+        refine_steps=refine_steps,
+        units=units,
+        uv_map=uv_map or "",
+        height=source,
+    )
+    try:
+        return spec.validate()
+    except node_groups.SpecError as err:
+        raise ParallaxError(str(err)) from None
+
+
+def build_group(method="pom", layers=32, height=None, scale=None, **options):
+    """Get or build the parallax node group; returns the bpy.types.ShaderNodeTree.
+
+    method: parallax | offset_limited | steep | pom | relief | secant
+    layers: fixed layer count (1-256), or adaptive=True with min_layers/max_layers (the tutorial's
+        mix(max, min, V.z)).
+    height: a bpy.types.Image, an Image Texture node (its interpolation and extension are used), or a
+        shader node group with a vector input (UV) and a value output.
+    refine_steps: relief/secant steps after the linear search (defaults 6 and 3).
+    units: what Scale means. "UV" (default): relief depth in UV units, the tutorial's heightScale.
+        "OBJECT" / "WORLD": the Scale of a Displacement node in that space, so parallax shows what true
+        displacement would; the frame is derived per shading point from the UV input itself (no mesh
+        data to keep current).
+    channel (R/G/B/A, or L: luminance, the fastest, exact for greyscale maps), convention (HEIGHT:
+    1 is the top; DEPTH: 0 is the top), invert,
+    interpolation, extension (default: the image node's, else Linear/REPEAT), uv_map ("" = active).
+    scale: if given, the default of the group's Scale input (relief depth in `units`).
+    Identical settings return the same group.
+    """
+    spec = make_spec(method, layers, height, **options)
+    group = build(spec)
+    if scale is not None:
+        group.interface.items_tree["Scale"].default_value = finite("scale", scale)
+    return group
+
+
+def build(spec, group=None):
+    """node_groups.build with its errors as ParallaxError."""
+    try:
+        return node_groups.build(spec, group=group)
+    except node_groups.SpecError as err:
+        raise ParallaxError(str(err)) from None
+
+
+def group_spec(group):
+    """The GroupSpec a parallax group was built from."""
+    spec = node_groups.spec_of(group)
+    if spec is None:
+        raise ParallaxError("node tree {!r} is not a parallax group".format(getattr(group, "name", group)))
+    return spec
+
+
+def upgrade_groups():
+    """Rebuild in place every parallax group saved by an older version of the add-on (links and
+    values are kept); returns their names. The one place stale groups are upgraded: on file load
+    (a load_post handler) and before an API call changes a material."""
+    stale = [g for g in bpy.data.node_groups if node_groups.spec_of(g) is not None and not node_groups.is_current(g)]
+    for group in stale:
+        if group.library is None:
+            build(node_groups.spec_of(group), group=group)
+    return [g.name for g in stale]
+
+
+def used_groups(trees):
+    """Every generated group the given trees use, themselves included, before a change drops them:
+    what purge() may remove afterwards."""
+    found, todo = [], [t for t in trees if t is not None]
+    while todo:
+        tree = todo.pop()
+        if tree in found or not node_groups.is_generated(tree):
+            continue
+        found.append(tree)
+        todo += [n.node_tree for n in tree.nodes if n.bl_idname == "ShaderNodeGroup" and n.node_tree is not None]
+    return found
+
+
+def purge(candidates):
+    """Remove those of `candidates` (from used_groups) that no longer have any user. Groups the call did
+    not orphan, such as one a script built with build_group for later, are left alone."""
+    names = {g.name_full for g in candidates}
+    while True:
+        unused = [g for g in bpy.data.node_groups if g.name_full in names and g.users == 0]
+        if not unused:
+            return
+        for g in unused:
+            names.discard(g.name_full)
+            bpy.data.node_groups.remove(g)
+
+
+def height_source(height, channel, convention, invert, interpolation, extension):
+    """The HeightSource for an Image, an Image Texture node or a node group, checked."""
+    hint = "pass height= a bpy.types.Image, an Image Texture node, or a shader node group (UV in, value out)"
+    if height is None:
+        raise ParallaxError("no height given; {}".format(hint))
+    group = ""
+    image = ""
+    if isinstance(height, bpy.types.ShaderNodeTexImage):
+        interpolation = interpolation or height.interpolation
+        extension = extension or height.extension
+        height = height.image
+        if height is None:
+            raise ParallaxError("the Image Texture node given as height has no image; pick an image in it")
+    if isinstance(height, bpy.types.Image):
+        if height.size[0] == 0 or height.size[1] == 0:
+            raise ParallaxError("height image {!r} has no pixels (missing file?); reload or repack it".format(height.name))
+        image = height.name
+    elif isinstance(height, bpy.types.NodeTree):
+        if height.bl_idname != "ShaderNodeTree":
+            raise ParallaxError(
+                "height group {!r} is a {}; it must be a shader node group".format(height.name, height.bl_idname))
+        sockets = [i for i in height.interface.items_tree if i.item_type == "SOCKET"]
+        ins = [s for s in sockets if s.in_out == "INPUT"]
+        outs = [s for s in sockets if s.in_out == "OUTPUT"]
+        if not ins or ins[0].socket_type != "NodeSocketVector":
+            raise ParallaxError("height group {!r} needs a vector input first (the UV); add one".format(height.name))
+        if not outs or outs[0].socket_type not in ("NodeSocketFloat", "NodeSocketColor"):
+            raise ParallaxError("height group {!r} needs a float output first (the height); add one".format(height.name))
+        group = height.name
+    else:
+        raise ParallaxError("height is a {}; {}".format(type(height).__name__, hint))
+    return node_groups.HeightSource(
+        image=image,
+        group=group,
+        channel=channel,
+        convention=convention,
+        invert=bool(invert),
+        interpolation=interpolation or "Linear",
+        extension=extension or "REPEAT",
+    )
+
+
+def height_datablock(source):
+    """The Image or node group a HeightSource names, or None when it is gone."""
+    return bpy.data.images.get(source.image) if source.image else bpy.data.node_groups.get(source.group)

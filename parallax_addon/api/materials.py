@@ -1,0 +1,284 @@
+"""Parallax on a material: apply, update, remove, read its settings, and switch it to true displacement.
+
+Every function validates all of its input before it changes anything. Reads (settings, parallax_node)
+change nothing; stale groups are upgraded by the first write (and on file load, by the add-on)."""
+
+from .._deps import node_groups
+from . import clip, consumers, displacement, groups, reading, record
+from .errors import ParallaxError, depth_scale, reference_plane
+
+NODE_NAME = "Parallax"
+
+
+def apply(
+    material,
+    height=None,
+    method="pom",
+    layers=32,
+    scale=0.05,
+    uv_map=None,
+    reference=None,
+    clip_edges=False,
+    *,
+    units="UV",
+    midlevel=None,
+    from_displacement=False,
+    **options,
+):
+    """Insert a parallax group into `material` and route every texture that read its UV through it.
+
+    Image textures with no vector link, and every link from a Texture Coordinate UV output or a UV Map
+    node on the same map, are rerouted to the group's UV output. clip_edges=True mixes the surface with
+    a Transparent BSDF where the displaced UV leaves [0, 1]. Returns the group node (input UV, outputs
+    UV, Depth, Mask). Undo with remove().
+
+    reference: depth of the polygon inside the relief (0: the polygon is the top). With physical units
+    give midlevel instead, as on the Displacement node (the height that stays on the polygon);
+    reference = 1 - midlevel.
+
+    from_displacement=True takes height, channel, units, scale and midlevel from the Displacement node
+    that feeds the Material Output (its Height read from an Image Texture, directly or through a
+    Separate Color), and unlinks it from the output (remove() links it back): the material then shows
+    with parallax the relief it showed with displacement. use_true_displacement() switches back.
+    """
+    tree = record.material_tree(material)
+    if record.has_record(material):
+        raise ParallaxError(
+            "material {!r} already has parallax; use api.update() to change it or api.remove() first"
+            .format(material.name)
+        )
+    displacement_link = None
+    if from_displacement:
+        taken, displacement_link = reading.from_displacement(tree)
+        clash = sorted(k for k in taken if k in options or (k == "height" and height is not None))
+        if clash:
+            raise ParallaxError("from_displacement=True sets {} from the Displacement node; "
+                                "drop them from the call or leave from_displacement off".format(", ".join(clash)))
+        height = taken.pop("height")
+        scale, midlevel, units, reference = taken.pop("scale"), taken.pop("midlevel"), taken.pop("units"), None
+        options.update(taken)
+    scale = depth_scale(scale)
+    reference = reference_plane(reference, midlevel, 0.0)
+    consumers.check_uv_map(material, uv_map)
+    spec = groups.make_spec(method, layers, height, uv_map=uv_map, units=units, **options)
+    found = consumers.uv_consumers(tree, uv_map or "")
+    if displacement_link is not None:  # the height texture stays on its own UV, for true displacement
+        found = [(n, sock) for n, sock in found if n != height]
+    output = clip.surface_output(tree) if clip_edges else None
+    groups.upgrade_groups()
+    group = groups.build(spec)
+
+    # From here on nothing can fail on bad input: record every change for remove().
+    added, rewired = [], []
+    x = min((n.location.x for n, _ in found), default=0.0) - 400
+    y = max((n.location.y for n, _ in found), default=0.0)
+    source = _uv_source(tree, uv_map)
+    source.name = source.label = "Parallax UV"
+    source.location = (x - 220, y)
+    node = tree.nodes.new("ShaderNodeGroup")
+    node.node_tree = group
+    node.name = node.label = NODE_NAME
+    node.location = (x, y)
+    node.width = 200
+    added += [source.name, node.name]
+    tree.links.new(source.outputs["UV"], node.inputs["UV"])
+    node.inputs["Scale"].default_value = scale
+    node.inputs["Reference"].default_value = reference
+
+    for _consumer, socket in found:
+        old = socket.links[0].from_socket if socket.is_linked else None
+        rewired.append(record.link_record(socket, old))
+        tree.links.new(node.outputs["UV"], socket)
+
+    if displacement_link is not None:
+        rewired.append(record.link_record(displacement_link.to_socket, displacement_link.from_socket))
+        tree.links.remove(displacement_link)
+    clipped = []
+    if output is not None:
+        clipped = clip.add(tree, output, node, rewired)
+        added += clipped
+
+    state = {"nodes": added, "links": rewired, "node": node.name, "uv_map": uv_map or "", "clip": clipped}
+    if clipped:
+        state["clip_link"] = rewired[-1]  # the Surface link clip.add recorded last
+    record.save(material, state)
+    return node
+
+
+def remove(material):
+    """Undo apply(): delete the nodes it added and restore every link it changed."""
+    tree = record.material_tree(material)
+    state = record.load(material)
+    node = tree.nodes.get(state["node"])
+    dropped = groups.used_groups([node.node_tree] if node is not None and node.bl_idname == "ShaderNodeGroup" else [])
+    if state.get("displacement"):
+        displacement.switch_off(material, tree, state)
+    record.remove_nodes(tree, state["nodes"])
+    for link in state["links"]:
+        record.restore_link(tree, link)
+    record.forget(material)
+    groups.purge(dropped)
+
+
+def parallax_node(material):
+    """The group node apply() added, or None."""
+    if material is None or not record.has_record(material) or material.node_tree is None:
+        return None
+    return material.node_tree.nodes.get(record.load(material)["node"])
+
+
+def settings(material):
+    """The material's parallax settings: the group's spec fields plus scale, reference (and midlevel,
+    its Displacement-node name), clip_edges, uv_map and whether true displacement is on. Reads only."""
+    node = _require_node(material)
+    state = record.load(material)
+    out = node_groups.spec_of(node.node_tree).canonical()
+    reference = node.inputs["Reference"].default_value
+    out.update(
+        scale=node.inputs["Scale"].default_value,
+        reference=reference,
+        midlevel=1.0 - reference,
+        uv_map=state.get("uv_map", ""),
+        clip_edges=bool(state.get("clip")),
+        true_displacement=bool(state.get("displacement")),
+        dicing_rate=(state.get("displacement") or {}).get("dicing_rate"),
+    )
+    return out
+
+
+def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=None, uv_map=None, **changes):
+    """Change settings in place. Scale, reference/midlevel and clip_edges only set values or add and
+    remove the clip nodes; anything else (method, layers, units, uv_map, height...) rebuilds the group
+    in place (or switches to an existing group with those settings), keeping every link.
+    With true displacement on, its Displacement node follows."""
+    node = _require_node(material)
+    tree = material.node_tree
+    state = record.load(material)
+    if scale is not None:
+        scale = depth_scale(scale)
+    reference = reference_plane(reference, midlevel, None)
+    if uv_map is not None:
+        consumers.check_uv_map(material, uv_map)
+        changes["uv_map"] = uv_map
+    output = clip.surface_output(tree) if clip_edges and not state.get("clip") else None
+    new = None
+    if changes:
+        old = node_groups.spec_of(node.node_tree)
+        kwargs = {k: getattr(old, k) for k in ("method", "layers", "adaptive", "min_layers", "max_layers",
+                                               "refine_steps", "units")}
+        h = old.height
+        kwargs.update(channel=h.channel, convention=h.convention, invert=h.invert,
+                      interpolation=h.interpolation, extension=h.extension, uv_map=state.get("uv_map", ""))
+        if "method" in changes and "refine_steps" not in changes:
+            kwargs["refine_steps"] = None
+        kwargs.update(changes)
+        height = kwargs.pop("height", groups.height_datablock(h))
+        new = groups.make_spec(kwargs.pop("method"), kwargs.pop("layers"), height, **kwargs)
+        if state.get("displacement") and new.units == "UV":
+            raise ParallaxError("true displacement is on and needs physical units; turn it off first "
+                                "(api.use_true_displacement(material, False)) or keep units OBJECT/WORLD")
+
+    # Validated; now change things.
+    groups.upgrade_groups()
+    displaced = state.get("displacement")
+    if displaced:
+        displacement.switch_off(material, tree, state)
+    if new is not None and new != node_groups.spec_of(node.node_tree):
+        _swap_group(node, new)
+    if uv_map is not None and uv_map != state.get("uv_map", ""):
+        _set_uv_source(tree, node, state, uv_map)
+    if scale is not None:
+        node.inputs["Scale"].default_value = scale
+    if reference is not None:
+        node.inputs["Reference"].default_value = reference
+    if output is not None:
+        state["clip"] = clip.add(tree, output, node, state["links"])
+        state["clip_link"] = state["links"][-1]
+        state["nodes"] += state["clip"]
+    elif clip_edges is False and state.get("clip"):
+        clip.remove(tree, state)
+    if displaced:
+        displacement.switch_on(material, tree, node, state, displaced.get("dicing_rate"))
+    record.save(material, state)
+    return node
+
+
+def use_true_displacement(material, enabled=True, dicing_rate=None):
+    """Switch `material` between parallax and true displacement of the same height, units and values.
+
+    On: the group passes its UV through (its Parallax input is 0, so Cycles compiles the trace away),
+    and a Displacement node fed by the same height source drives the Material Output's Displacement,
+    with displacement_method DISPLACEMENT. dicing_rate (pixels) also gives every mesh object using the
+    material a last adaptive-subdivision modifier ("Parallax Dicing"), since displacement needs geometry.
+    Off: everything it added is removed and every link and setting it changed is restored.
+    Needs physical units (OBJECT or WORLD)."""
+    node = _require_node(material)
+    tree = material.node_tree
+    state = record.load(material)
+    dicing_rate = displacement.check_dicing_rate(dicing_rate)
+    if enabled:
+        displacement.check_can_switch_on(material, tree, node_groups.spec_of(node.node_tree))
+        groups.upgrade_groups()
+        if state.get("displacement"):
+            displacement.switch_off(material, tree, state)
+        displacement.switch_on(material, tree, node, state, dicing_rate)
+    elif state.get("displacement"):
+        displacement.switch_off(material, tree, state)
+    record.save(material, state)
+    return node
+
+
+def has_displacement_node(material):
+    """Whether a Displacement node feeds the material's active output (what from_displacement reads)."""
+    try:
+        return reading.has_displacement_node(record.material_tree(material))
+    except ParallaxError:
+        return False
+
+
+def _require_node(material):
+    record.material_tree(material)
+    record.load(material)
+    node = parallax_node(material)
+    if node is None or node_groups.spec_of(getattr(node, "node_tree", None)) is None:
+        raise ParallaxError(
+            "the parallax node of {!r} was deleted or replaced; run api.remove() to clean up".format(material.name)
+        )
+    return node
+
+
+def _uv_source(tree, uv_map):
+    """A UV Map node for `uv_map`, or a Texture Coordinate node for the active map ("")."""
+    source = tree.nodes.new("ShaderNodeUVMap" if uv_map else "ShaderNodeTexCoord")
+    if uv_map:
+        source.uv_map = uv_map
+    return source
+
+
+def _swap_group(node, spec):
+    """Point `node` at the group for `spec`: an existing one, else this one rebuilt in place when no
+    other material uses it, else a new one (other materials keep what they had)."""
+    dropped = groups.used_groups([node.node_tree])
+    existing = node_groups.find(spec)
+    if existing is not None:
+        node.node_tree = existing
+    elif node.node_tree.users > 1:
+        node.node_tree = groups.build(spec)
+    else:
+        groups.build(spec, group=node.node_tree)
+    groups.purge(dropped)
+
+
+def _set_uv_source(tree, node, state, uv_map):
+    """Replace the group's UV source node with one for `uv_map` ("" = Texture Coordinate UV)."""
+    old = node.inputs["UV"].links[0].from_node if node.inputs["UV"].is_linked else None
+    name, location = (old.name, old.location.copy()) if old is not None else ("Parallax UV", node.location)
+    if old is not None and old.name in state["nodes"]:
+        tree.nodes.remove(old)
+    source = _uv_source(tree, uv_map)
+    source.name = source.label = name
+    source.location = location
+    tree.links.new(source.outputs["UV"], node.inputs["UV"])
+    if source.name not in state["nodes"]:
+        state["nodes"].append(source.name)
+    state["uv_map"] = uv_map

@@ -1,0 +1,76 @@
+"""The change record apply() stores on the material, so that remove() can undo exactly what it did:
+the nodes it added, the links it replaced (as node name + socket identifier pairs) and its settings."""
+
+import json
+
+import bpy
+
+from .errors import ParallaxError
+
+STATE_PROP = "px_state"  # on the material: what apply() changed, as JSON
+
+
+def has_record(material):
+    return STATE_PROP in material
+
+
+def load(material):
+    if STATE_PROP not in material:
+        raise ParallaxError("material {!r} has no parallax to change; use api.apply() first".format(material.name))
+    return json.loads(material[STATE_PROP])
+
+
+def save(material, state):
+    material[STATE_PROP] = json.dumps(state)
+
+
+def forget(material):
+    del material[STATE_PROP]
+
+
+def material_tree(material):
+    """The material's node tree, or a ParallaxError saying why there is none to work on."""
+    if not isinstance(material, bpy.types.Material):
+        raise ParallaxError("expected a bpy.types.Material, got {}".format(type(material).__name__))
+    # Blender 5.0 deprecates use_nodes (materials always have a tree); 4.x still has the switch.
+    if material.node_tree is None or (bpy.app.version < (5, 0, 0) and not material.use_nodes):
+        raise ParallaxError("material {!r} does not use nodes; enable Use Nodes first".format(material.name))
+    return material.node_tree
+
+
+def link_record(to_socket, from_socket):
+    """A link as [to node, to socket id, from node, from socket id] (from None: the input was free)."""
+    return [
+        to_socket.node.name,
+        to_socket.identifier,
+        from_socket.node.name if from_socket is not None else None,
+        from_socket.identifier if from_socket is not None else None,
+    ]
+
+
+def restore_link(tree, record):
+    """Make the recorded input read what it read before (or nothing)."""
+    to_node, to_id, from_node, from_id = record
+    target = _socket(tree, to_node, to_id, "inputs")
+    if target is None:
+        return
+    for link in list(target.links):
+        tree.links.remove(link)
+    if from_node is not None:
+        source = _socket(tree, from_node, from_id, "outputs")
+        if source is not None:
+            tree.links.new(source, target)
+
+
+def remove_nodes(tree, names):
+    for name in names:
+        node = tree.nodes.get(name)
+        if node is not None:
+            tree.nodes.remove(node)
+
+
+def _socket(tree, node_name, identifier, side):
+    node = tree.nodes.get(node_name)
+    if node is None:
+        return None
+    return next((s for s in getattr(node, side) if s.identifier == identifier), None)
