@@ -237,7 +237,6 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
 
     for method, layers, refine in (QUICK_CONFIGS if quick else FULL_CONFIGS):
         label = method if method in ("parallax", "offset_limited") else f"{method} {layers}" + (f"+{refine}" if refine else "")
-        api.purge_unused_groups()
         t0 = time.perf_counter()
         api.update(mat, method=method, layers=layers, refine_steps=refine if method in ("relief", "secant") else None)
         build_s = time.perf_counter() - t0
