@@ -9,6 +9,7 @@ Writes, next to this file, for each name in NAMES:
 Arrays use Blender's row order (row 0 = v = 0, the bottom); the PNG writer flips them so the
 files show upright. All maps are 256x256 and tile seamlessly.
 """
+
 import struct
 import zlib
 from pathlib import Path
@@ -22,6 +23,7 @@ ASSET_DIR = Path(__file__).resolve().parent
 
 
 # --- tileable building blocks (pixel centres, u along columns, v along rows) --------------------
+
 
 def _uv(n=SIZE):
     c = (np.arange(n) + 0.5) / n
@@ -38,7 +40,7 @@ def _periodic_noise(rng, n, cells, octaves=3):
     out = np.zeros((n, n))
     total = 0.0
     for o in range(octaves):
-        c = cells * 2 ** o
+        c = cells * 2**o
         grid = rng.random((c, c))
         x = (np.arange(n) + 0.5) * c / n
         i0 = np.floor(x).astype(int) % c
@@ -46,7 +48,7 @@ def _periodic_noise(rng, n, cells, octaves=3):
         f = _smoothstep(x - np.floor(x))
         top = grid[np.ix_(i0, i0)] * (1 - f)[None, :] + grid[np.ix_(i0, i1)] * f[None, :]
         bot = grid[np.ix_(i1, i0)] * (1 - f)[None, :] + grid[np.ix_(i1, i1)] * f[None, :]
-        amp = 0.5 ** o
+        amp = 0.5**o
         out += amp * (top * (1 - f)[:, None] + bot * f[:, None])
         total += amp
     return out / total
@@ -68,6 +70,7 @@ def _to_u8(rgb):
 
 
 # --- the two materials ------------------------------------------------------------------------
+
 
 def _bricks(n=SIZE):
     rows, cols = 4, 2
@@ -177,8 +180,9 @@ def write_png(path, array):
     h, w = a.shape[:2]
     raw = b"".join(b"\x00" + a[r].tobytes() for r in range(h))  # filter type 0 on every row
     ihdr = struct.pack(">IIBBBBB", w, h, depth, colour, 0, 0, 0)
-    Path(path).write_bytes(_SIGNATURE + _chunk(b"IHDR", ihdr)
-                           + _chunk(b"IDAT", zlib.compress(raw, 9)) + _chunk(b"IEND", b""))
+    Path(path).write_bytes(
+        _SIGNATURE + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", zlib.compress(raw, 9)) + _chunk(b"IEND", b"")
+    )
 
 
 def read_png(path):
@@ -188,9 +192,9 @@ def read_png(path):
         raise ValueError(f"{path}: not a PNG")
     pos, idat, ihdr = 8, b"", None
     while pos < len(data):
-        length, kind = struct.unpack(">I4s", data[pos:pos + 8])
-        body = data[pos + 8:pos + 8 + length]
-        (crc,) = struct.unpack(">I", data[pos + 8 + length:pos + 12 + length])
+        length, kind = struct.unpack(">I4s", data[pos : pos + 8])
+        body = data[pos + 8 : pos + 8 + length]
+        (crc,) = struct.unpack(">I", data[pos + 8 + length : pos + 12 + length])
         if zlib.crc32(kind + body) != crc:
             raise ValueError(f"{path}: bad CRC in {kind!r}")
         if kind == b"IHDR":

@@ -17,8 +17,22 @@ from .spec import (
 )
 
 __all__ = [
-    "DEFAULT_REFINE", "GROUP_VERSION", "LAYERED", "METHODS", "REFINED", "GroupSpec", "HeightSource", "SpecError",
-    "reads_per_point", "spec_from_json", "build", "find", "spec_of", "is_current", "is_generated", "node_counts",
+    "DEFAULT_REFINE",
+    "GROUP_VERSION",
+    "LAYERED",
+    "METHODS",
+    "REFINED",
+    "GroupSpec",
+    "HeightSource",
+    "SpecError",
+    "reads_per_point",
+    "spec_from_json",
+    "build",
+    "find",
+    "spec_of",
+    "is_current",
+    "is_generated",
+    "node_counts",
     "read_height",
 ]
 

@@ -75,7 +75,12 @@ def _build_top(t, spec, sampler, view, chunks, refiner):
     start = t.vmath("MULTIPLY_ADD", p, ref, uv0)
     if spec.adaptive:
         f = t.math("MAXIMUM", cos, 0.0)
-        n = t.math("MULTIPLY_ADD", f, float(spec.min_layers), t.math("MULTIPLY", t.math("SUBTRACT", 1.0, f), float(spec.max_layers)))
+        n = t.math(
+            "MULTIPLY_ADD",
+            f,
+            float(spec.min_layers),
+            t.math("MULTIPLY", t.math("SUBTRACT", 1.0, f), float(spec.max_layers)),
+        )
     else:
         n = float(spec.layers)
     t.at(4, 0)

@@ -86,7 +86,9 @@ def surface_view(units):
         else:  # OBJECT: Cycles displaces by M * normalize(M^T N), so non-uniform scale stretches depth
             to_obj = t.add("ShaderNodeVectorTransform", vector_type="NORMAL", convert_from="WORLD", convert_to="OBJECT")
             t.set(to_obj.inputs[0], geo.outputs["Normal"])
-            to_world = t.add("ShaderNodeVectorTransform", vector_type="VECTOR", convert_from="OBJECT", convert_to="WORLD")
+            to_world = t.add(
+                "ShaderNodeVectorTransform", vector_type="VECTOR", convert_from="OBJECT", convert_to="WORLD"
+            )
             t.set(to_world.inputs[0], t.vmath("NORMALIZE", to_obj.outputs[0]))
             w = to_world.outputs[0]
         t.at(5, 0)
@@ -94,8 +96,16 @@ def surface_view(units):
         vz = t.math("DIVIDE", v_n, t.vmath("DOT_PRODUCT", ng, w))
         t.at(6, 0)
         # grad' = grad - (grad.W) / (N.W) N, so that grad'.W = 0 when W leans off the normal.
-        vx = t.math("SUBTRACT", t.vmath("DOT_PRODUCT", incoming, grads[0]), t.math("MULTIPLY", t.vmath("DOT_PRODUCT", grads[0], w), vz))
-        vy = t.math("SUBTRACT", t.vmath("DOT_PRODUCT", incoming, grads[1]), t.math("MULTIPLY", t.vmath("DOT_PRODUCT", grads[1], w), vz))
+        vx = t.math(
+            "SUBTRACT",
+            t.vmath("DOT_PRODUCT", incoming, grads[0]),
+            t.math("MULTIPLY", t.vmath("DOT_PRODUCT", grads[0], w), vz),
+        )
+        vy = t.math(
+            "SUBTRACT",
+            t.vmath("DOT_PRODUCT", incoming, grads[1]),
+            t.math("MULTIPLY", t.vmath("DOT_PRODUCT", grads[1], w), vz),
+        )
         t.at(7, 0)
         t.output(8, View=t.combine(vx, vy, vz), Cos=v_n)
 

@@ -35,17 +35,28 @@ CONVENTION_INFO = {
 CONVENTIONS = tuple(CONVENTION_INFO)
 INTERPOLATION_INFO = {i: (i, f"{i} image interpolation") for i in ("Linear", "Closest", "Cubic", "Smart")}
 INTERPOLATIONS = tuple(INTERPOLATION_INFO)
-EXTENSION_INFO = {e: (e.title(), f"{e.title()} the image outside [0, 1]") for e in ("REPEAT", "EXTEND", "CLIP", "MIRROR")}
+EXTENSION_INFO = {
+    e: (e.title(), f"{e.title()} the image outside [0, 1]") for e in ("REPEAT", "EXTEND", "CLIP", "MIRROR")
+}
 EXTENSIONS = tuple(EXTENSION_INFO)
 # UV: Scale is the relief depth in UV units (the tutorial's heightScale), frame from the UV map's tangents.
 # OBJECT / WORLD: Scale is the Displacement node's Scale in that space, frame from the UV's surface gradient.
 UNIT_INFO = {
-    "UV": ("UV", "Scale is the relief depth in UV units (the tutorial's height scale): 0.05 is a twentieth of "
-           "the texture's width, whatever the size of the mesh"),
-    "OBJECT": ("Object", "Scale is the Scale of a Displacement node in Object space: the depth in the object's "
-               "own units, so it grows with the object's scale; True Displacement shows the same relief"),
-    "WORLD": ("World", "Scale is the Scale of a Displacement node in World space: the depth in scene units "
-              "(metres), whatever the object's scale; True Displacement shows the same relief"),
+    "UV": (
+        "UV",
+        "Scale is the relief depth in UV units (the tutorial's height scale): 0.05 is a twentieth of "
+        "the texture's width, whatever the size of the mesh",
+    ),
+    "OBJECT": (
+        "Object",
+        "Scale is the Scale of a Displacement node in Object space: the depth in the object's "
+        "own units, so it grows with the object's scale; True Displacement shows the same relief",
+    ),
+    "WORLD": (
+        "World",
+        "Scale is the Scale of a Displacement node in World space: the depth in scene units "
+        "(metres), whatever the object's scale; True Displacement shows the same relief",
+    ),
 }
 UNITS = tuple(UNIT_INFO)
 PHYSICAL = ("OBJECT", "WORLD")
@@ -178,8 +189,10 @@ def _one_of(name, value, allowed):
 
 
 def _count(name, value, lo, hi):
-    if isinstance(value, bool) or not isinstance(value, int) and not (
-        isinstance(value, float) and math.isfinite(value) and value == int(value)
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        and not (isinstance(value, float) and math.isfinite(value) and value == int(value))
     ):
         raise SpecError(f"{name} must be a whole number from {lo} to {hi}, got {value!r}")
     if not lo <= value <= hi:

@@ -30,8 +30,14 @@ def main(argv=None):
     if args.command == "demo":
         from .bench import demo as job
 
-        job.run(out=args.out, asset=args.asset, resolution=args.resolution, samples=args.samples,
-                layers=args.layers, scale=args.scale)
+        job.run(
+            out=args.out,
+            asset=args.asset,
+            resolution=args.resolution,
+            samples=args.samples,
+            layers=args.layers,
+            scale=args.scale,
+        )
     elif args.command == "bench" and args.numpy:
         from .bench import numpy_sweep
 
@@ -39,8 +45,15 @@ def main(argv=None):
     elif args.command == "bench":
         from .bench import run as bench
 
-        rows = bench.run(out=args.out, quick=args.quick, heights=args.height, scene_names=args.scene,
-                         samples=args.samples, repeats=args.repeats, eevee="off" if args.no_eevee else "auto")
+        rows = bench.run(
+            out=args.out,
+            quick=args.quick,
+            heights=args.height,
+            scene_names=args.scene,
+            samples=args.samples,
+            repeats=args.repeats,
+            eevee="off" if args.no_eevee else "auto",
+        )
         return 0 if rows else 1
     elif args.command == "bench-build":
         from .bench import build_speed

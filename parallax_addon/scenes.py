@@ -43,11 +43,18 @@ def cylinder(name="Cylinder", radius=0.5, height=2.0, segments=48, u_tiles=3.0, 
     verts, faces, uvs = [], [], []
     for k in range(segments + 1):  # the seam column is duplicated so u can run to u_tiles
         a = 2 * math.pi * k / segments
-        verts += [(radius * math.cos(a), radius * math.sin(a), -height / 2), (radius * math.cos(a), radius * math.sin(a), height / 2)]
+        verts += [
+            (radius * math.cos(a), radius * math.sin(a), -height / 2),
+            (radius * math.cos(a), radius * math.sin(a), height / 2),
+        ]
     for k in range(segments):
         faces.append((2 * k, 2 * k + 2, 2 * k + 3, 2 * k + 1))
-        uvs += [(k / segments * u_tiles, 0), ((k + 1) / segments * u_tiles, 0),
-                ((k + 1) / segments * u_tiles, v_tiles), (k / segments * u_tiles, v_tiles)]
+        uvs += [
+            (k / segments * u_tiles, 0),
+            ((k + 1) / segments * u_tiles, 0),
+            ((k + 1) / segments * u_tiles, v_tiles),
+            (k / segments * u_tiles, v_tiles),
+        ]
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(verts, [], faces)
     uv = mesh.uv_layers.new(name="UVMap")

@@ -33,11 +33,10 @@ def snapshot(material_or_tree):
     nodes = {}
     for node in tree.nodes:
         entry = _props(node)
-        entry["inputs"] = [
-            (s.identifier, _value(getattr(s, "default_value", None)), s.is_linked) for s in node.inputs
-        ]
+        entry["inputs"] = [(s.identifier, _value(getattr(s, "default_value", None)), s.is_linked) for s in node.inputs]
         nodes[node.name] = entry
     links = sorted(
-        (l.from_node.name, l.from_socket.identifier, l.to_node.name, l.to_socket.identifier) for l in tree.links
+        (link.from_node.name, link.from_socket.identifier, link.to_node.name, link.to_socket.identifier)
+        for link in tree.links
     )
     return {"nodes": nodes, "links": links}

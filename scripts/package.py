@@ -26,8 +26,18 @@ REQUIRED = (
     "parallax_addon/_deps.py",
     "node_groups/__init__.py",
 )
-FORBIDDEN = ("tests/", "scripts/", ".venv/", ".git/", ".ci/", "out/", "dist/", "__pycache__/", "assets/",
-             "parallax_addon/bench/")
+FORBIDDEN = (
+    "tests/",
+    "scripts/",
+    ".venv/",
+    ".git/",
+    ".ci/",
+    "out/",
+    "dist/",
+    "__pycache__/",
+    "assets/",
+    "parallax_addon/bench/",
+)
 
 
 def bpy_scripts():

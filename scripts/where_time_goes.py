@@ -16,15 +16,21 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import bpy  # noqa: E402  (bpy before the add-on, which imports mathutils)
 
 from parallax_addon import api  # noqa: E402
-from parallax_addon.bench import run as bench, setups as bench_scenes  # noqa: E402
+from parallax_addon.bench import run as bench  # noqa: E402
+from parallax_addon.bench import setups as bench_scenes
 
 
 def main():
     scene_def = bench_scenes.SCENES["closeup"]
     scene, obj = bench_scenes.build(scene_def, scene_def.resolution)
     height = bench_scenes.load_height("bricks")
-    mat = bench_scenes.lit_material("Bench", bench_scenes.albedo_for(height, "bricks"),
-                                    bench_scenes.normal_image(height, scene_def, "bricks"), height, scene_def)
+    mat = bench_scenes.lit_material(
+        "Bench",
+        bench_scenes.albedo_for(height, "bricks"),
+        bench_scenes.normal_image(height, scene_def, "bricks"),
+        height,
+        scene_def,
+    )
     obj.data.materials.append(mat)
     node = api.parallax_node(mat)
 
@@ -35,8 +41,16 @@ def main():
     settings = api.settings(mat)
     api.remove(mat)
     timed("the material without parallax")
-    node = api.apply(mat, height=height, method="pom", layers=64, units="OBJECT", scale=settings["scale"],
-                     midlevel=settings["midlevel"], channel="R")
+    node = api.apply(
+        mat,
+        height=height,
+        method="pom",
+        layers=64,
+        units="OBJECT",
+        scale=settings["scale"],
+        midlevel=settings["midlevel"],
+        channel="R",
+    )
     node.inputs["Parallax"].default_value = 0.0
     timed("pom 64 with Parallax 0 (the trace is compiled away)")
     node.inputs["Parallax"].default_value = 1.0

@@ -3,9 +3,9 @@ the numpy oracle needs (the undisplaced UV and the tangent-space view vector).""
 
 import numpy as np
 
+from node_groups import parts
 from parallax_addon import render, scenes
 from parallax_addon.bench import geometry
-from node_groups import parts
 
 RES = 128  # height map size in texels
 

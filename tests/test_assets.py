@@ -40,8 +40,8 @@ def test_height_round_trip_and_row_order(name, tmp_path):
     assert np.abs(back - h).max() <= 0.5 / 65535 + 1e-12
     # The file stores the top of the image (v = 1, the last array row) first.
     data = (tmp_path / "h.png").read_bytes()
-    raw = zlib.decompressobj().decompress(data[data.index(b"IDAT") + 4:])
-    first = np.frombuffer(raw[1:1 + 2 * 256], ">u2")
+    raw = zlib.decompressobj().decompress(data[data.index(b"IDAT") + 4 :])
+    first = np.frombuffer(raw[1 : 1 + 2 * 256], ">u2")
     assert np.array_equal(first, np.round(h[-1] * 65535).astype(np.uint16))
 
 

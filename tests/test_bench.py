@@ -16,8 +16,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _run(*args, out):
-    proc = subprocess.run([sys.executable, "-m", "parallax_addon", "bench", *args, "--out", str(out)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "parallax_addon", "bench", *args, "--out", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     return proc.stdout
 
@@ -59,7 +64,11 @@ def test_bench_numpy_quick(tmp_path):
     with open(tmp_path / "numpy_sweep.csv") as f:
         rows = list(csv.DictReader(f))
     assert {r["height"] for r in rows} == {"bricks", "toybox"}
-    pom = {(int(r["elevation"]), int(r["layers"])): float(r["p95"]) for r in rows if r["method"] == "pom" and r["height"] == "bricks"}
+    pom = {
+        (int(r["elevation"]), int(r["layers"])): float(r["p95"])
+        for r in rows
+        if r["method"] == "pom" and r["height"] == "bricks"
+    }
     assert pom[(20, 64)] < pom[(20, 8)], "more layers must mean less error against the exact hit"
     assert (tmp_path / "numpy_sweep_bricks.png").stat().st_size > 1000
     assert "fewest reads" in log
@@ -67,8 +76,24 @@ def test_bench_numpy_quick(tmp_path):
 
 @pytest.mark.parametrize("mode", [[], ["--numpy"]])
 def test_bench_names_a_missing_height_map_and_exits_2(tmp_path, mode):
-    proc = subprocess.run([sys.executable, "-m", "parallax_addon", "bench", "--quick", *mode, "--height", "nosuchmap",
-                           "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "parallax_addon",
+            "bench",
+            "--quick",
+            *mode,
+            "--height",
+            "nosuchmap",
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert "nosuchmap" in proc.stderr and "bundled: bricks, toybox" in proc.stderr
     assert not (tmp_path / "bench.csv").exists()

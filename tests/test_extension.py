@@ -59,7 +59,12 @@ def test_zip_layout(installed):
     import zipfile
 
     names = zipfile.ZipFile(installed).namelist()
-    for required in ("__init__.py", "blender_manifest.toml", "parallax_addon/api/__init__.py", "node_groups/methods.py"):
+    for required in (
+        "__init__.py",
+        "blender_manifest.toml",
+        "parallax_addon/api/__init__.py",
+        "node_groups/methods.py",
+    ):
         assert required in names
     assert not [n for n in names if n.startswith(("tests/", "scripts/", ".venv/", ".git/")) or "__pycache__" in n]
     package = _package_script()

@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from harness import RES, Rig, smooth_field, steep_field
+
 from parallax_addon import api
 from parallax_addon import numpy_parallax as npx
 
@@ -52,8 +52,9 @@ def test_adaptive_layers_and_reference_plane(rig):
     group = api.build_group(method="pom", adaptive=True, min_layers=4, max_layers=24, height=image)
     uv, _ = rig.group_output(group, SCALE, reference=0.5)
     c = rig.cover
-    expected = npx.trace("pom", rig.uv[c], rig.v[c], npx.HeightField(values), SCALE,
-                         min_layers=4, max_layers=24, reference=0.5)
+    expected = npx.trace(
+        "pom", rig.uv[c], rig.v[c], npx.HeightField(values), SCALE, min_layers=4, max_layers=24, reference=0.5
+    )
     assert npx.error_summary(npx.texel_error(uv[c], expected.uv, (RES, RES)))["p99"] <= 0.01
 
 
@@ -75,8 +76,15 @@ def test_luminance_channel_equals_r_on_greyscale_maps(rig, method, layers):
     group = api.build_group(method=method, layers=layers, height=image, channel="L")
     uv, _ = rig.group_output(group, SCALE)
     c = rig.cover
-    expected = npx.trace(method, rig.uv[c], rig.v[c], npx.HeightField(values), SCALE, layers=layers,
-                         refine_steps=api.DEFAULT_REFINE.get(method, 0))
+    expected = npx.trace(
+        method,
+        rig.uv[c],
+        rig.v[c],
+        npx.HeightField(values),
+        SCALE,
+        layers=layers,
+        refine_steps=api.DEFAULT_REFINE.get(method, 0),
+    )
     assert npx.error_summary(npx.texel_error(uv[c], expected.uv, (RES, RES)))["p99"] <= 0.01
 
 

@@ -3,8 +3,8 @@ match the numpy implementation within half-float readback precision."""
 
 import numpy as np
 import pytest
+from harness import Rig, smooth_field, steep_field
 
-from harness import RES, Rig, steep_field, smooth_field
 from parallax_addon import api, render
 from parallax_addon import numpy_parallax as npx
 
@@ -36,8 +36,15 @@ def test_eevee_matches_numpy(rig, method, layers, field, interp):
     group = api.build_group(method=method, layers=layers, height=image, interpolation=interp)
     uv, _ = rig.group_output(group, SCALE)
     c = rig.cover
-    expected = npx.trace(method, rig.uv[c], rig.v[c], npx.HeightField(values, interpolation=interp), SCALE,
-                         layers=layers, refine_steps=api.DEFAULT_REFINE.get(method, 0))
+    expected = npx.trace(
+        method,
+        rig.uv[c],
+        rig.v[c],
+        npx.HeightField(values, interpolation=interp),
+        SCALE,
+        layers=layers,
+        refine_steps=api.DEFAULT_REFINE.get(method, 0),
+    )
     inside = ((expected.uv > 0) & (expected.uv < 1)).all(axis=1)  # the Combined pass clamps negatives
     err_uv = np.abs(uv[c][inside] - expected.uv[inside]).max(axis=1)
     assert uv[c][inside].max() > 0.05, "EEVEE rendered nothing (shader failed to compile?)"
@@ -49,8 +56,9 @@ def test_eevee_surface_view_matches_geometry(fresh):
     """Physical units rest on the Bump node's surface gradient; EEVEE computes it with screen-space
     derivatives instead of ray differentials, and must agree with the geometry too."""
     from harness import analytic_surface_view
-    from node_groups import parts
     from test_physical import CASES as PLANES
+
+    from node_groups import parts
 
     r = Rig(elevation=35, azimuth=25, resolution=48, **PLANES["stretched_rotated"])
     uv0, cover = r.uv0()

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
-
 from harness import Rig, analytic_surface_view, smooth_field
+
 from node_groups import parts
 from parallax_addon import api
 from parallax_addon import numpy_parallax as npx
@@ -68,8 +68,16 @@ def test_physical_trace_matches_numpy(method, layers):
     view, cos = geometry.plane_surface_view(rig.plane, rig.camera, uv0, "OBJECT", with_cos=True)
     assert not adaptive or abs(view[cover, 2] - cos[cover]).max() > 0.1, "z must differ from cos here"
     numpy_counts = dict(min_layers=4, max_layers=24, cos=cos[cover]) if adaptive else dict(layers=layers)
-    want = npx.trace(method, uv0[cover], view[cover], npx.HeightField(values), depth,
-                     refine_steps=api.DEFAULT_REFINE.get(method, 0), reference=1.0 - midlevel, **numpy_counts)
+    want = npx.trace(
+        method,
+        uv0[cover],
+        view[cover],
+        npx.HeightField(values),
+        depth,
+        refine_steps=api.DEFAULT_REFINE.get(method, 0),
+        reference=1.0 - midlevel,
+        **numpy_counts,
+    )
     err = npx.texel_error(uv[cover], want.uv, values.shape[::-1])
     moved = npx.texel_error(uv0[cover], want.uv, values.shape[::-1])
     assert moved.mean() > 1.0, "the relief must move the UVs for this check to mean anything"
@@ -142,7 +150,9 @@ def test_pom64_physical_matches_true_displacement_on_tiled_floor():
     scene.render.film_transparent = True
     rig = Rig.__new__(Rig)  # the floor scene, with the Rig's probes
     rig.scene = scene
-    rig.plane = scenes.plane("Floor", size=40.0, uv_corners=affine_corners(stretch=(1, 1), angle=0, tiles=20.0, origin=(0, 0)))
+    rig.plane = scenes.plane(
+        "Floor", size=40.0, uv_corners=affine_corners(stretch=(1, 1), angle=0, tiles=20.0, origin=(0, 0))
+    )
     rig.camera = scenes.camera(elevation=18, azimuth=10, distance=7.0, lens=35)
     image, values = rig.image("smooth", smooth_field())
     stats, flat, exact = _parallax_vs_displacement(rig, values, image, depth=0.06, midlevel=1.0)

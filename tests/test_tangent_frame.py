@@ -3,12 +3,12 @@ uniform scale, and the full parallax result does not change under those transfor
 
 import math
 
+import bpy  # noqa: F401  (bpy first: it provides mathutils)
 import numpy as np
 import pytest
-import bpy  # noqa: F401  (bpy first: it provides mathutils)
+from harness import RES, Rig, analytic_view, steep_field
 from mathutils import Matrix
 
-from harness import RES, Rig, analytic_view, steep_field
 from parallax_addon import api
 from parallax_addon import numpy_parallax as npx
 

@@ -1,9 +1,8 @@
 """Parallax against the real thing: Cycles true displacement (adaptive subdivision, 0.5 px)."""
 
-import numpy as np
 import pytest
-
 from harness import RES, Rig, smooth_field
+
 from parallax_addon import api, scenes
 from parallax_addon import numpy_parallax as npx
 

@@ -266,8 +266,12 @@ def test_material_panel_binds_real_properties(scene):
     assert CONTROLS <= names
     assert "refine_steps" not in names and "midlevel" not in names  # POM has no refinement; UV units
     assert layout.texts()["scale"] == "Depth (UV)"
-    assert set(layout.names("operator")) == {"parallax.apply", "parallax.auto_layers", "parallax.true_displacement",
-                                             "parallax.predict_error"}
+    assert set(layout.names("operator")) == {
+        "parallax.apply",
+        "parallax.auto_layers",
+        "parallax.true_displacement",
+        "parallax.predict_error",
+    }
     labels = " ".join(layout.names("label"))
     assert "Texture reads per point: 33" in labels
     assert "Predicted error (Camera): mean" in labels
@@ -308,9 +312,11 @@ def test_panel_after_apply_shows_cost_and_buttons(scene):
 
 def test_panel_physical_units_show_midlevel(scene):
     s = scene["mat"].parallax
-    for units, scale_text, depth_control in (("UV", "Depth (UV)", "reference"),
-                                            ("OBJECT", "Scale (Displacement node)", "midlevel"),
-                                            ("WORLD", "Scale (Displacement node)", "midlevel")):
+    for units, scale_text, depth_control in (
+        ("UV", "Depth (UV)", "reference"),
+        ("OBJECT", "Scale (Displacement node)", "midlevel"),
+        ("WORLD", "Scale (Displacement node)", "midlevel"),
+    ):
         s.units = units
         with override(scene):
             layout = draw(panels.PARALLAX_PT_material, bpy.context)

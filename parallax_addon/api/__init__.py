@@ -36,7 +36,23 @@ from .materials import (
 from .record import STATE_PROP, has_record
 
 __all__ = [
-    "DEFAULT_REFINE", "DICING_MODIFIER", "NODE_NAME", "STATE_PROP", "ParallaxError", "adaptive_subdivision", "apply",
-    "build_group", "group_spec", "has_displacement_node", "has_record", "make_spec", "parallax_node", "remove",
-    "settings", "snapshot", "update", "upgrade_groups", "use_true_displacement",
+    "DEFAULT_REFINE",
+    "DICING_MODIFIER",
+    "NODE_NAME",
+    "STATE_PROP",
+    "ParallaxError",
+    "adaptive_subdivision",
+    "apply",
+    "build_group",
+    "group_spec",
+    "has_displacement_node",
+    "has_record",
+    "make_spec",
+    "parallax_node",
+    "remove",
+    "settings",
+    "snapshot",
+    "update",
+    "upgrade_groups",
+    "use_true_displacement",
 ]

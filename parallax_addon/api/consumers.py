@@ -35,8 +35,8 @@ def check_uv_map(material, uv_map):
         if uv_map and uv_map not in layers:
             names = ", ".join(repr(n.name) for n in layers) or "none"
             raise ParallaxError(
-                "mesh {!r} (object {!r}) has no UV map {!r} (it has {}); pass one of those as uv_map or add the map"
-                .format(obj.data.name, obj.name, uv_map, names)
+                "mesh {!r} (object {!r}) has no UV map {!r} (it has {}); "
+                "pass one of those as uv_map or add the map".format(obj.data.name, obj.name, uv_map, names)
             )
         if not uv_map and len(layers) == 0:
             raise ParallaxError(

@@ -53,8 +53,14 @@ def switch_on(material, tree, node, state, dicing_rate):
     modifiers, legacy = [], None
     if dicing_rate is not None:
         modifiers, legacy = _add_dicing(material, dicing_rate)
-    state["displacement"] = {"nodes": [n.name for n in added], "link": link, "method": material.displacement_method,
-                             "modifiers": modifiers, "dicing_rate": dicing_rate, "legacy": legacy}
+    state["displacement"] = {
+        "nodes": [n.name for n in added],
+        "link": link,
+        "method": material.displacement_method,
+        "modifiers": modifiers,
+        "dicing_rate": dicing_rate,
+        "legacy": legacy,
+    }
     material.displacement_method = "DISPLACEMENT"
 
 
@@ -90,8 +96,12 @@ def _add_dicing(material, pixel_size):
     legacy = None
     if bpy.app.version < (5, 0, 0):
         scene = bpy.context.scene
-        legacy = {"scene": scene.name, "feature_set": scene.cycles.feature_set,
-                  "dicing_rate": scene.cycles.dicing_rate, "objects": {}}
+        legacy = {
+            "scene": scene.name,
+            "feature_set": scene.cycles.feature_set,
+            "dicing_rate": scene.cycles.dicing_rate,
+            "objects": {},
+        }
     for obj in consumers.users(material):
         if obj.modifiers.get(DICING_MODIFIER) is not None:
             continue

@@ -141,19 +141,24 @@ def height_source(height, channel, convention, invert, interpolation, extension)
             raise ParallaxError("the Image Texture node given as height has no image; pick an image in it")
     if isinstance(height, bpy.types.Image):
         if height.size[0] == 0 or height.size[1] == 0:
-            raise ParallaxError("height image {!r} has no pixels (missing file?); reload or repack it".format(height.name))
+            raise ParallaxError(
+                "height image {!r} has no pixels (missing file?); reload or repack it".format(height.name)
+            )
         image = height.name
     elif isinstance(height, bpy.types.NodeTree):
         if height.bl_idname != "ShaderNodeTree":
             raise ParallaxError(
-                "height group {!r} is a {}; it must be a shader node group".format(height.name, height.bl_idname))
+                "height group {!r} is a {}; it must be a shader node group".format(height.name, height.bl_idname)
+            )
         sockets = [i for i in height.interface.items_tree if i.item_type == "SOCKET"]
         ins = [s for s in sockets if s.in_out == "INPUT"]
         outs = [s for s in sockets if s.in_out == "OUTPUT"]
         if not ins or ins[0].socket_type != "NodeSocketVector":
             raise ParallaxError("height group {!r} needs a vector input first (the UV); add one".format(height.name))
         if not outs or outs[0].socket_type not in ("NodeSocketFloat", "NodeSocketColor"):
-            raise ParallaxError("height group {!r} needs a float output first (the height); add one".format(height.name))
+            raise ParallaxError(
+                "height group {!r} needs a float output first (the height); add one".format(height.name)
+            )
         group = height.name
     else:
         raise ParallaxError("height is a {}; {}".format(type(height).__name__, hint))

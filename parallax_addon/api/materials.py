@@ -44,16 +44,19 @@ def apply(
     tree = record.material_tree(material)
     if record.has_record(material):
         raise ParallaxError(
-            "material {!r} already has parallax; use api.update() to change it or api.remove() first"
-            .format(material.name)
+            "material {!r} already has parallax; use api.update() to change it or api.remove() first".format(
+                material.name
+            )
         )
     displacement_link = None
     if from_displacement:
         taken, displacement_link = reading.from_displacement(tree)
         clash = sorted(k for k in taken if k in options or (k == "height" and height is not None))
         if clash:
-            raise ParallaxError("from_displacement=True sets {} from the Displacement node; "
-                                "drop them from the call or leave from_displacement off".format(", ".join(clash)))
+            raise ParallaxError(
+                "from_displacement=True sets {} from the Displacement node; "
+                "drop them from the call or leave from_displacement off".format(", ".join(clash))
+            )
         height = taken.pop("height")
         scale, midlevel, units, reference = taken.pop("scale"), taken.pop("midlevel"), taken.pop("units"), None
         options.update(taken)
@@ -164,19 +167,29 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
     new = None
     if changes:
         old = node_groups.spec_of(node.node_tree)
-        kwargs = {k: getattr(old, k) for k in ("method", "layers", "adaptive", "min_layers", "max_layers",
-                                               "refine_steps", "units")}
+        kwargs = {
+            k: getattr(old, k)
+            for k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "units")
+        }
         h = old.height
-        kwargs.update(channel=h.channel, convention=h.convention, invert=h.invert,
-                      interpolation=h.interpolation, extension=h.extension, uv_map=state.get("uv_map", ""))
+        kwargs.update(
+            channel=h.channel,
+            convention=h.convention,
+            invert=h.invert,
+            interpolation=h.interpolation,
+            extension=h.extension,
+            uv_map=state.get("uv_map", ""),
+        )
         if "method" in changes and "refine_steps" not in changes:
             kwargs["refine_steps"] = None
         kwargs.update(changes)
         height = kwargs.pop("height", groups.height_datablock(h))
         new = groups.make_spec(kwargs.pop("method"), kwargs.pop("layers"), height, **kwargs)
         if state.get("displacement") and new.units == "UV":
-            raise ParallaxError("true displacement is on and needs physical units; turn it off first "
-                                "(api.use_true_displacement(material, False)) or keep units OBJECT/WORLD")
+            raise ParallaxError(
+                "true displacement is on and needs physical units; turn it off first "
+                "(api.use_true_displacement(material, False)) or keep units OBJECT/WORLD"
+            )
 
     # Validated; now change things.
     groups.upgrade_groups()

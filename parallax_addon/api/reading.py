@@ -28,13 +28,17 @@ def from_displacement(tree):
     sock = out.inputs["Displacement"]
     hint = "or pass height=, scale=, midlevel= and units= yourself"
     if not sock.is_linked or sock.links[0].from_node.bl_idname != "ShaderNodeDisplacement":
-        raise ParallaxError(f"from_displacement: the Material Output's Displacement is not fed by a Displacement node; {hint}")
+        raise ParallaxError(
+            f"from_displacement: the Material Output's Displacement is not fed by a Displacement node; {hint}"
+        )
     disp = sock.links[0].from_node
     for name in ("Midlevel", "Scale"):
         if disp.inputs[name].is_linked:
             raise ParallaxError(f"from_displacement: the Displacement node's {name} is linked, not a value; {hint}")
     if disp.space not in ("OBJECT", "WORLD"):
-        raise ParallaxError(f"from_displacement: Displacement space {disp.space!r} is not supported (Object or World); {hint}")
+        raise ParallaxError(
+            f"from_displacement: Displacement space {disp.space!r} is not supported (Object or World); {hint}"
+        )
     height = disp.inputs["Height"]
     link = height.links[0] if height.is_linked else None
     # Color into Height is Blender's colour-to-float (luminance): channel L is exactly that.
@@ -46,12 +50,20 @@ def from_displacement(tree):
         inner = src.inputs[0].links[0] if src.inputs[0].is_linked else None
         src = inner.from_node if inner is not None else None
     if src is None or src.bl_idname != "ShaderNodeTexImage" or src.image is None:
-        raise ParallaxError(f"from_displacement: the Displacement node's Height does not come from an Image Texture; {hint}")
+        raise ParallaxError(
+            f"from_displacement: the Displacement node's Height does not come from an Image Texture; {hint}"
+        )
     vector = src.inputs["Vector"]
     if vector.is_linked and vector.links[0].from_node.bl_idname not in ("ShaderNodeTexCoord", "ShaderNodeUVMap"):
         raise ParallaxError(
             f"from_displacement: the height texture {src.name!r} reads a transformed UV "
-            f"({vector.links[0].from_node.name!r}); parallax samples heights on the plain UV, {hint}")
-    settings = dict(height=src, channel=channel, units=disp.space, scale=disp.inputs["Scale"].default_value,
-                    midlevel=disp.inputs["Midlevel"].default_value)
+            f"({vector.links[0].from_node.name!r}); parallax samples heights on the plain UV, {hint}"
+        )
+    settings = dict(
+        height=src,
+        channel=channel,
+        units=disp.space,
+        scale=disp.inputs["Scale"].default_value,
+        midlevel=disp.inputs["Midlevel"].default_value,
+    )
     return settings, sock.links[0]

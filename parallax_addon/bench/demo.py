@@ -5,7 +5,6 @@ difference side by side as a PNG and prints the UV error in texels and both rend
 """
 
 import os
-import time
 
 import bpy
 import numpy as np
@@ -96,9 +95,14 @@ def run(out="out/demo", asset="bricks", resolution=256, samples=16, layers=32, s
     stats = npx.error_summary(npx.texel_error(pom_uv[..., :2][both], true_uv[..., :2][both], size))
     png = os.path.join(out, "pom_vs_displacement.png")
     side_by_side(png, pom_px, true_px)
-    print(f"asset {asset}: POM {layers} layers, {scale} m relief (Object space), {resolution}px, {samples} spp (Cycles CPU)")
-    print(f"UV error vs true displacement ({pixel_size} px adaptive): mean {stats['mean']:.4f} texel, "
-          f"p95 {stats['p95']:.4f}, p99 {stats['p99']:.4f}, max {stats['max']:.3f} ({stats['n']} px)")
+    print(
+        f"asset {asset}: POM {layers} layers, {scale} m relief (Object space), "
+        f"{resolution}px, {samples} spp (Cycles CPU)"
+    )
+    print(
+        f"UV error vs true displacement ({pixel_size} px adaptive): mean {stats['mean']:.4f} texel, "
+        f"p95 {stats['p95']:.4f}, p99 {stats['p99']:.4f}, max {stats['max']:.3f} ({stats['n']} px)"
+    )
     print(f"render time: POM {pom_s:.2f} s, true displacement {true_s:.2f} s")
     print(f"wrote {png}")
     return {"stats": stats, "pom_seconds": pom_s, "true_seconds": true_s, "png": png}

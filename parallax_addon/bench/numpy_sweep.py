@@ -30,7 +30,8 @@ def load(name_or_path):
     """Heights as float32 (H, W): a bundled asset (PNG, read without bpy) or any path bpy can read."""
     import sys
 
-    from .setups import ASSETS as assets, height_path
+    from .setups import ASSETS as assets
+    from .setups import height_path
 
     path = height_path(name_or_path)
     if path.endswith(".png") and os.path.dirname(os.path.abspath(path)) == assets:
@@ -65,8 +66,18 @@ def sweep(values, count=2048, seed=0, scale=SCALE):
             for layers, refine in settings:
                 r = npx.trace(method, uv, view, field, scale, layers=layers, refine_steps=refine)
                 s = npx.error_summary(npx.texel_error(r.uv, exact, size))
-                rows.append(dict(elevation=elevation, method=method, layers=layers, refine_steps=refine,
-                                 reads=r.reads, mean=s["mean"], p95=s["p95"], p99=s["p99"]))
+                rows.append(
+                    dict(
+                        elevation=elevation,
+                        method=method,
+                        layers=layers,
+                        refine_steps=refine,
+                        reads=r.reads,
+                        mean=s["mean"],
+                        p95=s["p95"],
+                        p99=s["p99"],
+                    )
+                )
     return rows
 
 
@@ -79,7 +90,9 @@ def plot(rows, path, title):
     fig, axes = plt.subplots(1, len(ELEVATIONS), figsize=(3.3 * len(ELEVATIONS), 3.3), sharey=True)
     for ax, elevation in zip(axes, ELEVATIONS):
         for method in SWEEP:
-            pts = sorted((r["reads"], max(r["p95"], 1e-4)) for r in rows if r["elevation"] == elevation and r["method"] == method)
+            pts = sorted(
+                (r["reads"], max(r["p95"], 1e-4)) for r in rows if r["elevation"] == elevation and r["method"] == method
+            )
             ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", markersize=3, label=method)
         ax.axhline(0.5, color="grey", linewidth=0.8, linestyle="--")
         ax.set_xscale("log")
@@ -108,17 +121,29 @@ def run(out="out/bench", heights=None, quick=False):
         for r in rows:
             r["height"] = label
         all_rows += rows
-        plot(rows, os.path.join(out, f"numpy_sweep_{label}.png"),
-             f"{label}: {count} views per elevation, depth {SCALE} UV, error against the exact hit")
+        plot(
+            rows,
+            os.path.join(out, f"numpy_sweep_{label}.png"),
+            f"{label}: {count} views per elevation, depth {SCALE} UV, error against the exact hit",
+        )
         print(f"numpy sweep {label}: {len(rows)} configs x {count} views in {time.perf_counter() - t0:.1f} s")
         for elevation in ELEVATIONS:
             ok = [r for r in rows if r["elevation"] == elevation and r["p95"] <= 0.5]
             best = min(ok, key=lambda r: r["reads"]) if ok else None
-            print(f"  {elevation:2d} deg: fewest reads for p95 <= 0.5 texel: "
-                  + (f"{best['method']} {best['layers']}" + (f"+{best['refine_steps']}" if best["refine_steps"] else "")
-                     + f" ({best['reads']} reads, p95 {best['p95']:.3f})" if best else "none swept"))
+            print(
+                f"  {elevation:2d} deg: fewest reads for p95 <= 0.5 texel: "
+                + (
+                    f"{best['method']} {best['layers']}"
+                    + (f"+{best['refine_steps']}" if best["refine_steps"] else "")
+                    + f" ({best['reads']} reads, p95 {best['p95']:.3f})"
+                    if best
+                    else "none swept"
+                )
+            )
     with open(os.path.join(out, "numpy_sweep.csv"), "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["height", "elevation", "method", "layers", "refine_steps", "reads", "mean", "p95", "p99"])
+        w = csv.DictWriter(
+            f, fieldnames=["height", "elevation", "method", "layers", "refine_steps", "reads", "mean", "p95", "p99"]
+        )
         w.writeheader()
         w.writerows(all_rows)
     print(f"wrote {out}/numpy_sweep.csv and numpy_sweep_<height>.png")

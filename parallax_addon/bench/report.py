@@ -8,8 +8,8 @@ import platform
 
 import numpy as np
 
-from .. import render
 from .. import numpy_parallax as npx
+from .. import render
 
 TARGET_P95 = 0.5  # texels
 
@@ -20,7 +20,7 @@ def machine():
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as f:
-            cpu = next((l.split(":", 1)[1].strip() for l in f if l.startswith("model name")), cpu)
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
     except OSError:
         pass
     return f"{cpu}, {os.cpu_count()} cores, Cycles CPU, Blender {bpy.app.version_string}"
@@ -39,8 +39,11 @@ def write(out, rows, columns, targets, machine):
         for r in rows:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
     with open(os.path.join(out, "bench.json"), "w") as f:
-        json.dump({"machine": machine, "rows": [{k: _clean(v) for k, v in r.items()} for r in rows],
-                   "targets": targets}, f, indent=1)
+        json.dump(
+            {"machine": machine, "rows": [{k: _clean(v) for k, v in r.items()} for r in rows], "targets": targets},
+            f,
+            indent=1,
+        )
 
 
 def targets(rows):
@@ -52,8 +55,11 @@ def targets(rows):
         group = [r for r in rows if (r["scene"], r["height"]) == key]
         ref = next(r for r in group if r["method"] == "displacement" and r["dicing_px"] == 0.5)
         coarse = next(r for r in group if r["method"] == "displacement" and r["dicing_px"] == 1.0)
-        found += [_target(key, group, ref, coarse, column) for column in ("uv_p95", "uv_p95_exact")
-                  if all(math.isfinite(r[column]) for r in group if r["method"] != "displacement")]
+        found += [
+            _target(key, group, ref, coarse, column)
+            for column in ("uv_p95", "uv_p95_exact")
+            if all(math.isfinite(r[column]) for r in group if r["method"] != "displacement")
+        ]
     return found
 
 
@@ -62,12 +68,17 @@ def _target(key, group, ref, coarse, column):
     uv_p95_exact: against the exact hit) and how it compares with the bar of its scene."""
     ok = [r for r in group if r["method"] != "displacement" and r[column] <= TARGET_P95]
     best = min(ok, key=lambda r: r["render_s"]) if ok else None
-    t = {"scene": key[0], "height": key[1], "against": column, "config": best["config"] if best else None,
-         "reference_vs_exact_p95": ref["uv_p95_exact"],
-         "uv_p95": best[column] if best else None,
-         "time_vs_0.5px": best["render_s"] / ref["render_s"] if best else None,
-         "mem_vs_0.5px": best["cycles_mem_mb"] / ref["cycles_mem_mb"] if best and ref["cycles_mem_mb"] else None,
-         "time_vs_1px": best["render_s"] / coarse["render_s"] if best else None}
+    t = {
+        "scene": key[0],
+        "height": key[1],
+        "against": column,
+        "config": best["config"] if best else None,
+        "reference_vs_exact_p95": ref["uv_p95_exact"],
+        "uv_p95": best[column] if best else None,
+        "time_vs_0.5px": best["render_s"] / ref["render_s"] if best else None,
+        "mem_vs_0.5px": best["cycles_mem_mb"] / ref["cycles_mem_mb"] if best and ref["cycles_mem_mb"] else None,
+        "time_vs_1px": best["render_s"] / coarse["render_s"] if best else None,
+    }
     if key[0] == "floor":
         t["bar"] = "time <= 0.5x and memory <= 0.25x of 0.5 px displacement"
         t["met"] = bool(best) and t["time_vs_0.5px"] <= 0.5 and (t["mem_vs_0.5px"] or 0) <= 0.25
@@ -81,20 +92,27 @@ def _target(key, group, ref, coarse, column):
 
 
 def print_targets(found):
-    print("targets (cheapest parallax config with UV p95 <= 0.5 texel, against the 0.5 px displacement"
-          " render, and on flat scenes against the exact hit):")
+    print(
+        "targets (cheapest parallax config with UV p95 <= 0.5 texel, against the 0.5 px displacement"
+        " render, and on flat scenes against the exact hit):"
+    )
     for t in found:
         against = "vs 0.5px" if t["against"] == "uv_p95" else "vs exact"
         if t["config"] is None:
             ref = t["reference_vs_exact_p95"]
             note = f" (the 0.5 px render is itself at p95 {ref:.3f} from the exact hit)" if math.isfinite(ref) else ""
-            print(f"  {t['scene']:8} {t['height']:7} {against}: no parallax config reaches p95 <= 0.5 texel{note}; "
-                  f"bar: {t['bar']}")
+            print(
+                f"  {t['scene']:8} {t['height']:7} {against}: no parallax config reaches p95 <= 0.5 texel{note}; "
+                f"bar: {t['bar']}"
+            )
             continue
         verdict = {True: "MET", False: "NOT MET", None: "-"}[t["met"]]
         mem = f"{t['mem_vs_0.5px']:.2f}x" if t["mem_vs_0.5px"] is not None else "n/a"
-        print(f"  {t['scene']:8} {t['height']:7} {against}: {t['config']:14} p95 {t['uv_p95']:.3f}: time {t['time_vs_0.5px']:.2f}x of 0.5 px, "
-              f"{t['time_vs_1px']:.2f}x of 1 px; memory {mem} of 0.5 px  [{verdict}: {t['bar']}]")
+        print(
+            f"  {t['scene']:8} {t['height']:7} {against}: {t['config']:14} p95 {t['uv_p95']:.3f}: "
+            f"time {t['time_vs_0.5px']:.2f}x of 0.5 px, "
+            f"{t['time_vs_1px']:.2f}x of 1 px; memory {mem} of 0.5 px  [{verdict}: {t['bar']}]"
+        )
 
 
 def pareto(out, rows, path=None):
@@ -108,7 +126,7 @@ def pareto(out, rows, path=None):
     cols = min(len(keys), 3)
     nrows = -(-len(keys) // cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols, 3.8 * nrows), squeeze=False)
-    for ax in axes.flat[len(keys):]:
+    for ax in axes.flat[len(keys) :]:
         ax.set_visible(False)
     for ax, key in zip(axes.flat, keys):
         group = [r for r in rows if (r["scene"], r["height"]) == key]
@@ -161,8 +179,18 @@ def images(out, scene_rows, images, reference, size):
     return name
 
 
-README_CONFIGS = ("displacement 0.5px", "displacement 1px", "pom 4", "pom 8", "pom 16", "pom 32", "pom 128",
-                  "relief 8+6", "secant 4+2", "secant 8+3")
+README_CONFIGS = (
+    "displacement 0.5px",
+    "displacement 1px",
+    "pom 4",
+    "pom 8",
+    "pom 16",
+    "pom 32",
+    "pom 128",
+    "relief 8+6",
+    "secant 4+2",
+    "secant 8+3",
+)
 EEVEE_FLOOR = 0.3  # s: EEVEE compile times below this are within its render-time spread here
 
 
@@ -174,26 +202,36 @@ def _compile(seconds):
 
 def markdown(out, rows, found, machine, configs=README_CONFIGS):
     """bench.md: the README's table (a subset of configs per scene) and the targets, from the rows."""
+
     def f(v, fmt):
         return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
 
-    lines = [f"Machine: {machine}.", "",
-             "| scene | height | config | UV p95 vs 0.5 px (tx) | UV p95 vs exact (tx) | PSNR (dB) | render (s) "
-             "| Cycles mem (MB) | nodes | reads | EEVEE compile (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Machine: {machine}.",
+        "",
+        "| scene | height | config | UV p95 vs 0.5 px (tx) | UV p95 vs exact (tx) | PSNR (dB) | render (s) "
+        "| Cycles mem (MB) | nodes | reads | EEVEE compile (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         if r["config"] not in configs:
             continue
         lines.append(
             f"| {r['scene']} | {r['height']} | {r['config']} | {f(r['uv_p95'], '.3f')} | {f(r['uv_p95_exact'], '.3f')} "
             f"| {f(r['shaded_psnr_db'], '.1f')} | {f(r['render_s'], '.3f')} | {f(r['cycles_mem_mb'], '.0f')} "
-            f"| {r['nodes']} | {r['reads']} | {_compile(r['eevee_compile_s'])} |")
-    lines += ["", "| scene | height | against | cheapest config with p95 <= 0.5 tx | time vs 0.5 px | time vs 1 px "
-              "| memory vs 0.5 px | bar | met |", "|---|---|---|---|---|---|---|---|---|"]
+            f"| {r['nodes']} | {r['reads']} | {_compile(r['eevee_compile_s'])} |"
+        )
+    lines += [
+        "",
+        "| scene | height | against | cheapest config with p95 <= 0.5 tx | time vs 0.5 px | time vs 1 px "
+        "| memory vs 0.5 px | bar | met |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for t in found:
         lines.append(
             f"| {t['scene']} | {t['height']} | {'0.5 px render' if t['against'] == 'uv_p95' else 'exact hit'} "
             f"| {t['config'] or 'none'} | {f(t['time_vs_0.5px'], '.2f')} | {f(t['time_vs_1px'], '.2f')} "
-            f"| {f(t['mem_vs_0.5px'], '.3f')} | {t['bar']} | {({True: 'yes', False: 'no', None: '-'})[t['met']]} |")
+            f"| {f(t['mem_vs_0.5px'], '.3f')} | {t['bar']} | {({True: 'yes', False: 'no', None: '-'})[t['met']]} |"
+        )
     with open(os.path.join(out, "bench.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")

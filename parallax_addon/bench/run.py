@@ -23,26 +23,50 @@ import bpy
 import numpy as np
 
 from .. import api, render, scenes
-from . import geometry, setups
-from . import report as bench_report
 from .. import numpy_parallax as npx
 from .._deps import node_groups
+from . import geometry, setups
+from . import report as bench_report
 
 FULL_CONFIGS = (
     [("parallax", 1, 0), ("offset_limited", 1, 0)]
     + [("steep", n, 0) for n in (8, 16, 32, 64)]
     + [("pom", n, 0) for n in (4, 6, 8, 12, 16, 24, 32, 64, 128)]
     + [("relief", 4, 3), ("relief", 8, 6), ("relief", 16, 6), ("relief", 32, 6)]
-    + [("secant", 4, 2), ("secant", 6, 2)] + [("secant", n, 3) for n in (4, 8, 12, 16, 32)]
+    + [("secant", 4, 2), ("secant", 6, 2)]
+    + [("secant", n, 3) for n in (4, 8, 12, 16, 32)]
 )
 QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3)]
 DICING = (1.0, 0.5)  # true-displacement rows, pixels; the last is the reference
 RESOLVED_TEXELS = 4.0  # micro-polygon size (texels) up to which displacement resolves a map
 COLUMNS = [
-    "scene", "height", "config", "method", "layers", "refine_steps", "dicing_px",
-    "uv_mean", "uv_p95", "uv_p99", "uv_max", "uv_p95_resolved", "uv_p95_exact", "px_both", "px_only_test", "px_only_reference",
-    "shaded_rmse", "shaded_psnr_db", "render_s", "render_s_all", "cycles_mem_mb", "nodes", "reads",
-    "build_s", "eevee_compile_s", "resolution", "samples",
+    "scene",
+    "height",
+    "config",
+    "method",
+    "layers",
+    "refine_steps",
+    "dicing_px",
+    "uv_mean",
+    "uv_p95",
+    "uv_p99",
+    "uv_max",
+    "uv_p95_resolved",
+    "uv_p95_exact",
+    "px_both",
+    "px_only_test",
+    "px_only_reference",
+    "shaded_rmse",
+    "shaded_psnr_db",
+    "render_s",
+    "render_s_all",
+    "cycles_mem_mb",
+    "nodes",
+    "reads",
+    "build_s",
+    "eevee_compile_s",
+    "resolution",
+    "samples",
 ]
 
 
@@ -144,9 +168,14 @@ def _uv_errors(uv, ref, size, resolved):
     s = npx.error_summary(err[both])
     r = npx.error_summary(err[both & resolved])
     return {
-        "uv_mean": s["mean"], "uv_p95": s["p95"], "uv_p99": s["p99"], "uv_max": s["max"],
-        "uv_p95_resolved": r["p95"], "px_both": int(both.sum()),
-        "px_only_test": int((a & ~b).sum()), "px_only_reference": int((b & ~a).sum()),
+        "uv_mean": s["mean"],
+        "uv_p95": s["p95"],
+        "uv_p99": s["p99"],
+        "uv_max": s["max"],
+        "uv_p95_resolved": r["p95"],
+        "px_both": int(both.sum()),
+        "px_only_test": int((a & ~b).sum()),
+        "px_only_reference": int((b & ~a).sum()),
     }
 
 
@@ -205,13 +234,28 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
         bpy.data.materials.remove(probe)
         t, times, mem = _timed(scene, mat, obj, samples, repeats)
         spec = None if dicing else api.group_spec(api.parallax_node(mat).node_tree)
-        return dict(
-            scene=scene_def.name, height=name, config=label, method=method, layers=layers,
-            refine_steps=refine, dicing_px=dicing, render_s=t, render_s_all=";".join(f"{x:.3f}" for x in times),
-            cycles_mem_mb=mem, nodes=_material_nodes(mat), reads=0 if dicing else spec.reads,
-            build_s=build_s, eevee_compile_s=eevee_s, resolution=f"{resolution[0]}x{resolution[1]}",
-            samples=samples,
-        ), shaded, uv
+        return (
+            dict(
+                scene=scene_def.name,
+                height=name,
+                config=label,
+                method=method,
+                layers=layers,
+                refine_steps=refine,
+                dicing_px=dicing,
+                render_s=t,
+                render_s_all=";".join(f"{x:.3f}" for x in times),
+                cycles_mem_mb=mem,
+                nodes=_material_nodes(mat),
+                reads=0 if dicing else spec.reads,
+                build_s=build_s,
+                eevee_compile_s=eevee_s,
+                resolution=f"{resolution[0]}x{resolution[1]}",
+                samples=samples,
+            ),
+            shaded,
+            uv,
+        )
 
     def finish(row, shaded, uv):
         """Errors against the reference (and the exact hit), then record and report the row."""
@@ -226,7 +270,9 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
     for dicing in sorted(DICING):  # 0.5 first: it is the reference
         api.use_true_displacement(mat, True, dicing_rate=dicing)
         setups.set_normal_map(mat, False)
-        row, shaded, uv = measure(f"displacement {dicing:g}px", "displacement", 0, 0, dicing, float("nan"), float("nan"))
+        row, shaded, uv = measure(
+            f"displacement {dicing:g}px", "displacement", 0, 0, dicing, float("nan"), float("nan")
+        )
         api.use_true_displacement(mat, False)
         setups.set_normal_map(mat, True)
         if reference is None:
@@ -235,8 +281,12 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
             resolved = np.nan_to_num(footprint, nan=np.inf) * min(DICING) <= RESOLVED_TEXELS
         finish(row, shaded, uv)
 
-    for method, layers, refine in (QUICK_CONFIGS if quick else FULL_CONFIGS):
-        label = method if method in ("parallax", "offset_limited") else f"{method} {layers}" + (f"+{refine}" if refine else "")
+    for method, layers, refine in QUICK_CONFIGS if quick else FULL_CONFIGS:
+        label = (
+            method
+            if method in ("parallax", "offset_limited")
+            else f"{method} {layers}" + (f"+{refine}" if refine else "")
+        )
         t0 = time.perf_counter()
         api.update(mat, method=method, layers=layers, refine_steps=refine if method in ("relief", "secant") else None)
         build_s = time.perf_counter() - t0
@@ -269,18 +319,24 @@ def run(out="out/bench", quick=False, heights=None, scene_names=None, samples=No
 
     t_start = time.perf_counter()
     rows = []
-    print(f"bench: scenes {', '.join(scene_names)}; heights {', '.join(heights)}; "
-          f"{'quick' if quick else 'full'} run, {samples} samples x {repeats} repeats (Blender {bpy.app.version_string})")
+    print(
+        f"bench: scenes {', '.join(scene_names)}; heights {', '.join(heights)}; "
+        f"{'quick' if quick else 'full'} run, {samples} samples x {repeats} repeats (Blender {bpy.app.version_string})"
+    )
 
     def log(row):
-        print(f"  [{time.perf_counter() - t_start:6.1f} s] {row['scene']:8} {row['height']:7} {row['config']:18} "
-              f"uv p95 {row['uv_p95']:7.3f} tx  render {row['render_s']:6.3f} s  mem {row['cycles_mem_mb']:7.1f} MB  "
-              f"psnr {row['shaded_psnr_db']:5.1f} dB", flush=True)
+        print(
+            f"  [{time.perf_counter() - t_start:6.1f} s] {row['scene']:8} {row['height']:7} {row['config']:18} "
+            f"uv p95 {row['uv_p95']:7.3f} tx  render {row['render_s']:6.3f} s  mem {row['cycles_mem_mb']:7.1f} MB  "
+            f"psnr {row['shaded_psnr_db']:5.1f} dB",
+            flush=True,
+        )
 
     for scene_name in scene_names:
         for height in heights:
             scene_rows, images, reference, size = run_scene(
-                setups.SCENES[scene_name], height, quick, samples, repeats, want_eevee, log)
+                setups.SCENES[scene_name], height, quick, samples, repeats, want_eevee, log
+            )
             rows += scene_rows
             bench_report.images(out, scene_rows, images, reference, size)
     # EEVEE compile times were measured once per config; copy them to that config's other rows.
@@ -293,5 +349,8 @@ def run(out="out/bench", quick=False, heights=None, scene_names=None, samples=No
     bench_report.markdown(out, rows, targets, machine)
     bench_report.pareto(out, rows)
     bench_report.print_targets(targets)
-    print(f"bench: {len(rows)} rows in {time.perf_counter() - t_start:.1f} s; wrote {out}/bench.csv, bench.json, pareto.png")
+    print(
+        f"bench: {len(rows)} rows in {time.perf_counter() - t_start:.1f} s; "
+        f"wrote {out}/bench.csv, bench.json, pareto.png"
+    )
     return rows

@@ -39,8 +39,13 @@ class Scene:
 SCENES = {
     "closeup": Scene("closeup", "2 m plane, camera at 35 degrees", (256, 256), 0.06, (0.5, 0.5)),
     "floor": Scene("floor", "40 m floor tiled 20x, camera 1.7 m up, near grazing", (384, 216), 0.04, (0.5, 0.5)),
-    "cylinder": Scene("cylinder", "cylinder r 0.5 m, 3x2 tiles, camera at 20 degrees", (256, 256), 0.03,
-                      (3.0 / (2 * math.pi * 0.5), 1.0)),
+    "cylinder": Scene(
+        "cylinder",
+        "cylinder r 0.5 m, 3x2 tiles, camera at 20 degrees",
+        (256, 256),
+        0.03,
+        (3.0 / (2 * math.pi * 0.5), 1.0),
+    ),
 }
 
 
@@ -76,7 +81,8 @@ def height_path(path_or_name):
         path = os.path.join(ASSETS, f"{path_or_name}_height.png")
     if not os.path.exists(path):
         raise FileNotFoundError(
-            f"height map {path_or_name!r}: no such file and no bundled asset of that name (bundled: bricks, toybox)")
+            f"height map {path_or_name!r}: no such file and no bundled asset of that name (bundled: bricks, toybox)"
+        )
     return path
 
 
@@ -108,7 +114,9 @@ def normal_image(height_image, scene_def, name):
     dy = (np.roll(h, -1, axis=0) - np.roll(h, 1, axis=0)) * 0.5
     n = np.stack([-su * dx, -sv * dy, np.ones_like(h)], axis=-1)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    image = bpy.data.images.new(f"{name}_{scene_def.name}_normal", cols, rows, alpha=True, float_buffer=True, is_data=True)
+    image = bpy.data.images.new(
+        f"{name}_{scene_def.name}_normal", cols, rows, alpha=True, float_buffer=True, is_data=True
+    )
     image.colorspace_settings.name = "Non-Color"
     rgba = np.ones((rows, cols, 4), np.float32)
     rgba[..., :3] = n * 0.5 + 0.5
@@ -138,8 +146,9 @@ def lit_material(name, albedo, normal, height, scene_def):
     nt.links.new(ntex.outputs["Color"], nmap.inputs["Color"])
     nt.links.new(nmap.outputs["Normal"], bsdf.inputs["Normal"])
     # Height maps here are greyscale: channel L (luminance) reads them exactly, one node per read fewer.
-    api.apply(mat, height=height, method="pom", layers=16, units="OBJECT", scale=scene_def.depth, midlevel=1.0,
-              channel="L")
+    api.apply(
+        mat, height=height, method="pom", layers=16, units="OBJECT", scale=scene_def.depth, midlevel=1.0, channel="L"
+    )
     return mat
 
 

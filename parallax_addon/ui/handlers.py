@@ -11,8 +11,11 @@ from .. import api
 def upgrade_on_load(_filepath=""):
     upgraded = api.upgrade_groups()
     if upgraded:
-        print("Parallax: rebuilt {} group(s) saved by an older add-on version: {}".format(
-            len(upgraded), ", ".join(upgraded)))
+        print(
+            "Parallax: rebuilt {} group(s) saved by an older add-on version: {}".format(
+                len(upgraded), ", ".join(upgraded)
+            )
+        )
 
 
 def append():

@@ -15,7 +15,7 @@ class PARALLAX_MT_add(bpy.types.Menu):
 
     def draw(self, _context):
         layout = self.layout
-        for method, label, description, _ in METHOD_ITEMS:
+        for method, label, _description, _number in METHOD_ITEMS:
             layout.operator("parallax.add_node", text=label).method = method
 
 

@@ -118,8 +118,11 @@ class PARALLAX_OT_from_displacement(bpy.types.Operator):
     def execute(self, context):
         material = properties.active_material(context)
         s = material.parallax
-        keep = {k: v for k, v in properties.spec_kwargs(material).items()
-                if k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "uv_map")}
+        keep = {
+            k: v
+            for k, v in properties.spec_kwargs(material).items()
+            if k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "uv_map")
+        }
 
         def apply():
             api.apply(material, from_displacement=True, clip_edges=s.clip_edges, **keep)
@@ -328,7 +331,10 @@ class PARALLAX_OT_add_node(bpy.types.Operator):
 
         def add():
             group = api.build_group(  # refine steps: the method's default (api.DEFAULT_REFINE)
-                self.method, layers=prefs.layers, height=properties.height_of(material), scale=prefs.scale,
+                self.method,
+                layers=prefs.layers,
+                height=properties.height_of(material),
+                scale=prefs.scale,
                 units=prefs.units,
             )
             for node in tree.nodes:

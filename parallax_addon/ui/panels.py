@@ -108,7 +108,8 @@ def _draw_error(box, context, material, s):
         box.label(text="No error prediction: {}".format(result.reason), icon="CAMERA_DATA")
     else:
         text = "Predicted error ({}): mean {:.3g}, p95 {:.3g} texel".format(
-            camera.name if camera else "-", result.mean, result.p95)
+            camera.name if camera else "-", result.mean, result.p95
+        )
         box.label(text=text if current else text + " (before the last change)", icon="CAMERA_DATA")
     row = box.row(align=True)
     row.operator("parallax.predict_error", text="Predict", icon="VIEWZOOM")

@@ -62,9 +62,26 @@ def _shown_key(material, scene):
     s = material.parallax
     camera = scene.camera.name if scene.camera else ""
     height = getattr(height_of(material), "name", "")
-    return (scene.name, camera, height, s.method, s.layers, s.adaptive, s.min_layers, s.max_layers,
-            s.refine_steps, s.units, s.scale, s.reference, s.channel, s.convention, s.invert,
-            s.interpolation, s.extension, s.uv_map)
+    return (
+        scene.name,
+        camera,
+        height,
+        s.method,
+        s.layers,
+        s.adaptive,
+        s.min_layers,
+        s.max_layers,
+        s.refine_steps,
+        s.units,
+        s.scale,
+        s.reference,
+        s.channel,
+        s.convention,
+        s.invert,
+        s.interpolation,
+        s.extension,
+        s.uv_map,
+    )
 
 
 def store(material, scene, result):
@@ -334,8 +351,9 @@ def height_field(image, channel="R", convention="HEIGHT", invert=False, interpol
     """numpy_parallax.HeightField over one channel of `image`'s pixels."""
     key = ("pixels", image_key(image), channel)
 
-    return npx.HeightField(_memo(key, lambda: scenes.image_channel(image, channel)), convention, invert,
-                           interpolation, extension)
+    return npx.HeightField(
+        _memo(key, lambda: scenes.image_channel(image, channel)), convention, invert, interpolation, extension
+    )
 
 
 def quick_reason(material, cameras):

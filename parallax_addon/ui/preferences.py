@@ -15,6 +15,7 @@ from .vocabulary import METHOD_ITEMS, UNITS_ITEMS
 _PACKAGE = __package__.rpartition(".")[0]  # parallax_addon (this module is in parallax_addon.ui)
 ADDON_ID = _PACKAGE.rpartition(".")[0] or _PACKAGE
 
+
 class Defaults:
     """The built-in defaults, used where the preferences are not available (add-on not enabled through
     the Preferences, e.g. registered directly from a source checkout). Refine steps have no preference:

@@ -43,7 +43,7 @@ def register():
 
 
 def unregister():
-    for module, after, before in reversed(_STEPS):
+    for module, _after, before in reversed(_STEPS):
         if before is not None:
             before()
         for cls in reversed(module.CLASSES):
