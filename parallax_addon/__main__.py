@@ -1,7 +1,12 @@
 """Command line: `python -m parallax_addon <command>` (bpy as a Python module)."""
 
 import argparse
+import importlib
 import sys
+
+# Pipeline commands in tools/: command name -> module. Each module has `add_arguments(parser)`,
+# `HELP` (one line) and `run(args) -> exit status` (0 ok, 1 something failed, 2 bad usage).
+TOOLS = {}
 
 
 def main(argv=None):
@@ -25,7 +30,13 @@ def main(argv=None):
     bench.add_argument("--samples", type=int, help="samples of the timed renders (full 8, quick 1)")
     bench.add_argument("--repeats", type=int, help="timed renders per config (full 3, quick 1)")
     bench.add_argument("--no-eevee", action="store_true", help="skip EEVEE compile times")
+    for name, module in TOOLS.items():
+        tool = importlib.import_module(f".tools.{module}", __package__)
+        tool.add_arguments(sub.add_parser(name, help=tool.HELP, description=tool.__doc__))
     args = parser.parse_args(argv)
+
+    if args.command in TOOLS:
+        return importlib.import_module(f".tools.{TOOLS[args.command]}", __package__).run(args)
 
     if args.command == "demo":
         from .bench import demo as job
