@@ -5,6 +5,7 @@ import bpy
 import numpy as np
 import pytest
 
+import node_groups
 from parallax_addon import api, scenes
 
 
@@ -85,7 +86,7 @@ def test_group_records_settings_and_version(material):
     group = api.build_group(method="relief", layers=10, height=_height(material))
     spec = api.group_spec(group)
     assert (spec.method, spec.layers, spec.refine_steps) == ("relief", 10, 6)
-    assert group["px_version"] >= 1
+    assert node_groups.is_current(group) and group["px_version"] == node_groups.GROUP_VERSION
 
 
 @pytest.mark.parametrize(
@@ -145,3 +146,16 @@ def test_procedural_height_group(material):
     src.links.new(wave.outputs["Fac"], go.inputs[0])
     node = api.apply(material, height=src, method="steep", layers=8)
     assert api.group_spec(node.node_tree).height.group == "Waves"
+
+
+def test_a_built_group_survives_another_materials_remove(material):
+    """remove() and update() purge only the groups they orphaned, not one a script built for later."""
+    kept = api.build_group(method="relief", layers=12, height=_height(material))
+    parts = [n.node_tree.name for n in kept.nodes if n.bl_idname == "ShaderNodeGroup"]
+    assert kept.users == 0 and parts
+    api.apply(material, height=_height(material), method="pom", layers=8)
+    api.update(material, layers=9)
+    api.remove(material)
+    assert bpy.data.node_groups.get(kept.name) == kept
+    assert all(bpy.data.node_groups.get(name) is not None for name in parts)
+    assert not [g for g in bpy.data.node_groups if node_groups.is_generated(g) and g.users == 0 and g != kept]
