@@ -132,7 +132,7 @@ def read_height(t, height, uv, top=0.0):
     if height.image:
         image = bpy.data.images.get(height.image)
         if image is None:
-            raise SpecError(f"height image {height.image!r} is not in this file; load it or pick another")
+            raise SpecError("height image {!r} is not in this file; load it or pick another".format(height.image))
         tex = t.add("ShaderNodeTexImage", image=image, interpolation=height.interpolation, extension=height.extension)
         t.set(tex.inputs["Vector"], uv)
         if height.channel == "A":
@@ -148,7 +148,7 @@ def read_height(t, height, uv, top=0.0):
     else:
         source = bpy.data.node_groups.get(height.group)
         if source is None:
-            raise SpecError(f"height node group {height.group!r} does not exist; create it or pick another")
+            raise SpecError("height node group {!r} does not exist; create it or pick another".format(height.group))
         raw = t.group(source, uv).outputs[0]
     t.at(col + 2, 0)
     return t.math("MULTIPLY_ADD", raw, a, b, clamp=True)

@@ -116,8 +116,9 @@ class GroupSpec:
                 _count("max_layers", self.max_layers, 1, MAX_LAYERS)
                 if self.min_layers > self.max_layers:
                     raise SpecError(
-                        f"min_layers ({self.min_layers}) is above max_layers ({self.max_layers}); "
-                        "swap them or raise max_layers"
+                        "min_layers ({}) is above max_layers ({}); swap them or raise max_layers".format(
+                            self.min_layers, self.max_layers
+                        )
                     )
             else:
                 _count("layers", self.layers, 1, MAX_LAYERS)
@@ -162,7 +163,7 @@ class GroupSpec:
             name += f" +{self.refine_steps}"
         if self.units != "UV":
             name += f" {self.units.title()}"
-        return f"Parallax {name} ({self.height.image or self.height.group})"
+        return "Parallax {} ({})".format(name, self.height.image or self.height.group)
 
 
 def reads_per_point(method, steps, refine_steps=0):
@@ -185,7 +186,7 @@ def spec_from_json(text):
 
 def _one_of(name, value, allowed):
     if value not in allowed:
-        raise SpecError(f"{name}={value!r} is not supported; use one of {', '.join(map(repr, allowed))}")
+        raise SpecError("{}={!r} is not supported; use one of {}".format(name, value, ", ".join(map(repr, allowed))))
 
 
 def _count(name, value, lo, hi):
@@ -194,6 +195,6 @@ def _count(name, value, lo, hi):
         or not isinstance(value, int)
         and not (isinstance(value, float) and math.isfinite(value) and value == int(value))
     ):
-        raise SpecError(f"{name} must be a whole number from {lo} to {hi}, got {value!r}")
+        raise SpecError("{} must be a whole number from {} to {}, got {!r}".format(name, lo, hi, value))
     if not lo <= value <= hi:
-        raise SpecError(f"{name}={value} is out of range; use a whole number from {lo} to {hi}")
+        raise SpecError("{}={} is out of range; use a whole number from {} to {}".format(name, value, lo, hi))

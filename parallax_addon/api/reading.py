@@ -29,15 +29,17 @@ def from_displacement(tree):
     hint = "or pass height=, scale=, midlevel= and units= yourself"
     if not sock.is_linked or sock.links[0].from_node.bl_idname != "ShaderNodeDisplacement":
         raise ParallaxError(
-            f"from_displacement: the Material Output's Displacement is not fed by a Displacement node; {hint}"
+            "from_displacement: the Material Output's Displacement is not fed by a Displacement node; {}".format(hint)
         )
     disp = sock.links[0].from_node
     for name in ("Midlevel", "Scale"):
         if disp.inputs[name].is_linked:
-            raise ParallaxError(f"from_displacement: the Displacement node's {name} is linked, not a value; {hint}")
+            raise ParallaxError(
+                "from_displacement: the Displacement node's {} is linked, not a value; {}".format(name, hint)
+            )
     if disp.space not in ("OBJECT", "WORLD"):
         raise ParallaxError(
-            f"from_displacement: Displacement space {disp.space!r} is not supported (Object or World); {hint}"
+            "from_displacement: Displacement space {!r} is not supported (Object or World); {}".format(disp.space, hint)
         )
     height = disp.inputs["Height"]
     link = height.links[0] if height.is_linked else None
@@ -46,18 +48,20 @@ def from_displacement(tree):
     if src is not None and src.bl_idname in ("ShaderNodeSeparateColor", "ShaderNodeSeparateRGB"):
         channel = {"Red": "R", "Green": "G", "Blue": "B", "R": "R", "G": "G", "B": "B"}.get(link.from_socket.name, "R")
         if getattr(src, "mode", "RGB") != "RGB":
-            raise ParallaxError(f"from_displacement: the Separate Color node is in {src.mode} mode; use RGB, {hint}")
+            raise ParallaxError(
+                "from_displacement: the Separate Color node is in {} mode; use RGB, {}".format(src.mode, hint)
+            )
         inner = src.inputs[0].links[0] if src.inputs[0].is_linked else None
         src = inner.from_node if inner is not None else None
     if src is None or src.bl_idname != "ShaderNodeTexImage" or src.image is None:
         raise ParallaxError(
-            f"from_displacement: the Displacement node's Height does not come from an Image Texture; {hint}"
+            "from_displacement: the Displacement node's Height does not come from an Image Texture; {}".format(hint)
         )
     vector = src.inputs["Vector"]
     if vector.is_linked and vector.links[0].from_node.bl_idname not in ("ShaderNodeTexCoord", "ShaderNodeUVMap"):
         raise ParallaxError(
-            f"from_displacement: the height texture {src.name!r} reads a transformed UV "
-            f"({vector.links[0].from_node.name!r}); parallax samples heights on the plain UV, {hint}"
+            "from_displacement: the height texture {!r} reads a transformed UV ({!r}); "
+            "parallax samples heights on the plain UV, {}".format(src.name, vector.links[0].from_node.name, hint)
         )
     settings = dict(
         height=src,

@@ -32,7 +32,7 @@ def host_menu():
         menu = getattr(bpy.types, name, None)
         if menu is not None:
             return menu
-    raise RuntimeError(f"none of the node add menus {_HOSTS} exists in Blender {bpy.app.version_string}")
+    raise RuntimeError("none of the node add menus {} exists in Blender {}".format(_HOSTS, bpy.app.version_string))
 
 
 def append():

@@ -18,7 +18,7 @@ def _run(operator, call, undo=None, where=None):
     except api.ParallaxError as err:
         if undo is not None:
             undo()
-        operator.report({"ERROR"}, f"{where()}: {err}" if where is not None else str(err))
+        operator.report({"ERROR"}, "{}: {}".format(where(), err) if where is not None else str(err))
         return {"CANCELLED"}
     return {"FINISHED"}
 
@@ -31,13 +31,13 @@ def _material_or_message(cls, context, applied):
         cls.poll_message_set(_NO_MATERIAL)
         return None
     if material.library is not None:
-        cls.poll_message_set(f"Material {material.name!r} is linked from a library and cannot be changed")
+        cls.poll_message_set("Material {!r} is linked from a library and cannot be changed".format(material.name))
         return None
     if applied and api.STATE_PROP not in material:
-        cls.poll_message_set(f"Material {material.name!r} has no parallax: press Apply first")
+        cls.poll_message_set("Material {!r} has no parallax: press Apply first".format(material.name))
         return None
     if not applied and api.STATE_PROP in material:
-        cls.poll_message_set(f"Material {material.name!r} already has parallax: use Update or Remove")
+        cls.poll_message_set("Material {!r} already has parallax: use Update or Remove".format(material.name))
         return None
     return material
 
@@ -45,7 +45,9 @@ def _material_or_message(cls, context, applied):
 def _has_height(cls, material):
     if properties.height_of(material) is None:
         cls.poll_message_set(
-            f"Material {material.name!r} has no height source: pick a height image or node group in the Parallax panel"
+            "Material {!r} has no height source: pick a height image or node group in the Parallax panel".format(
+                material.name
+            )
         )
         return False
     return True
@@ -94,7 +96,7 @@ class PARALLAX_OT_apply(bpy.types.Operator):
         # The error names the material it came from: the first one not done.
         result = _run(self, apply_all, undo, where=lambda: materials[len(done)].name)
         if result == {"FINISHED"}:
-            self.report({"INFO"}, f"Parallax applied to {', '.join(m.name for m in done)}")
+            self.report({"INFO"}, "Parallax applied to {}".format(", ".join(m.name for m in done)))
         return result
 
 
@@ -111,7 +113,7 @@ class PARALLAX_OT_from_displacement(bpy.types.Operator):
         if material is None:
             return False
         if not api.has_displacement_node(material):
-            cls.poll_message_set(f"Material {material.name!r} has no Displacement node on its Material Output")
+            cls.poll_message_set("Material {!r} has no Displacement node on its Material Output".format(material.name))
             return False
         return True
 
@@ -192,7 +194,9 @@ class PARALLAX_OT_true_displacement(_OnParallax, bpy.types.Operator):
         material = properties.active_material(context)
         applied = properties.applied_settings(material)
         if applied is None:
-            cls.poll_message_set(f"The parallax node of {material.name!r} was deleted or replaced: press Remove")
+            cls.poll_message_set(
+                "The parallax node of {!r} was deleted or replaced: press Remove".format(material.name)
+            )
             return False
         if applied["units"] not in PHYSICAL:
             cls.poll_message_set("True displacement needs Object or World units: set Units and press Update")
@@ -242,7 +246,7 @@ class PARALLAX_OT_auto_layers(bpy.types.Operator):
         predict.clear_cache()
         layers, result, met = predict.smallest_layers(material, s.error_budget, cameras, scene)
         if layers is None:
-            self.report({"ERROR"}, f"Auto Layers: {result.reason}")
+            self.report({"ERROR"}, "Auto Layers: {}".format(result.reason))
             return {"CANCELLED"}
         before = (s.layers, s.min_layers, s.max_layers)
         if s.adaptive:
@@ -260,7 +264,9 @@ class PARALLAX_OT_auto_layers(bpy.types.Operator):
         predict.store(material, scene, predict.predict(material, scene=scene))
         level = {"INFO"} if met else {"WARNING"}
         verdict = "within" if met else "still over"
-        self.report(level, f"{layers} layers: predicted p95 {result.p95:.3f} texel, {verdict} {s.error_budget:g}")
+        self.report(
+            level, "{} layers: predicted p95 {:.3f} texel, {} {:g}".format(layers, result.p95, verdict, s.error_budget)
+        )
         return {"FINISHED"}
 
 

@@ -53,7 +53,7 @@ def draw_settings(layout, context, material):
         box.prop(s, "height_image")
         if s.height_image is None:
             detected = properties.detect_height_image(material)
-            box.label(text=f"Using {detected.name}" if detected else "No height image found", icon="INFO")
+            box.label(text="Using {}".format(detected.name) if detected else "No height image found", icon="INFO")
         box.prop(s, "channel")
         box.prop(s, "interpolation")
         box.prop(s, "extension")
@@ -88,11 +88,11 @@ def _draw_true_displacement(box, s, applied):
 
 
 def _draw_cost(box, material, s):
-    box.label(text=f"Texture reads per point: {reads_per_point(s)}", icon="TEXTURE")
+    box.label(text="Texture reads per point: {}".format(reads_per_point(s)), icon="TEXTURE")
     node = api.parallax_node(material)
     if node is not None and node.node_tree is not None:
         unique, expanded = node_counts(node.node_tree)
-        box.label(text=f"Nodes: {unique} in the groups, {expanded} expanded", icon="NODETREE")
+        box.label(text="Nodes: {} in the groups, {} expanded".format(unique, expanded), icon="NODETREE")
 
 
 def _draw_error(box, context, material, s):

@@ -362,7 +362,7 @@ def quick_reason(material, cameras):
     if not isinstance(height, bpy.types.Image):
         return "prediction needs a height image (node-group heights cannot be read as pixels)"
     if height.size[0] == 0 or height.size[1] == 0:
-        return f"height image {height.name!r} has no pixels"
+        return "height image {!r} has no pixels".format(height.name)
     if not [c for c in cameras if c is not None and c.type == "CAMERA"]:
         return "the scene has no camera"
     return ""
@@ -441,7 +441,7 @@ def smallest_layers(material, budget, cameras=None, scene=None, max_points=MAX_P
     scene = scene or bpy.context.scene
     s = material.parallax
     if s.method not in LAYERED:
-        return None, Prediction(reason=f"{s.method} has no layers"), False
+        return None, Prediction(reason="{} has no layers".format(s.method)), False
     inputs = _inputs(material, [scene.camera] if cameras is None else cameras, scene, max_points)
     if isinstance(inputs, str):
         return None, Prediction(reason=inputs), False
