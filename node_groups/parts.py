@@ -19,7 +19,7 @@ from .spec import SpecError
 CHUNK = 16  # layer steps per chunk group
 
 # The Normal Map node returns the world tangent and the signed bitangent exactly for rotated,
-# mirrored and negatively scaled objects (blender_facts.md); the third colour gives its base normal.
+# mirrored and negatively scaled objects (tests/test_tangent_frame.py); the third colour gives its base normal.
 _FRAME_COLOURS = ((1.0, 0.5, 0.5, 1.0), (0.5, 1.0, 0.5, 1.0), (0.5, 0.5, 1.0, 1.0))
 
 
