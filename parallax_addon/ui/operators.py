@@ -33,10 +33,10 @@ def _material_or_message(cls, context, applied):
     if material.library is not None:
         cls.poll_message_set("Material {!r} is linked from a library and cannot be changed".format(material.name))
         return None
-    if applied and api.STATE_PROP not in material:
+    if applied and not api.has_record(material):
         cls.poll_message_set("Material {!r} has no parallax: press Apply first".format(material.name))
         return None
-    if not applied and api.STATE_PROP in material:
+    if not applied and api.has_record(material):
         cls.poll_message_set("Material {!r} already has parallax: use Update or Remove".format(material.name))
         return None
     return material
@@ -78,7 +78,7 @@ class PARALLAX_OT_apply(bpy.types.Operator):
         if self.target == "ACTIVE":
             materials = [properties.active_material(context)]
         else:
-            materials = [m for m in properties.selected_materials(context) if api.STATE_PROP not in m]
+            materials = [m for m in properties.selected_materials(context) if not api.has_record(m)]
             if not materials:
                 self.report({"WARNING"}, "Every material of the selected objects already has parallax")
                 return {"CANCELLED"}
@@ -258,7 +258,7 @@ class PARALLAX_OT_auto_layers(bpy.types.Operator):
         def restore():  # cancelled: leave the settings as they were
             s.layers, s.min_layers, s.max_layers = before
 
-        call = api.update if api.STATE_PROP in material else api.apply
+        call = api.update if api.has_record(material) else api.apply
         if _run(self, lambda: call(material, **properties.api_kwargs(material)), restore) == {"CANCELLED"}:
             return {"CANCELLED"}
         predict.store(material, scene, predict.predict(material, scene=scene))

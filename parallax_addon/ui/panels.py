@@ -118,7 +118,7 @@ def _draw_error(box, context, material, s):
 
 
 def _draw_buttons(layout, material, applied):
-    if api.STATE_PROP not in material:
+    if not api.has_record(material):
         row = layout.row(align=True)
         row.operator("parallax.apply", text="Apply", icon="CHECKMARK").target = "ACTIVE"
         row.operator("parallax.apply", text="Apply to Selected").target = "SELECTED"
