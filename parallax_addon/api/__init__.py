@@ -16,7 +16,8 @@ change no data.
 
 The modules behind it, one job each: groups (settings and get-or-build), materials (apply, update,
 remove, settings), record (the change record remove() undoes), consumers (who reads the UV), clip
-(clip edges), displacement (true displacement and dicing), reading (an existing Output/Displacement).
+(clip edges), displacement (true displacement and dicing), reading (an existing Output/Displacement),
+specs (parallax again from a stored settings() dict).
 """
 
 from ..snapshot import snapshot
@@ -34,6 +35,7 @@ from .materials import (
     use_true_displacement,
 )
 from .record import STATE_PROP, has_record
+from .specs import apply_spec
 
 __all__ = [
     "DEFAULT_REFINE",
@@ -43,6 +45,7 @@ __all__ = [
     "ParallaxError",
     "adaptive_subdivision",
     "apply",
+    "apply_spec",
     "build_group",
     "group_spec",
     "has_displacement_node",
