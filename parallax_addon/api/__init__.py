@@ -17,11 +17,14 @@ change no data.
 The modules behind it, one job each: groups (settings and get-or-build), materials (apply, update,
 remove, settings), record (the change record remove() undoes), consumers (who reads the UV), clip
 (clip edges), displacement (true displacement and dicing), reading (an existing Output/Displacement),
-specs (parallax again from a stored settings() dict).
+detection (find_height: which texture is the height map), ensure (apply_or_update: idempotent set-up),
+specs (apply_spec: parallax again from a stored settings() dict).
 """
 
 from ..snapshot import snapshot
+from .detection import HeightFound, find_height, resolve_image
 from .displacement import DICING_MODIFIER, adaptive_subdivision
+from .ensure import apply_or_update
 from .errors import ParallaxError
 from .groups import DEFAULT_REFINE, build_group, group_spec, make_spec, upgrade_groups
 from .materials import (
@@ -43,9 +46,12 @@ __all__ = [
     "NODE_NAME",
     "STATE_PROP",
     "ParallaxError",
+    "HeightFound",
     "adaptive_subdivision",
     "apply",
+    "apply_or_update",
     "apply_spec",
+    "find_height",
     "build_group",
     "group_spec",
     "has_displacement_node",
@@ -53,6 +59,7 @@ __all__ = [
     "make_spec",
     "parallax_node",
     "remove",
+    "resolve_image",
     "settings",
     "snapshot",
     "update",

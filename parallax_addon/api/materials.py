@@ -41,7 +41,7 @@ def apply(
     Separate Color), and unlinks it from the output (remove() links it back): the material then shows
     with parallax the relief it showed with displacement. use_true_displacement() switches back.
     """
-    tree = record.material_tree(material)
+    tree = record.editable_tree(material)
     if record.has_record(material):
         raise ParallaxError(
             "material {!r} already has parallax; use api.update() to change it or api.remove() first".format(
@@ -110,7 +110,7 @@ def apply(
 
 def remove(material):
     """Undo apply(): delete the nodes it added and restore every link it changed."""
-    tree = record.material_tree(material)
+    tree = record.editable_tree(material)
     state = record.load(material)
     node = tree.nodes.get(state["node"])
     dropped = groups.used_groups([node.node_tree] if node is not None and node.bl_idname == "ShaderNodeGroup" else [])
@@ -154,6 +154,7 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
     remove the clip nodes; anything else (method, layers, units, uv_map, height...) rebuilds the group
     in place (or switches to an existing group with those settings), keeping every link.
     With true displacement on, its Displacement node follows."""
+    record.editable_tree(material)
     node = _require_node(material)
     tree = material.node_tree
     state = record.load(material)
@@ -164,32 +165,12 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
         consumers.check_uv_map(material, uv_map)
         changes["uv_map"] = uv_map
     output = clip.surface_output(tree) if clip_edges and not state.get("clip") else None
-    new = None
-    if changes:
-        old = node_groups.spec_of(node.node_tree)
-        kwargs = {
-            k: getattr(old, k)
-            for k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "units")
-        }
-        h = old.height
-        kwargs.update(
-            channel=h.channel,
-            convention=h.convention,
-            invert=h.invert,
-            interpolation=h.interpolation,
-            extension=h.extension,
-            uv_map=state.get("uv_map", ""),
+    new = merged_spec(node, state, changes) if changes else None
+    if new is not None and state.get("displacement") and new.units == "UV":
+        raise ParallaxError(
+            "true displacement is on and needs physical units; turn it off first "
+            "(api.use_true_displacement(material, False)) or keep units OBJECT/WORLD"
         )
-        if "method" in changes and "refine_steps" not in changes:
-            kwargs["refine_steps"] = None
-        kwargs.update(changes)
-        height = kwargs.pop("height", groups.height_datablock(h))
-        new = groups.make_spec(kwargs.pop("method"), kwargs.pop("layers"), height, **kwargs)
-        if state.get("displacement") and new.units == "UV":
-            raise ParallaxError(
-                "true displacement is on and needs physical units; turn it off first "
-                "(api.use_true_displacement(material, False)) or keep units OBJECT/WORLD"
-            )
 
     # Validated; now change things.
     groups.upgrade_groups()
@@ -216,6 +197,30 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
     return node
 
 
+def merged_spec(node, state, changes):
+    """The GroupSpec that update(**changes) builds: the node's current settings with `changes` on top
+    (a method change without refine_steps takes the method's default). Reads only."""
+    old = node_groups.spec_of(node.node_tree)
+    kwargs = {
+        k: getattr(old, k)
+        for k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "units")
+    }
+    h = old.height
+    kwargs.update(
+        channel=h.channel,
+        convention=h.convention,
+        invert=h.invert,
+        interpolation=h.interpolation,
+        extension=h.extension,
+        uv_map=state.get("uv_map", ""),
+    )
+    if "method" in changes and "refine_steps" not in changes:
+        kwargs["refine_steps"] = None
+    kwargs.update(changes)
+    height = kwargs.pop("height", None) or groups.height_datablock(h)
+    return groups.make_spec(kwargs.pop("method"), kwargs.pop("layers"), height, **kwargs)
+
+
 def use_true_displacement(material, enabled=True, dicing_rate=None):
     """Switch `material` between parallax and true displacement of the same height, units and values.
 
@@ -225,6 +230,7 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
     material a last adaptive-subdivision modifier ("Parallax Dicing"), since displacement needs geometry.
     Off: everything it added is removed and every link and setting it changed is restored.
     Needs physical units (OBJECT or WORLD)."""
+    record.editable_tree(material)
     node = _require_node(material)
     tree = material.node_tree
     state = record.load(material)

@@ -38,6 +38,25 @@ def material_tree(material):
     return material.node_tree
 
 
+def editable_tree(material):
+    """material_tree() for a change: a linked (library) material or a library override is refused,
+    since edits to its node tree are not saved (and orphan groups would be saved into the file)."""
+    tree = material_tree(material)
+    if material.library is not None:
+        raise ParallaxError(
+            "material {!r} is linked from {!r}, so changes to it are not saved; make it local first "
+            "(Object > Relations > Make Local, or material.make_local()) or change it in that file".format(
+                material.name, material.library.filepath
+            )
+        )
+    if material.override_library is not None:
+        raise ParallaxError(
+            "material {!r} is a library override, whose node tree cannot be changed and saved; "
+            "make it local first (Object > Relations > Make Local, or material.make_local())".format(material.name)
+        )
+    return tree
+
+
 def link_record(to_socket, from_socket):
     """A link as [to node, to socket id, from node, from socket id] (from None: the input was free)."""
     return [

@@ -1,0 +1,109 @@
+"""Finding a material's height map, for commands that set up many materials unattended.
+
+The rule, in order:
+1. A Displacement node feeding the active Material Output wins: its Height texture, space, scale and
+   midlevel are taken (apply(from_displacement=True)).
+2. Else the one Image Texture whose image is Non-Color data and whose outputs feed no colour input
+   (a colour input is a Base Color, an Emission Color, a Normal Map's Color...: albedo and normal maps
+   are never heights). Two or more such textures are ambiguous: reported with their images, not guessed.
+3. Else the caller's fallback image (a batch command's --height); the fallback also settles an
+   ambiguous material when it is one of the candidates.
+Reads only."""
+
+from dataclasses import dataclass, field
+
+import bpy
+
+from . import reading, record
+from .errors import ParallaxError
+
+
+@dataclass
+class HeightFound:
+    """What find_height found: `height` (an Image Texture node or an Image, None when nothing fits),
+    `how` ("displacement", "image", "fallback", "none" or "ambiguous"), a `reason` when none or
+    ambiguous, the `candidates` (image names) rule 2 considered, and `settings`: the api keyword
+    arguments that apply the height ({"from_displacement": True} or {"height": ...})."""
+
+    height: object = None
+    how: str = "none"
+    reason: str = ""
+    candidates: list = field(default_factory=list)
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def ok(self):
+        return self.height is not None
+
+
+def find_height(material, fallback=None):
+    """The height map of `material` by the module's rule; `fallback` is a bpy.types.Image (or None)."""
+    tree = record.material_tree(material)
+    displacement_error = ""
+    if reading.has_displacement_node(tree):
+        try:
+            taken, _link = reading.from_displacement(tree)
+        except ParallaxError as err:
+            displacement_error = str(err)
+        else:
+            return HeightFound(taken["height"], "displacement", settings={"from_displacement": True})
+    candidates = height_candidates(tree)
+    names = [node.image.name for node in candidates]
+    if displacement_error:
+        found = HeightFound(reason=displacement_error, candidates=names)
+    elif len(candidates) == 1:
+        return HeightFound(candidates[0], "image", candidates=names, settings={"height": candidates[0]})
+    elif candidates:
+        found = HeightFound(
+            how="ambiguous",
+            reason="{} Non-Color image textures could be the height map ({}); pass the one to use "
+            "(--height NAME, or height= in the api)".format(len(candidates), ", ".join(map(repr, names))),
+            candidates=names,
+        )
+    else:
+        found = HeightFound(
+            reason="no Displacement node and no Non-Color image texture outside colour inputs; "
+            "pass a height image (--height NAME, or height= in the api)"
+        )
+    if fallback is not None and (found.how != "ambiguous" or fallback in [n.image for n in candidates]):
+        return HeightFound(fallback, "fallback", candidates=names, settings={"height": fallback})
+    return found
+
+
+def height_candidates(tree):
+    """Image Texture nodes with a Non-Color image none of whose outputs reach a colour input."""
+    found = []
+    for node in tree.nodes:
+        if node.bl_idname != "ShaderNodeTexImage" or node.image is None:
+            continue
+        if node.image.colorspace_settings.name != "Non-Color":
+            continue
+        if not any(_feeds_colour(link) for out in node.outputs for link in out.links):
+            found.append(node)
+    return found
+
+
+def _feeds_colour(link, depth=0):
+    """Whether the link ends at a colour input, following reroutes."""
+    to = link.to_node
+    if to.bl_idname == "NodeReroute" and depth < 32:
+        return any(_feeds_colour(inner, depth + 1) for out in to.outputs for inner in out.links)
+    return link.to_socket.type == "RGBA"
+
+
+def resolve_image(name_or_path):
+    """An image for a --height option: one of the file's images by name, else an image file loaded
+    (an existing datablock of that file reused). ParallaxError when neither."""
+    import os
+
+    image = bpy.data.images.get(name_or_path)
+    if image is not None:
+        return image
+    if os.path.isfile(name_or_path):
+        image = bpy.data.images.load(os.path.abspath(name_or_path), check_existing=True)
+        image.colorspace_settings.name = "Non-Color"
+        return image
+    raise ParallaxError(
+        "--height {!r} is neither an image in the file nor an image file; give an image's name "
+        "(as in the Image Editor) or a path".format(name_or_path)
+    )

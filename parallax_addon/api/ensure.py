@@ -1,0 +1,61 @@
+"""Idempotent set-up for commands that run over many files: apply parallax where there is none,
+update it where it differs, leave it alone where it already matches. Running it twice changes nothing
+the second time (no second group, no second node)."""
+
+import math
+
+from .._deps import node_groups
+from . import materials, record
+
+# Settings that are values on the group node (or clip nodes), not part of the group.
+_VALUES = ("scale", "reference", "midlevel", "clip_edges", "uv_map")
+
+
+def apply_or_update(material, **settings):
+    """(status, reason): "applied" (apply(material, **settings)), "updated" (update() with the settings
+    that differ) or "skipped" (everything already as asked). Bad input raises ParallaxError before
+    anything changes, as apply and update do. On a material that has parallax, height and
+    from_displacement are left as applied unless `height` names another source."""
+    record.editable_tree(material)
+    if not record.has_record(material):
+        node = materials.apply(material, **settings)
+        spec = node_groups.spec_of(node.node_tree)
+        how = (
+            "from its Displacement node"
+            if settings.get("from_displacement")
+            else "height {!r}".format(spec.height.image or spec.height.group)
+        )
+        return "applied", "{} ({})".format(spec.label(), how)
+    settings.pop("from_displacement", None)
+    changed = differences(material, settings)
+    if not changed:
+        return "skipped", "parallax already has these settings"
+    materials.update(material, **changed)
+    return "updated", "changed {}".format(", ".join(sorted(changed)))
+
+
+def differences(material, settings):
+    """The part of `settings` that update() would change on `material` (which has parallax). Reads only."""
+    node = materials.parallax_node(material)
+    if node is None or node_groups.spec_of(node.node_tree) is None:
+        return dict(settings)  # update() reports the broken node
+    state = record.load(material)
+    current = materials.settings(material)
+    changed = {}
+    for key in _VALUES:
+        if key not in settings or settings[key] is None:
+            continue
+        have, want = current[key], settings[key]
+        if isinstance(have, float):
+            try:
+                same = math.isclose(float(want), have, rel_tol=1e-6, abs_tol=1e-7)
+            except (TypeError, ValueError):
+                same = False  # update() reports the bad value
+        else:
+            same = want == have
+        if not same:
+            changed[key] = want
+    spec_keys = {k: v for k, v in settings.items() if k not in _VALUES and v is not None}
+    if spec_keys and materials.merged_spec(node, state, spec_keys) != node_groups.spec_of(node.node_tree):
+        changed.update(spec_keys)
+    return changed

@@ -1,0 +1,78 @@
+"""The command-line options that set parallax, shared by every pipeline command (batch, library export...).
+
+One plain list, OPTIONS: (flag, api keyword, argparse settings). `add_parallax_arguments` adds them all;
+`settings_from_args` returns the api keyword arguments of the options given, and only those, so that a
+material that already has parallax keeps everything the command line does not mention. To add an option,
+append a row (and handle its keyword in the api)."""
+
+import argparse
+
+from .._deps import node_groups
+
+_spec = node_groups.spec
+
+# Default None everywhere: "not given" must be told apart from "given the default".
+OPTIONS = [
+    ("--method", "method", dict(choices=_spec.METHODS, help="parallax method")),
+    ("--layers", "layers", dict(type=int, help="fixed layer count (1-256)")),
+    ("--min-layers", "min_layers", dict(type=int, help="adaptive layers: the count seen from above")),
+    ("--max-layers", "max_layers", dict(type=int, help="adaptive layers: the count at grazing angles")),
+    ("--refine-steps", "refine_steps", dict(type=int, help="relief / secant steps after the layer search")),
+    (
+        "--auto-layers",
+        "auto_layers",
+        dict(
+            type=float,
+            metavar="TEXELS",
+            help="the fewest layers whose predicted p95 UV error for the file's cameras is within TEXELS",
+        ),
+    ),
+    (
+        "--units",
+        "units",
+        dict(
+            choices=_spec.UNITS,
+            help="what --scale means: UV depth, or a Displacement node's Scale in OBJECT / WORLD space",
+        ),
+    ),
+    ("--scale", "scale", dict(type=float, help="relief depth in --units")),
+    ("--midlevel", "midlevel", dict(type=float, help="the height that stays on the polygon (Displacement node)")),
+    ("--channel", "channel", dict(choices=_spec.CHANNELS, help="height channel (L: luminance)")),
+    ("--convention", "convention", dict(choices=_spec.CONVENTIONS, help="HEIGHT: 1 is the top; DEPTH: 0 is")),
+    ("--invert", "invert", dict(action=argparse.BooleanOptionalAction, help="flip the heights")),
+    ("--uv-map", "uv_map", dict(help="UV map of the relief (default: the active render map)")),
+    ("--clip-edges", "clip_edges", dict(action=argparse.BooleanOptionalAction, help="transparent outside [0, 1]")),
+    (
+        "--height",
+        "height",
+        dict(
+            metavar="NAME",
+            help="an image (name in the file, or an image file) for materials where detection finds no height map",
+        ),
+    ),
+]
+
+# Keywords that are not api settings: the command resolves them itself.
+NOT_SETTINGS = ("auto_layers", "height")
+
+
+def add_parallax_arguments(parser):
+    """Add every parallax option to an argparse parser (as an argument group)."""
+    group = parser.add_argument_group("parallax settings (only those given are set)")
+    for flag, dest, kwargs in OPTIONS:
+        group.add_argument(flag, dest=dest, default=None, **kwargs)
+    return group
+
+
+def settings_from_args(args):
+    """The api keyword arguments (apply / update / apply_or_update) of the parallax options given.
+    --min-layers / --max-layers turn on adaptive layers; --height and --auto-layers are left to the
+    command (they are read through their own names on `args`)."""
+    out = {}
+    for _flag, dest, _kwargs in OPTIONS:
+        value = getattr(args, dest, None)
+        if value is not None and dest not in NOT_SETTINGS:
+            out[dest] = value
+    if "min_layers" in out or "max_layers" in out:
+        out["adaptive"] = True
+    return out
