@@ -1,0 +1,179 @@
+"""Export the parallax materials of .blend files as an Asset Browser library (one library .blend per
+input, a catalog file, previews) with, per material, a JSON of engine parameters and a Godot .tres.
+
+Inputs are opened without their scripts and never saved. Materials that have no parallax get it when
+parallax options are given (--method, --layers... as in batch: the height map is found by
+api.find_height, or --height). A library file changed since the last export is not overwritten
+without --force. Two inputs with a material of the same name: the first keeps it, later ones are
+renamed "Name (input)", and the report lists every rename. Report: JSON on stdout; progress on stderr.
+Exit status 0, 1 (an input failed, the others were exported) or 2 (bad usage, nothing done)."""
+
+import json
+import os
+import sys
+
+import bpy
+
+from .. import api
+from . import library_export, options, previews
+
+HELP = "export parallax materials as an Asset Browser library, with engine parameters"
+
+
+def add_arguments(parser):
+    parser.add_argument("files", nargs="+", metavar="FILE.blend", help="input .blend files (never modified)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="the library folder (created if needed)")
+    parser.add_argument("--catalog", metavar="PATH", help="catalog for every asset (default Parallax/<input name>)")
+    parser.add_argument("--preview", choices=previews.KINDS, default="plane", help="preview render (default plane)")
+    parser.add_argument("--preview-size", type=int, default=previews.SIZE, help="preview pixels (128 or more)")
+    parser.add_argument("--no-pack", action="store_true", help="images as files under DIR/textures, not packed")
+    parser.add_argument("--force", action="store_true", help="overwrite library files changed since the last export")
+    parser.add_argument("--report", metavar="PATH", help="also write the JSON report to PATH")
+    options.add_parallax_arguments(parser)
+
+
+def run(args):
+    problem = _usage_problem(args)
+    if problem:
+        print("error: {}".format(problem), file=sys.stderr)
+        return 2
+    sources = [os.path.abspath(f) for f in args.files]
+    lib_names = _library_names(sources)
+    blocked = library_export.refused(args.out, sorted(set(lib_names.values())), args.force)
+    if blocked:
+        print("error: {}".format(library_export.refusal_message(args.out, blocked)), file=sys.stderr)
+        return 2
+    settings = options.settings_from_args(args)
+    taken = {}  # asset name -> input that has it
+    images = {}  # image name -> inputs
+    report = {"out": os.path.abspath(args.out), "inputs": [], "collisions": [], "failed": 0}
+    for i, source in enumerate(sources, 1):
+        print("library: [{}/{}] {}".format(i, len(sources), source), file=sys.stderr)
+        entry = {"file": source, "library": lib_names[source], "applied": [], "skipped": []}
+        report["inputs"].append(entry)
+        try:
+            bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
+            api.upgrade_groups()  # in memory only: the library holds current groups
+            _apply_options(entry, settings, args.height)
+            materials = library_export.parallax_materials()
+            names = _asset_names(materials, source, taken, report["collisions"])
+            for name in sorted({im.name for m in materials for im in _images_of(m)}):
+                images.setdefault(name, []).append(source)
+            entry.update(
+                library_export.export(
+                    materials,
+                    args.out,
+                    source=lib_names[source],
+                    names=names,
+                    catalog=args.catalog,
+                    preview=args.preview,
+                    preview_size=args.preview_size,
+                    pack=not args.no_pack,
+                    force=args.force,
+                )
+            )
+            for asset in names.values():
+                taken[asset] = source
+        except (api.ParallaxError, OSError, RuntimeError) as err:
+            entry["error"] = str(err)
+            report["failed"] += 1
+            print("library: {}: {}".format(os.path.basename(source), err), file=sys.stderr)
+    for name, where in sorted(images.items()):
+        if len(where) > 1:
+            report["collisions"].append(
+                {"kind": "image", "name": name, "inputs": where, "resolved": "each library file keeps its own"}
+            )
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.report:
+        with open(args.report, "w", encoding="utf-8") as f:
+            f.write(text + "\n")
+    return 1 if report["failed"] else 0
+
+
+def _usage_problem(args):
+    missing = [f for f in args.files if not os.path.isfile(f)]
+    if missing:
+        return "no such file: {}; give existing .blend files".format(", ".join(missing))
+    not_blend = [f for f in args.files if not f.lower().endswith(".blend")]
+    if not_blend:
+        return "{} is not a .blend file".format(", ".join(not_blend))
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        return "--out {} is a file; give a folder".format(args.out)
+    if args.preview_size < 128 or args.preview_size > 1024:
+        return "--preview-size {} is out of range; use 128 to 1024".format(args.preview_size)
+    if getattr(args, "auto_layers", None) is not None:
+        return "--auto-layers needs the batch command (it predicts per camera); run batch first, then library"
+    return ""
+
+
+def _library_names(sources):
+    """A library .blend name per input: its name, with _2, _3... for inputs that share a name."""
+    out, seen = {}, {}
+    for source in sources:
+        name = library_export.library_name(source)
+        stem = os.path.splitext(name)[0]
+        seen[stem.lower()] = seen.get(stem.lower(), 0) + 1
+        count = seen[stem.lower()]
+        out[source] = name if count == 1 else "{}_{}.blend".format(stem, count)
+    return out
+
+
+def _apply_options(entry, settings, height_name):
+    """Apply / update parallax as the options say (nothing when none is given)."""
+    if not settings and not height_name:
+        return
+    fallback = api.resolve_image(height_name) if height_name else None
+    for material in bpy.data.materials:
+        if material.library is not None or material.node_tree is None or material.users == 0:
+            continue
+        if api.has_record(material):
+            status, reason = api.apply_or_update(material, **settings) if settings else ("skipped", "no options")
+        else:
+            found = api.find_height(material, fallback)
+            if not found.ok:
+                entry["skipped"].append({"material": material.name, "reason": found.reason})
+                continue
+            try:
+                status, reason = api.apply_or_update(material, **{**settings, **found.settings})
+            except api.ParallaxError as err:
+                entry["skipped"].append({"material": material.name, "reason": str(err)})
+                continue
+        entry["applied"].append({"material": material.name, "status": status, "reason": reason})
+
+
+def _asset_names(materials, source, taken, collisions):
+    """{material name: asset name}: a name an earlier input has becomes "Name (input)" (then " 2"...)."""
+    stem = os.path.splitext(os.path.basename(source))[0]
+    names = {}
+    used = set(taken)
+    for material in materials:
+        name = material.name
+        if name in used:
+            new = "{} ({})".format(name, stem)
+            n = 2
+            while new in used:
+                new = "{} ({} {})".format(name, stem, n)
+                n += 1
+            collisions.append(
+                {"kind": "material", "name": name, "inputs": [taken.get(name, source), source], "renamed_to": new}
+            )
+            name = new
+        used.add(name)
+        names[material.name] = name
+    return names
+
+
+def _images_of(material):
+    found, todo, seen = [], [material.node_tree], []
+    while todo:
+        tree = todo.pop()
+        if tree is None or tree in seen:
+            continue
+        seen.append(tree)
+        for node in tree.nodes:
+            if node.bl_idname == "ShaderNodeTexImage" and node.image is not None:
+                found.append(node.image)
+            elif node.bl_idname == "ShaderNodeGroup":
+                todo.append(node.node_tree)
+    return found

@@ -1,0 +1,375 @@
+"""Write parallax materials as an Asset Browser library: the one code path behind the `library` command
+and the File > Export operator.
+
+For one source (an opened .blend, or the current file) it writes, under the library folder:
+  <source>.blend               the materials as assets (catalog, tags, description, preview) with their
+                               parallax groups as assets too, images packed (or under textures/)
+  blender_assets.cats.txt      VERSION 1; UUIDs derived from the catalog path (catalogs.py)
+  engines/<asset>.json         the add-on's settings (api.apply_spec reads them) and engine parameters
+  engines/<asset>.tres         a Godot StandardMaterial3D
+  textures/<source>/<image>    the height maps (for the engines), and every image with pack=False
+  previews/<asset>.png         the preview, as a file
+  parallax_library.json        what this command wrote, with hashes: a file changed since is not
+                               overwritten without force
+
+The source's data is not changed: the materials are copied into a temporary data block set
+(bpy.data.temp_data) and marked, packed and renamed there. Only the preview renders use the source's
+data (a scene of their own, removed afterwards).
+"""
+
+import hashlib
+import json
+import os
+import re
+import tempfile
+
+import bpy
+
+from .. import api, engines, render
+from .._deps import node_groups
+from . import catalogs, previews, surface
+
+MANIFEST = "parallax_library.json"
+CATALOG_ROOT = "Parallax"
+_MAGIC = ((b"\x89PNG", ".png"), (b"v/1\x01", ".exr"), (b"\xff\xd8", ".jpg"), (b"II*\x00", ".tif"))
+
+
+def parallax_materials():
+    """The file's own materials that have parallax (linked ones cannot be exported from here)."""
+    return [m for m in bpy.data.materials if m.library is None and api.has_record(m) and api.parallax_node(m)]
+
+
+def library_name(source):
+    """The library .blend for a source name ("bricks.blend" or "bricks") -> "bricks.blend"."""
+    stem = os.path.splitext(os.path.basename(source))[0] or "untitled"
+    return file_name(stem) + ".blend"
+
+
+def file_name(name):
+    """A name safe in any file system: letters, digits, '-', '_' and '.' (others become '_')."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "unnamed"
+
+
+def refused(out_dir, relpaths, force):
+    """The relpaths that exist and were changed since this command wrote them (or that it did not
+    write): they are kept unless force."""
+    if force:
+        return []
+    known = load_manifest(out_dir)["files"]
+    out = []
+    for rel in relpaths:
+        path = os.path.join(out_dir, rel)
+        if os.path.exists(path) and known.get(rel) != _sha256(path):
+            out.append(rel)
+    return out
+
+
+def refusal_message(out_dir, rels):
+    return (
+        "{} in {} changed since the last export (or was not written by it); "
+        "pass --force (Force in the operator) to overwrite, or choose another folder".format(", ".join(rels), out_dir)
+    )
+
+
+def load_manifest(out_dir):
+    path = os.path.join(out_dir, MANIFEST)
+    if os.path.isfile(path):
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
+        data.setdefault("files", {})
+        data.setdefault("libraries", {})
+        return data
+    return {"version": 1, "files": {}, "libraries": {}}
+
+
+def export(
+    materials,
+    out_dir,
+    *,
+    source,
+    names=None,
+    catalog=None,
+    preview="plane",
+    preview_size=previews.SIZE,
+    pack=True,
+    force=False,
+    target=None,
+):
+    """Write `materials` (with parallax) of the current data as the library file for `source`.
+
+    names: {material name: asset name} (collisions between sources resolved by the caller).
+    catalog: the catalog path ("Parallax/<source>" by default). preview: plane | sphere | none.
+    target: the Blender version the library is for (None: this one); passed through for
+    version-dependent export, nothing depends on it yet.
+    Raises api.ParallaxError before anything is written when a file to write was changed since
+    (unless force). Returns the report: what was written, per material."""
+    if preview not in previews.KINDS:
+        raise api.ParallaxError("preview={!r}; use one of {}".format(preview, ", ".join(previews.KINDS)))
+    names = dict(names or {})
+    stem = os.path.splitext(library_name(source))[0]
+    catalog = catalogs.clean_path(catalog or "{}/{}".format(CATALOG_ROOT, stem))
+    if not catalog:
+        raise api.ParallaxError("the catalog path is empty; pass e.g. --catalog Parallax/Bricks")
+    if not materials:
+        raise api.ParallaxError("{}: no material has parallax; apply it first (or pass --method)".format(source))
+    plans = [_plan(m, names.get(m.name, m.name), stem, catalog, preview) for m in materials]
+    _unique_files(plans)
+    lib_rel = library_name(source)
+    rels = [lib_rel] + [r for p in plans for r in (p["json"], p["tres"], p["png"]) if r]
+    rels += sorted({p["height_rel"] for p in plans if p["height_rel"]})
+    blocked = refused(out_dir, rels, force)
+    if blocked:
+        raise api.ParallaxError(refusal_message(out_dir, blocked))
+
+    os.makedirs(out_dir, exist_ok=True)
+    for plan in plans:
+        plan["pixels"] = _preview_pixels(plan, preview, preview_size)
+    uuids = catalogs.write(out_dir, [catalog])
+    written = _write_library(materials, plans, out_dir, lib_rel, stem, uuids[catalog], pack)
+    for plan in plans:
+        written += _write_engine_files(plan, out_dir)
+    _record(out_dir, written, lib_rel, source, plans)
+    return {
+        "library": lib_rel,
+        "catalog": catalog,
+        "catalog_id": uuids[catalog],
+        "target": target,
+        "materials": [
+            {k: p[k] for k in ("name", "asset", "tags", "description", "groups", "json", "tres", "png")} for p in plans
+        ],
+        "written": sorted(written),
+    }
+
+
+def _plan(material, asset, stem, catalog, preview):
+    """What will be written for one material, from its settings and its meshes (reads only)."""
+    settings = api.settings(material)
+    spec = node_groups.spec_of(api.parallax_node(material).node_tree)
+    image = bpy.data.images.get(spec.height.image) if spec.height.image else None
+    width = image.size[0] if image is not None else None
+    density = surface.measure(material, settings.get("uv_map", ""), width)
+    depth_m, depth_uv, assumed = engines.relief_depth(settings, density)
+    layers = (
+        "{}-{}".format(settings["min_layers"], settings["max_layers"])
+        if settings["adaptive"]
+        else str(settings["layers"])
+    )
+    tags = [settings["method"], "layers {}".format(layers), settings["units"], "depth {:.3g} cm".format(100 * depth_m)]
+    if spec.method not in node_groups.LAYERED:
+        tags[1] = "layers 1"
+    description = "{}: relief {:.3g} cm ({} units, scale {:.4g}){}; from {}".format(
+        spec.label(),
+        100 * depth_m,
+        settings["units"],
+        settings["scale"],
+        ", assuming 1 UV unit per metre (no mesh uses it)" if assumed else "",
+        stem,
+    )
+    base = file_name(asset)
+    return {
+        "material": material.name,
+        "name": material.name,
+        "asset": asset,
+        "base": base,
+        "catalog": catalog,
+        "settings": settings,
+        "density": density,
+        "depth_uv": depth_uv,
+        "tags": tags,
+        "description": description,
+        "groups": [],
+        "image": image.name if image is not None else None,
+        "height_rel": _texture_rel(stem, image) if image is not None else None,
+        "json": "engines/{}.json".format(base),
+        "tres": "engines/{}.tres".format(base) if image is not None else None,
+        "png": "previews/{}.png".format(base) if preview != "none" else None,
+    }
+
+
+def _unique_files(plans):
+    """Two assets whose names map to the same file name get _2, _3... (in order)."""
+    seen = {}
+    for plan in plans:
+        key = plan["base"].lower()
+        seen[key] = seen.get(key, 0) + 1
+        if seen[key] > 1:
+            plan["base"] = "{}_{}".format(plan["base"], seen[key])
+            plan["json"] = "engines/{}.json".format(plan["base"])
+            plan["tres"] = plan["tres"] and "engines/{}.tres".format(plan["base"])
+            plan["png"] = plan["png"] and "previews/{}.png".format(plan["base"])
+
+
+def _texture_rel(stem, image):
+    data, ext = _image_bytes(image, probe=True)
+    name = file_name(image.name)
+    if not name.lower().endswith(ext):
+        name += ext
+    return "textures/{}/{}".format(file_name(stem), name)
+
+
+def _preview_pixels(plan, preview, size):
+    if preview == "none":
+        return None
+    density = plan["density"]
+    tile = 1.0 if density is None else density["metres_per_uv"]
+    scale = 1.0 if density is None or plan["settings"]["units"] != "OBJECT" else density["object_scale"]
+    return previews.render_preview(
+        bpy.data.materials[plan["material"]], preview, size=size, tile_m=tile, object_scale=scale
+    )
+
+
+def _write_library(materials, plans, out_dir, lib_rel, stem, catalog_id, pack):
+    """The library .blend, written from copies in a temporary data set; returns the files written."""
+    written = []
+    by_name = {p["material"]: p for p in plans}
+    fd, stage = tempfile.mkstemp(suffix=".blend", prefix="px_stage_")
+    os.close(fd)
+    try:
+        bpy.data.libraries.write(stage, set(materials), fake_user=True, path_remap="ABSOLUTE")
+        with bpy.data.temp_data() as temp:
+            with temp.libraries.load(stage) as (src, dst):
+                dst.materials = list(src.materials)
+            ids = []
+            for mat in list(temp.materials):
+                plan = by_name[mat.name]
+                if mat.name != plan["asset"]:
+                    _rename(mat, plan["asset"])
+                _mark(mat, catalog_id, plan["tags"], plan["description"])
+                if plan["pixels"] is not None:
+                    previews.set_preview(mat, plan["pixels"])
+                ids.append(mat)
+            for group in temp.node_groups:
+                spec = node_groups.spec_of(group)
+                if spec is None:
+                    continue
+                users = [p for p in plans if _uses(temp.materials.get(p["asset"]), group)]
+                for p in users:
+                    p["groups"].append(group.name)
+                _mark(group, catalog_id, [spec.method, "node group"], "{} (parallax node group)".format(spec.label()))
+                ids.append(group)
+            heights = {p["image"] for p in plans if p["image"]}
+            for image in temp.images:
+                written += _place_image(image, out_dir, stem, pack, image.name in heights)
+            target = os.path.join(out_dir, lib_rel)
+            partial = target + ".part"
+            temp.libraries.write(partial, set(ids), fake_user=True, path_remap="NONE", compress=False)
+            os.replace(partial, target)
+            written.append(lib_rel)
+    finally:
+        os.remove(stage)
+    for rel in [p["png"] for p in plans if p["png"]]:
+        plan = next(p for p in plans if p["png"] == rel)
+        os.makedirs(os.path.dirname(os.path.join(out_dir, rel)), exist_ok=True)
+        render.save_png(os.path.join(out_dir, rel), plan["pixels"])
+        written.append(rel)
+    return written
+
+
+def _rename(datablock, name):
+    """Rename in the temporary data (ID.name is read-only there; ID.rename exists from Blender 4.3)."""
+    if hasattr(datablock, "rename"):
+        datablock.rename(name, mode="ALWAYS")
+    else:
+        datablock.name = name
+
+
+def _mark(datablock, catalog_id, tags, description):
+    datablock.asset_mark()
+    data = datablock.asset_data
+    data.catalog_id = catalog_id
+    data.description = description
+    for tag in list(data.tags):
+        data.tags.remove(tag)
+    for tag in tags:
+        data.tags.new(tag, skip_if_exists=True)
+
+
+def _uses(material, group):
+    if material is None:
+        return False
+    return any(n.bl_idname == "ShaderNodeGroup" and n.node_tree == group for n in material.node_tree.nodes)
+
+
+def _place_image(image, out_dir, stem, pack, is_height):
+    """Pack the image, or write it under textures/ and point it there (relative to the library);
+    height maps are written under textures/ in both cases, for the engine files."""
+    data, ext = _image_bytes(image)
+    if data is None:
+        return []
+    rel = _texture_rel(stem, image)
+    written = []
+    if is_height or not pack:
+        path = os.path.join(out_dir, rel)
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        with open(path, "wb") as f:
+            f.write(data)
+        written.append(rel)
+    if pack:
+        if image.packed_file is None:
+            image.pack()
+    else:
+        image.filepath = "//" + rel
+        if image.packed_file is not None:
+            image.unpack(method="REMOVE")
+    return written
+
+
+def _image_bytes(image, probe=False):
+    """(file bytes, extension) of an image: its packed file, its file on disk, or (packing it) the
+    pixels of a generated image. probe=True changes nothing (a generated image reads as PNG)."""
+    data = None
+    if image.packed_file is not None:
+        data = image.packed_file.data
+    elif image.source == "FILE" and os.path.isfile(bpy.path.abspath(image.filepath, library=image.library)):
+        with open(bpy.path.abspath(image.filepath, library=image.library), "rb") as f:
+            data = f.read()
+    elif image.source == "GENERATED" and not probe:
+        image.pack()
+        data = image.packed_file.data if image.packed_file is not None else None
+    if data is None:
+        return None, ".exr" if image.is_float else ".png"
+    ext = next((e for magic, e in _MAGIC if data.startswith(magic)), os.path.splitext(image.filepath)[1] or ".png")
+    return data, ext.lower()
+
+
+def _write_engine_files(plan, out_dir):
+    """The material's JSON (settings + engine parameters) and Godot .tres."""
+    texture = "../" + plan["height_rel"] if plan["height_rel"] else None
+    data = engines.engine_parameters(plan["settings"], plan["density"], texture)
+    data["asset"] = {
+        "name": plan["asset"],
+        "source_material": plan["name"],
+        "catalog": plan["catalog"],
+        "tags": plan["tags"],
+        "groups": plan["groups"],
+    }
+    written = []
+    path = os.path.join(out_dir, plan["json"])
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=2, sort_keys=True)
+        f.write("\n")
+    written.append(plan["json"])
+    if plan["tres"]:
+        with open(os.path.join(out_dir, plan["tres"]), "w", encoding="utf-8") as f:
+            f.write(engines.godot_tres(plan["asset"], data["engines"]["godot"]))
+        written.append(plan["tres"])
+    return written
+
+
+def _record(out_dir, written, lib_rel, source, plans):
+    manifest = load_manifest(out_dir)
+    for rel in written:
+        manifest["files"][rel] = _sha256(os.path.join(out_dir, rel))
+    manifest["libraries"][lib_rel] = {"source": source, "assets": [p["asset"] for p in plans]}
+    with open(os.path.join(out_dir, MANIFEST), "w", encoding="utf-8") as f:
+        json.dump(manifest, f, indent=2, sort_keys=True)
+        f.write("\n")
+
+
+def _sha256(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
