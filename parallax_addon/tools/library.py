@@ -57,7 +57,7 @@ def run(args):
             _apply_options(entry, settings, args.height)
             materials = library_export.parallax_materials()
             names = _asset_names(materials, source, taken, report["collisions"])
-            for name in sorted({im.name for m in materials for im in _images_of(m)}):
+            for name in sorted({im.name for m in materials for im in library_export.images_of([m])}):
                 images.setdefault(name, []).append(source)
             entry.update(
                 library_export.export(
@@ -162,18 +162,3 @@ def _asset_names(materials, source, taken, collisions):
         used.add(name)
         names[material.name] = name
     return names
-
-
-def _images_of(material):
-    found, todo, seen = [], [material.node_tree], []
-    while todo:
-        tree = todo.pop()
-        if tree is None or tree in seen:
-            continue
-        seen.append(tree)
-        for node in tree.nodes:
-            if node.bl_idname == "ShaderNodeTexImage" and node.image is not None:
-                found.append(node.image)
-            elif node.bl_idname == "ShaderNodeGroup":
-                todo.append(node.node_tree)
-    return found

@@ -12,16 +12,15 @@ For one source (an opened .blend, or the current file) it writes, under the libr
   parallax_library.json        what this command wrote, with hashes: a file changed since is not
                                overwritten without force
 
-The source's data is not changed: the materials are copied into a temporary data block set
-(bpy.data.temp_data) and marked, packed and renamed there. Only the preview renders use the source's
-data (a scene of their own, removed afterwards).
+Writing changes the open data (names, asset marks, packing), so it runs where that data is thrown
+away: an input the command opened and never saves, or, for the operator, a copy of the current file
+opened by a second process (export_current_file).
 """
 
 import hashlib
 import json
 import os
 import re
-import tempfile
 
 import bpy
 
@@ -219,58 +218,74 @@ def _preview_pixels(plan, preview, size):
 
 
 def _write_library(materials, plans, out_dir, lib_rel, stem, catalog_id, pack):
-    """The library .blend, written from copies in a temporary data set; returns the files written."""
+    """The library .blend: the materials renamed, marked and previewed, their groups marked, images
+    packed or placed under textures/, then written with their dependencies. This changes the open
+    data, so it runs on an opened input that is never saved (the operator exports a copy of the
+    current file in a second process). Returns the files written."""
     written = []
-    by_name = {p["material"]: p for p in plans}
-    fd, stage = tempfile.mkstemp(suffix=".blend", prefix="px_stage_")
-    os.close(fd)
-    try:
-        bpy.data.libraries.write(stage, set(materials), fake_user=True, path_remap="ABSOLUTE")
-        with bpy.data.temp_data() as temp:
-            with temp.libraries.load(stage) as (src, dst):
-                dst.materials = list(src.materials)
-            ids = []
-            for mat in list(temp.materials):
-                plan = by_name[mat.name]
-                if mat.name != plan["asset"]:
-                    _rename(mat, plan["asset"])
-                _mark(mat, catalog_id, plan["tags"], plan["description"])
-                if plan["pixels"] is not None:
-                    previews.set_preview(mat, plan["pixels"])
-                ids.append(mat)
-            for group in temp.node_groups:
-                spec = node_groups.spec_of(group)
-                if spec is None:
-                    continue
-                users = [p for p in plans if _uses(temp.materials.get(p["asset"]), group)]
-                for p in users:
-                    p["groups"].append(group.name)
-                _mark(group, catalog_id, [spec.method, "node group"], "{} (parallax node group)".format(spec.label()))
-                ids.append(group)
-            heights = {p["image"] for p in plans if p["image"]}
-            for image in temp.images:
-                written += _place_image(image, out_dir, stem, pack, image.name in heights)
-            target = os.path.join(out_dir, lib_rel)
-            partial = target + ".part"
-            temp.libraries.write(partial, set(ids), fake_user=True, path_remap="NONE", compress=False)
-            os.replace(partial, target)
-            written.append(lib_rel)
-    finally:
-        os.remove(stage)
-    for rel in [p["png"] for p in plans if p["png"]]:
-        plan = next(p for p in plans if p["png"] == rel)
-        os.makedirs(os.path.dirname(os.path.join(out_dir, rel)), exist_ok=True)
-        render.save_png(os.path.join(out_dir, rel), plan["pixels"])
-        written.append(rel)
+    ids = []
+    for plan in plans:
+        mat = bpy.data.materials[plan["material"]]
+        if mat.name != plan["asset"]:
+            mat.name = plan["asset"]
+            if mat.name != plan["asset"]:
+                raise api.ParallaxError(
+                    "cannot rename {!r} to {!r}: the file has a material of that name; rename one of them".format(
+                        plan["material"], plan["asset"]
+                    )
+                )
+        _mark(mat, catalog_id, plan["tags"], plan["description"])
+        if plan["pixels"] is not None:
+            previews.set_preview(mat, plan["pixels"])
+        ids.append(mat)
+    for group in groups_of(ids):
+        spec = node_groups.spec_of(group)
+        for plan, mat in zip(plans, ids):
+            if group in groups_of([mat]):
+                plan["groups"].append(group.name)
+        _mark(group, catalog_id, [spec.method, "node group"], "{} (parallax node group)".format(spec.label()))
+        ids.append(group)
+    heights = {p["image"] for p in plans if p["image"]}
+    for image in images_of(ids):
+        written += _place_image(image, out_dir, stem, pack, image.name in heights)
+    target = os.path.join(out_dir, lib_rel)
+    partial = target + ".part"
+    bpy.data.libraries.write(partial, set(ids), fake_user=True, path_remap="NONE", compress=False)
+    os.replace(partial, target)
+    written.append(lib_rel)
+    for plan in plans:
+        if plan["png"]:
+            os.makedirs(os.path.dirname(os.path.join(out_dir, plan["png"])), exist_ok=True)
+            render.save_png(os.path.join(out_dir, plan["png"]), plan["pixels"])
+            written.append(plan["png"])
     return written
 
 
-def _rename(datablock, name):
-    """Rename in the temporary data (ID.name is read-only there; ID.rename exists from Blender 4.3)."""
-    if hasattr(datablock, "rename"):
-        datablock.rename(name, mode="ALWAYS")
-    else:
-        datablock.name = name
+def _trees(materials):
+    """Every node tree the materials use: theirs and the groups inside, each once."""
+    found, todo = [], [m.node_tree for m in materials if isinstance(m, bpy.types.Material)]
+    while todo:
+        tree = todo.pop()
+        if tree is None or tree in found:
+            continue
+        found.append(tree)
+        todo += [n.node_tree for n in tree.nodes if n.bl_idname == "ShaderNodeGroup"]
+    return found
+
+
+def groups_of(materials):
+    """The user-facing parallax groups the materials use (not their internal parts)."""
+    return [t for t in _trees(materials) if node_groups.spec_of(t) is not None]
+
+
+def images_of(materials):
+    """Every image an Image Texture node reads in the materials and their groups."""
+    found = []
+    for tree in _trees(materials):
+        for node in tree.nodes:
+            if node.bl_idname == "ShaderNodeTexImage" and node.image is not None and node.image not in found:
+                found.append(node.image)
+    return found
 
 
 def _mark(datablock, catalog_id, tags, description):
@@ -282,12 +297,6 @@ def _mark(datablock, catalog_id, tags, description):
         data.tags.remove(tag)
     for tag in tags:
         data.tags.new(tag, skip_if_exists=True)
-
-
-def _uses(material, group):
-    if material is None:
-        return False
-    return any(n.bl_idname == "ShaderNodeGroup" and n.node_tree == group for n in material.node_tree.nodes)
 
 
 def _place_image(image, out_dir, stem, pack, is_height):

@@ -1,0 +1,336 @@
+"""Material-library export: the library a user gets from .blend files built here, checked in a process
+that cannot import the add-on, re-export stability, and the settings JSON round trip (apply_spec)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import bpy
+import harness
+import numpy as np
+import pytest
+
+from parallax_addon import api, render, scenes
+from parallax_addon.__main__ import main
+from parallax_addon.tools import catalogs, library_export, surface
+
+RES = 64
+
+
+def _scene():
+    """The probe scene both the sources and the 'other' file share: a 2 m plane, a camera at 35 degrees."""
+    scene = scenes.reset()
+    render.configure(scene, resolution=(RES, RES))
+    scene.render.film_transparent = True
+    plane = scenes.plane(size=2.0)
+    scenes.camera(elevation=35.0, azimuth=20.0, distance=2.5)
+    return scene, plane
+
+
+def _material(name, height, albedo):
+    mat = bpy.data.materials.new(name)
+    nt = mat.node_tree
+    bsdf = nt.nodes["Principled BSDF"]
+    colour = nt.nodes.new("ShaderNodeTexImage")
+    colour.image = albedo
+    nt.links.new(colour.outputs["Color"], bsdf.inputs["Base Color"])
+    bump = nt.nodes.new("ShaderNodeTexImage")
+    bump.image = height
+    return mat
+
+
+def _albedo(name, seed):
+    rng = np.random.default_rng(seed)
+    image = bpy.data.images.new(name, 16, 16)
+    image.pixels.foreach_set(rng.random(16 * 16 * 4).astype(np.float32))
+    image.pack()
+    return image
+
+
+def _build_inputs(tmp_path):
+    """a.blend: Bricks (POM 16, Object units, 4 cm) and Tiles (secant, UV units); b.blend: another
+    Bricks and another image 'height' (both names collide with a.blend's); other.blend: the same scene
+    with images of the library's names and different pixels, for the append check."""
+    _scene()
+    plane = bpy.data.objects["Plane"]
+    height = scenes.float_image("height", harness.smooth_field(64))
+    bricks = _material("Bricks", height, _albedo("albedo", 1))
+    api.apply(bricks, height=height, method="pom", layers=16, units="OBJECT", scale=0.04)
+    tiles = _material("Tiles", height, _albedo("tiles albedo", 2))
+    api.apply(tiles, height=height, method="secant", layers=8, scale=0.06, reference=0.25)
+    plane.data.materials.append(bricks)
+    other = bpy.data.objects.new("Other", plane.data.copy())  # Tiles needs a user to be saved
+    other.data.materials[0] = tiles
+    other.location = (10, 0, 0)
+    bpy.context.scene.collection.objects.link(other)
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "a.blend"))
+
+    _scene()
+    height_b = scenes.float_image("height", harness.steep_field(64))
+    bricks_b = _material("Bricks", height_b, _albedo("albedo", 3))
+    api.apply(bricks_b, height=height_b, method="relief", layers=8, scale=0.05)
+    bpy.data.objects["Plane"].data.materials.append(bricks_b)
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "b.blend"))
+
+    _scene()
+    for name in ("height", "albedo"):
+        _albedo(name, 9).use_fake_user = True
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "other.blend"))
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("library")
+    _build_inputs(tmp)
+    out = tmp / "lib"
+    code = main(
+        ["library", str(tmp / "a.blend"), str(tmp / "b.blend"), "--out", str(out), "--report", str(tmp / "r.json")]
+    )
+    report = json.loads((tmp / "r.json").read_text())
+    return tmp, out, code, report
+
+
+def _uv_probe_render(blend_material):
+    """Render the probe scene with `blend_material` emitting its Parallax UV; (H, W, 4) floats."""
+    probe = scenes.uv_probe(blend_material)
+    bpy.data.objects["Plane"].data.materials.clear()
+    bpy.data.objects["Plane"].data.materials.append(probe)
+    px, _ = render.render_array(bpy.context.scene)
+    return px
+
+
+# Runs under `python -I` (no repository, no PYTHONPATH, no cwd on sys.path): the add-on cannot be imported.
+_ISOLATED = r"""
+import json, os, sys
+try:
+    import parallax_addon
+    importable = True
+except ImportError:
+    importable = False
+import bpy
+import numpy as np
+
+lib, other, exr, cats = sys.argv[1:5]
+out = {"importable": importable}
+bpy.ops.wm.open_mainfile(filepath=other, load_ui=False, use_scripts=False)
+with bpy.data.libraries.load(lib, assets_only=True) as (src, dst):
+    out["asset_materials"] = list(src.materials)
+    out["asset_groups"] = list(src.node_groups)
+    out["asset_images"] = list(src.images)
+    dst.materials = list(src.materials)
+mats = {}
+for mat in dst.materials:
+    a = mat.asset_data
+    px = np.empty(len(mat.preview.image_pixels_float), np.float32)
+    mat.preview.image_pixels_float.foreach_get(px)
+    node = mat.node_tree.nodes["Parallax"]
+    group = node.node_tree
+    images = [n.image for t in (mat.node_tree, group) for n in t.nodes if n.bl_idname == "ShaderNodeTexImage"]
+    inner = [n.node_tree for n in group.nodes if n.bl_idname == "ShaderNodeGroup"]
+    while inner:
+        t = inner.pop()
+        images += [n.image for n in t.nodes if n.bl_idname == "ShaderNodeTexImage"]
+        inner += [n.node_tree for n in t.nodes if n.bl_idname == "ShaderNodeGroup"]
+    mats[mat.name] = {
+        "asset": a is not None,
+        "catalog_id": a.catalog_id if a else None,
+        "tags": [t.name for t in a.tags] if a else [],
+        "description": a.description if a else "",
+        "preview_size": list(mat.preview.image_size),
+        "preview_max": float(px.max()) if px.size else 0.0,
+        "images": [[i.name, i.packed_file is not None] for i in images if i is not None],
+        "group": group.name,
+        "group_is_asset": group.asset_data is not None,
+    }
+out["materials"] = mats
+out["own_images"] = sorted(i.name for i in bpy.data.images)
+scene = bpy.context.scene
+mat = bpy.data.materials[sys.argv[5]]
+probe = mat.copy()
+nt = probe.node_tree
+outnode = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.is_active_output)
+emit = nt.nodes.new("ShaderNodeEmission")
+nt.links.new(nt.nodes["Parallax"].outputs["UV"], emit.inputs["Color"])
+nt.links.new(emit.outputs[0], outnode.inputs["Surface"])
+plane = bpy.data.objects["Plane"]
+plane.data.materials.clear()
+plane.data.materials.append(probe)
+scene.render.filepath = exr
+bpy.ops.render.render(write_still=True)
+print("RESULT " + json.dumps(out))
+"""
+
+
+def _isolated(tmp, lib_file, material):
+    script = tmp / "isolated.py"
+    script.write_text(_ISOLATED)
+    exr = tmp / "isolated.exr"
+    cats = tmp / "lib" / catalogs.CATS_FILE
+    run = subprocess.run(
+        [sys.executable, "-I", str(script), str(lib_file), str(tmp / "other.blend"), str(exr), str(cats), material],
+        cwd=str(tmp),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    line = next(x for x in run.stdout.splitlines() if x.startswith("RESULT "))
+    return json.loads(line[len("RESULT ") :]), render.read_exr(str(exr))
+
+
+def test_library_layout_and_report(library):
+    tmp, out, code, report = library
+    assert code == 0, report
+    assert sorted(os.listdir(out)) == sorted(
+        ["a.blend", "b.blend", catalogs.CATS_FILE, library_export.MANIFEST, "engines", "previews", "textures"]
+    )
+    # the colliding material and image names are reported, the second Bricks renamed
+    kinds = {(c["kind"], c["name"]): c for c in report["collisions"]}
+    assert kinds[("material", "Bricks")]["renamed_to"] == "Bricks (b)"
+    assert ("image", "height") in kinds and ("image", "albedo") in kinds
+    assets = {m["asset"] for entry in report["inputs"] for m in entry["materials"]}
+    assert assets == {"Bricks", "Tiles", "Bricks (b)"}
+    for name in ("Bricks", "Tiles", "Bricks_b"):
+        assert (out / "engines" / f"{name}.json").is_file() and (out / "engines" / f"{name}.tres").is_file()
+        assert (out / "previews" / f"{name}.png").is_file()
+    assert (out / "textures" / "a" / "height.exr").is_file() and (out / "textures" / "b" / "height.exr").is_file()
+    entries = catalogs.read(str(out))
+    assert {p for p, _ in entries.values()} == {"Parallax", "Parallax/a", "Parallax/b"}
+
+
+def test_library_loads_without_the_addon_and_renders_equal(library, tmp_path):
+    tmp, out, code, _ = library
+    assert code == 0
+    result, isolated_px = _isolated(tmp, out / "a.blend", "Bricks")
+    assert result["importable"] is False
+    assert sorted(result["asset_materials"]) == ["Bricks", "Tiles"]
+    assert sorted(result["asset_groups"]) == ["Parallax POM 16 Object (height)", "Parallax Secant 8 +3 (height)"]
+    known = {u for u in catalogs.read(str(out))}
+    for name, m in result["materials"].items():
+        assert m["asset"] and m["catalog_id"] == catalogs.catalog_uuid("Parallax/a"), name
+        assert m["catalog_id"] in known
+        assert m["preview_size"] == [128, 128] and m["preview_max"] > 0.05, name
+        assert m["group_is_asset"], name
+        assert m["images"] and all(packed for _, packed in m["images"]), m["images"]
+        assert m["description"]
+    assert result["materials"]["Bricks"]["tags"] == ["pom", "layers 16", "OBJECT", "depth 4 cm"]
+    assert result["materials"]["Tiles"]["tags"][:3] == ["secant", "layers 8", "UV"]
+    # appended into a file with its own 'height' and 'albedo': the library's come in renamed
+    assert {"height", "albedo", "height.001", "albedo.001"} <= set(result["own_images"])
+    assert ["height.001", True] in result["materials"]["Bricks"]["images"]
+
+    bpy.ops.wm.open_mainfile(filepath=str(tmp / "a.blend"), load_ui=False, use_scripts=False)
+    source_px = _uv_probe_render(bpy.data.materials["Bricks"])
+    cover = source_px[..., 3] > 0.5
+    assert cover.mean() > 0.5
+    assert np.array_equal(isolated_px[..., 3] > 0.5, cover)
+    assert np.abs(isolated_px[cover, :2] - source_px[cover, :2]).max() <= 1e-6
+    # and parallax really moved the UVs (the probe is not the plain UV)
+    plain = bpy.data.materials["Bricks"].copy()
+    api.remove(plain)
+    moved = np.abs(_uv_probe_plain(plain)[cover, :2] - source_px[cover, :2]).max()
+    assert moved > 0.005
+
+
+def _uv_probe_plain(material):
+    nt = material.node_tree
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.is_active_output)
+    emit = nt.nodes.new("ShaderNodeEmission")
+    nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], emit.inputs["Color"])
+    nt.links.new(emit.outputs[0], out.inputs["Surface"])
+    bpy.data.objects["Plane"].data.materials.clear()
+    bpy.data.objects["Plane"].data.materials.append(material)
+    return render.render_array(bpy.context.scene)[0]
+
+
+def test_reexport_is_stable_and_refuses_changed_files(library, capsys):
+    tmp, out, code, report = library
+    assert code == 0
+    cats_before = catalogs.read(str(out))
+    args = ["library", str(tmp / "a.blend"), str(tmp / "b.blend"), "--out", str(out)]
+    assert main(args) == 0
+    assert catalogs.read(str(out)) == cats_before  # same catalogs, same UUIDs
+    for lib in ("a.blend", "b.blend"):
+        with bpy.data.libraries.load(str(out / lib)) as (src, _dst):
+            names = list(src.materials) + list(src.images) + list(src.node_groups)
+        assert names and not [n for n in names if n[-4:-3] == "." and n[-3:].isdigit()], names
+    # a library file changed since (e.g. edited in Blender) is kept, with a message and exit status 2
+    changed = out / "b.blend"
+    changed.write_bytes(changed.read_bytes() + b"\0")
+    kept = changed.read_bytes()
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "b.blend" in err and "--force" in err
+    assert changed.read_bytes() == kept
+    assert main([*args, "--force"]) == 0
+    assert changed.read_bytes() != kept
+
+
+def test_library_options_apply_parallax_first(tmp_path, capsys):
+    """--method/--layers as in batch: a material without parallax gets it (height found by the rule)."""
+    _scene()
+    height = scenes.float_image("relief", harness.smooth_field(32))
+    mat = _material("Plain", height, _albedo("albedo", 4))
+    bpy.data.objects["Plane"].data.materials.append(mat)
+    src = tmp_path / "plain.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+    before = src.read_bytes()
+    capsys.readouterr()
+    code = main(["library", str(src), "--out", str(tmp_path / "lib"), "--method", "steep", "--layers", "4",
+                 "--preview", "none"])  # fmt: skip
+    out = capsys.readouterr().out
+    report = json.loads(out[out.index("{") :])  # the JSON report on stdout
+    assert code == 0, report
+    assert report["inputs"][0]["applied"][0]["status"] == "applied"
+    spec = json.loads((tmp_path / "lib" / "engines" / "Plain.json").read_text())["parallax"]
+    assert (spec["method"], spec["layers"], spec["height"]["image"]) == ("steep", 4, "relief")
+    assert src.read_bytes() == before  # the input is never saved
+    assert not (tmp_path / "lib" / "previews").exists()
+    assert main(["library", str(tmp_path / "missing.blend"), "--out", str(tmp_path / "lib")]) == 2
+    assert main(["library", str(src), "--out", str(tmp_path / "lib"), "--preview-size", "64"]) == 2
+
+
+def test_uv_density_measured_from_the_mesh(fresh):
+    plane = scenes.plane(size=2.0, scale=(3, 3, 3))  # 6 m across, UVs 0..1
+    mat = bpy.data.materials.new("M")
+    plane.data.materials.append(mat)
+    d = surface.measure(mat, texture_width=256)
+    assert d["uv_per_metre"] == pytest.approx(1 / 6)
+    assert d["texels_per_metre"] == pytest.approx(256 / 6)
+    assert d["object_scale"] == pytest.approx(3.0)
+    assert surface.measure(bpy.data.materials.new("unused")) is None
+
+
+CASES = [
+    dict(method="secant", adaptive=True, min_layers=4, max_layers=16, refine_steps=2, scale=0.07, reference=0.3,
+         channel="L", clip_edges=True),
+    dict(method="pom", layers=12, units="OBJECT", scale=0.05, midlevel=0.6, convention="DEPTH", invert=True),
+    dict(method="parallax", scale=0.03, interpolation="Closest", extension="EXTEND"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c["method"] for c in CASES])
+def test_apply_spec_round_trip(fresh, case):
+    """settings() -> JSON -> apply_spec on a fresh copy of the material: the same settings and the
+    same rendered UVs, bit for bit."""
+    _scene()
+    height = scenes.float_image("h", harness.smooth_field(64))
+    source = _material("Source", height, _albedo("albedo", 5))
+    fresh_copy = source.copy()
+    api.apply(source, height=height, **case)
+    spec = json.loads(json.dumps({"parallax": api.settings(source)}))  # as the engine JSON stores it
+    api.apply_spec(fresh_copy, spec)
+    assert api.settings(fresh_copy) == api.settings(source)
+    a = _uv_probe_render(source)
+    b = _uv_probe_render(fresh_copy)
+    assert (a[..., 3] > 0.5).mean() > 0.5
+    assert np.array_equal(a, b)
+    with pytest.raises(api.ParallaxError, match="already has parallax"):
+        api.apply_spec(fresh_copy, spec)
+    bare = source.copy()
+    api.remove(bare)
+    with pytest.raises(api.ParallaxError, match="not in this file"):
+        api.apply_spec(bare, {**spec["parallax"], "height": {**spec["parallax"]["height"], "image": "gone"}})
+    assert not api.has_record(bare)
