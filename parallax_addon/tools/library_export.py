@@ -21,6 +21,10 @@ import hashlib
 import json
 import os
 import re
+import shutil
+import subprocess
+import sys
+import tempfile
 
 import bpy
 
@@ -382,3 +386,52 @@ def _sha256(path):
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def export_current_file(out_dir, *, catalog=None, preview="plane", pack=True, force=False, timeout=600):
+    """Export the current file's parallax materials through the `library` command, run on a copy of
+    them in a second process (so nothing here is renamed, marked or packed). Returns (exit status,
+    report dict or None, the command's error output)."""
+    materials = parallax_materials()
+    if not materials:
+        raise api.ParallaxError("no material in this file has parallax; apply it first")
+    users = [
+        o for o in bpy.data.objects if o.library is None and any(s.material in materials for s in o.material_slots)
+    ]
+    source = os.path.basename(bpy.data.filepath) or "untitled.blend"
+    work = tempfile.mkdtemp(prefix="px_library_")
+    try:
+        copy = os.path.join(work, library_name(source))
+        # the objects come along for the UV density; paths made absolute so images resolve from the copy
+        bpy.data.libraries.write(copy, set(materials) | set(users), fake_user=True, path_remap="ABSOLUTE")
+        report_path = os.path.join(work, "report.json")
+        argv = ["library", copy, "--out", os.path.abspath(bpy.path.abspath(out_dir)), "--report", report_path]
+        argv += ["--preview", preview] + (["--catalog", catalog] if catalog else [])
+        argv += ([] if pack else ["--no-pack"]) + (["--force"] if force else [])
+        run = subprocess.run(_command(argv), capture_output=True, text=True, timeout=timeout)
+        report = None
+        if os.path.isfile(report_path):
+            with open(report_path, encoding="utf-8") as f:
+                report = json.load(f)
+        return run.returncode, report, run.stderr
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _command(argv):
+    """The command line that runs `python -m parallax_addon <argv>` with this add-on: Blender in the
+    background (an installed extension), or this Python (bpy as a module)."""
+    addon_dir = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    package = __package__.rsplit(".", 1)[0]  # ...parallax_addon
+    if "." in package:  # installed: <repo>.<extension id>.parallax_addon; import it by its folder
+        root = os.path.dirname(addon_dir)
+        path, module = os.path.dirname(root), os.path.basename(root) + ".parallax_addon.__main__"
+    else:
+        path, module = os.path.dirname(addon_dir), "parallax_addon.__main__"
+    code = (
+        "import importlib, sys; sys.path.insert(0, {!r}); sys.argv = ['parallax_addon'] + {!r}; "
+        "sys.exit(importlib.import_module({!r})._cli())".format(path, argv, module)
+    )
+    if bpy.app.binary_path:
+        return [bpy.app.binary_path, "-b", "--factory-startup", "--python-exit-code", "1", "--python-expr", code]
+    return [sys.executable, "-c", code]

@@ -133,6 +133,7 @@ def _draw_buttons(layout, material, applied):
     row = layout.row(align=True)
     row.operator("parallax.update", text="Update", icon="FILE_REFRESH")
     row.operator("parallax.remove", text="Remove", icon="X")
+    layout.operator("parallax.export_library", text="Export Library", icon="ASSET_MANAGER")
 
 
 class _ParallaxPanel:

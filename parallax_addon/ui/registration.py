@@ -6,7 +6,7 @@ enable leaves Blender as it was.
 
 import bpy
 
-from . import handlers, menus, operators, panels, preferences, properties
+from . import export, handlers, menus, operators, panels, preferences, properties
 
 # (module, after its classes are registered, before they are unregistered)
 _STEPS = (
@@ -14,6 +14,7 @@ _STEPS = (
     (properties, properties.register_pointer, properties.unregister_pointer),
     (operators, None, None),
     (menus, menus.append, menus.remove),
+    (export, export.append, export.remove),
     (panels, None, None),
     (handlers, handlers.append, handlers.remove),
 )

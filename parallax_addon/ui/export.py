@@ -1,0 +1,77 @@
+"""File > Export > Parallax Material Library: the current file's parallax materials as an Asset Browser
+library, written by the `library` command (tools/library.py) run on a copy of them."""
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, StringProperty
+
+from .. import api
+from ..tools import library_export
+
+
+class PARALLAX_OT_export_library(bpy.types.Operator):
+    """Export this file's parallax materials as an Asset Browser library, with engine parameters"""
+
+    bl_idname = "parallax.export_library"
+    bl_label = "Export Parallax Material Library"
+    bl_options = {"REGISTER"}  # noqa: RUF012  (Blender reads a set; nothing in the file changes)
+
+    directory: StringProperty(name="Library Folder", subtype="DIR_PATH")
+    catalog: StringProperty(name="Catalog", description="Catalog path for the assets (default Parallax/<file name>)")
+    preview: EnumProperty(
+        name="Preview",
+        items=[
+            ("plane", "Plane", "A tilted plane at a low angle (shows the relief)"),
+            ("sphere", "Sphere", "A sphere"),
+            ("none", "None", "No preview render"),
+        ],
+        default="plane",
+    )
+    pack: BoolProperty(name="Pack Images", default=True, description="Pack images into the library file")
+    force: BoolProperty(
+        name="Force", default=False, description="Overwrite library files that were changed since the last export"
+    )
+
+    @classmethod
+    def poll(cls, context):
+        if not library_export.parallax_materials():
+            cls.poll_message_set("No material in this file has parallax: apply it first")
+            return False
+        return True
+
+    def invoke(self, context, _event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        if not self.directory:
+            self.report({"ERROR"}, "Choose a library folder")
+            return {"CANCELLED"}
+        try:
+            code, report, errors = library_export.export_current_file(
+                self.directory, catalog=self.catalog or None, preview=self.preview, pack=self.pack, force=self.force
+            )
+        except (api.ParallaxError, OSError) as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        if code != 0:
+            lines = [line for line in errors.splitlines() if line.startswith("error:") or ": " in line]
+            self.report({"ERROR"}, lines[-1] if lines else "Export failed (exit status {})".format(code))
+            return {"CANCELLED"}
+        assets = [m["asset"] for entry in report["inputs"] for m in entry.get("materials", [])]
+        self.report({"INFO"}, "Exported {} to {}".format(", ".join(assets), self.directory))
+        return {"FINISHED"}
+
+
+def _draw_export(self, _context):
+    self.layout.operator(PARALLAX_OT_export_library.bl_idname, text="Parallax Material Library")
+
+
+def append():
+    bpy.types.TOPBAR_MT_file_export.append(_draw_export)
+
+
+def remove():
+    bpy.types.TOPBAR_MT_file_export.remove(_draw_export)
+
+
+CLASSES = (PARALLAX_OT_export_library,)

@@ -1,0 +1,51 @@
+"""File > Export > Parallax Material Library and the panel's button: the current file's parallax
+materials become a library (through the library command, on a copy) and the file itself is unchanged."""
+
+import json
+
+import bpy
+import pytest
+from ui_support import draw, override
+
+from parallax_addon import api
+from parallax_addon.tools import library_export
+from parallax_addon.ui import export, panels
+
+
+def test_export_operator_writes_a_library_and_leaves_the_file_alone(scene, tmp_path):
+    mat = scene["mat"]
+    with override(scene):
+        assert not bpy.ops.parallax.export_library.poll()  # nothing has parallax yet
+        bpy.ops.parallax.apply()
+    before = api.snapshot(mat)
+    images = [(i.name, i.packed_file is not None, i.filepath) for i in bpy.data.images]
+    out = tmp_path / "lib"
+    with override(scene):
+        assert bpy.ops.parallax.export_library(directory=str(out), preview="none") == {"FINISHED"}
+    with bpy.data.libraries.load(str(out / "untitled.blend"), assets_only=True) as (src, _dst):
+        assert list(src.materials) == ["Tiles"]
+        assert list(src.node_groups) == [api.parallax_node(mat).node_tree.name]
+    spec = json.loads((out / "engines" / "Tiles.json").read_text())["parallax"]
+    assert spec == json.loads(json.dumps(api.settings(mat)))
+    # the current file: no asset mark, no rename, no packing, no preview scene left behind
+    assert mat.asset_data is None and mat.name == "Tiles"
+    assert api.snapshot(mat) == before
+    assert [(i.name, i.packed_file is not None, i.filepath) for i in bpy.data.images] == images
+    assert [s.name for s in bpy.data.scenes] == [scene["scene"].name]
+    # a second export into the same folder is fine; a changed file is refused, with the reason
+    with override(scene):
+        assert bpy.ops.parallax.export_library(directory=str(out), preview="none") == {"FINISHED"}
+    (out / "untitled.blend").write_bytes(b"changed")
+    with override(scene), pytest.raises(RuntimeError, match="Force"):
+        bpy.ops.parallax.export_library(directory=str(out), preview="none")
+    with override(scene):
+        assert bpy.ops.parallax.export_library(directory=str(out), preview="none", force=True) == {"FINISHED"}
+
+
+def test_export_is_in_the_file_menu_and_the_panel(scene):
+    assert export._draw_export in bpy.types.TOPBAR_MT_file_export.draw._draw_funcs
+    with override(scene):
+        bpy.ops.parallax.apply()
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
+    assert layout.operators("parallax.export_library")
+    assert library_export.parallax_materials() == [scene["mat"]]
