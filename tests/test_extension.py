@@ -108,3 +108,23 @@ def test_installed_extension_applies_and_removes(installed):
         assert bpy.ops.parallax.remove() == {"FINISHED"}
     assert snapshot.snapshot(mat) == before
     assert not [g for g in bpy.data.node_groups if g.get("px_kind")]
+
+
+def test_installed_extension_exports_a_library(installed, tmp_path):
+    """The export operator of the installed extension runs the library command from the installed
+    files (imported by their folder in a second process), not from the source checkout."""
+    obj = scenes.plane()
+    image = scenes.float_image("ext_height", np.full((8, 8), 0.5, np.float32))
+    mat = bpy.data.materials.new("ExtLib")
+    tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    mat.node_tree.links.new(tex.outputs["Color"], mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
+    obj.data.materials.append(mat)
+    with bpy.context.temp_override(object=obj, active_object=obj, selected_objects=[obj], material=mat):
+        assert bpy.ops.parallax.apply() == {"FINISHED"}
+        exporter = sys.modules[bpy.types.PARALLAX_OT_export_library.__module__]
+        assert exporter.library_export._command([])[-1].count("parallax_mapping.parallax_addon.__main__") == 1
+        out = tmp_path / "lib"
+        assert bpy.ops.parallax.export_library(directory=str(out), preview="none") == {"FINISHED"}
+    with bpy.data.libraries.load(str(out / "untitled.blend"), assets_only=True) as (src, _dst):
+        assert list(src.materials) == ["ExtLib"]

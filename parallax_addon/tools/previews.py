@@ -79,9 +79,11 @@ def _plane(size, material, made):
 
 
 def _sphere(size, material, made):
+    """A smooth UV sphere one tile across (the texture wraps once around it)."""
     mesh = bpy.data.meshes.new("px_preview")
     made.append(mesh)
     bm = bmesh.new()
+    bm.loops.layers.uv.new("UVMap")  # create_uvsphere fills it (calc_uvs needs the layer)
     bmesh.ops.create_uvsphere(bm, u_segments=64, v_segments=32, radius=0.5 * size, calc_uvs=True)
     for face in bm.faces:
         face.smooth = True
