@@ -122,8 +122,9 @@ with bpy.data.libraries.load(lib, assets_only=True) as (src, dst):
 mats = {}
 for mat in dst.materials:
     a = mat.asset_data
-    px = np.empty(len(mat.preview.image_pixels_float), np.float32)
-    mat.preview.image_pixels_float.foreach_get(px)
+    px = np.empty(len(mat.preview.image_pixels_float) if mat.preview else 0, np.float32)
+    if mat.preview:
+        mat.preview.image_pixels_float.foreach_get(px)
     node = mat.node_tree.nodes["Parallax"]
     group = node.node_tree
     images = [n.image for t in (mat.node_tree, group) for n in t.nodes if n.bl_idname == "ShaderNodeTexImage"]
@@ -137,9 +138,10 @@ for mat in dst.materials:
         "catalog_id": a.catalog_id if a else None,
         "tags": [t.name for t in a.tags] if a else [],
         "description": a.description if a else "",
-        "preview_size": list(mat.preview.image_size),
+        "preview_size": list(mat.preview.image_size) if mat.preview else [],
         "preview_max": float(px.max()) if px.size else 0.0,
         "images": [[i.name, i.packed_file is not None] for i in images if i is not None],
+        "image_files": [[i.filepath, len(i.pixels) > 0] for i in images if i is not None],  # pixels loads it
         "group": group.name,
         "group_is_asset": group.asset_data is not None,
     }
@@ -163,6 +165,7 @@ print("RESULT " + json.dumps(out))
 
 
 def _isolated(tmp, lib_file, material):
+    """Load `lib_file` in a `python -I` process into other.blend and render `material`'s UV probe there."""
     script = tmp / "isolated.py"
     script.write_text(_ISOLATED)
     exr = tmp / "isolated.exr"
@@ -231,6 +234,53 @@ def test_library_loads_without_the_addon_and_renders_equal(library, tmp_path):
     api.remove(plain)
     moved = np.abs(_uv_probe_plain(plain)[cover, :2] - source_px[cover, :2]).max()
     assert moved > 0.005
+
+
+def test_unpacked_library_links_its_images_relative(library):
+    """--no-pack: the images sit under textures/ beside the library, linked relative to it, and the
+    appended material still renders the source's UVs."""
+    tmp, _out, _code, _ = library
+    lib = tmp / "lib_nopack"
+    assert main(["library", str(tmp / "a.blend"), "--out", str(lib), "--no-pack", "--preview", "none"]) == 0
+    assert sorted(os.listdir(lib / "textures" / "a")) == ["albedo.png", "height.exr", "tiles_albedo.png"]
+    with bpy.data.libraries.load(str(lib / "a.blend")) as (src, dst):
+        dst.images = list(src.images)
+    # stored relative to the library (appending remaps them to this file; they still point there)
+    paths = sorted(os.path.normpath(bpy.path.abspath(i.filepath)) for i in dst.images)
+    assert paths == [str(lib / "textures" / "a" / n) for n in ("albedo.png", "height.exr", "tiles_albedo.png")]
+    assert all(i.filepath.startswith("//") for i in dst.images)
+    assert all(i.packed_file is None for i in dst.images)
+    result, isolated_px = _isolated(tmp, lib / "a.blend", "Bricks")
+    assert result["importable"] is False
+    files = result["materials"]["Bricks"]["image_files"]
+    assert files and all(ok for _, ok in files), files  # found and loaded from textures/
+    assert not any(packed for _, packed in result["materials"]["Bricks"]["images"])
+    bpy.ops.wm.open_mainfile(filepath=str(tmp / "a.blend"), load_ui=False, use_scripts=False)
+    source_px = _uv_probe_render(bpy.data.materials["Bricks"])
+    cover = source_px[..., 3] > 0.5
+    assert np.abs(isolated_px[cover, :2] - source_px[cover, :2]).max() <= 1e-6
+
+
+def test_engine_files_and_earlier_libraries_are_respected(library, capsys):
+    """A changed engine JSON is kept (that input fails, exit status 1); a later export of other inputs
+    into the same folder does not reuse the asset names an earlier library file holds."""
+    tmp, out, code, _ = library
+    assert code == 0
+    changed = out / "engines" / "Tiles.json"
+    changed.write_text("{}\n")
+    capsys.readouterr()
+    assert main(["library", str(tmp / "a.blend"), "--out", str(out)]) == 1
+    assert "engines/Tiles.json" in capsys.readouterr().err
+    assert changed.read_text() == "{}\n"
+    assert main(["library", str(tmp / "a.blend"), "--out", str(out), "--force"]) == 0
+    assert json.loads(changed.read_text())["parallax"]["method"] == "secant"
+    # b.blend alone, into the folder that holds a.blend's library: its Bricks is still renamed
+    capsys.readouterr()
+    assert main(["library", str(tmp / "b.blend"), "--out", str(out), "--force"]) == 0
+    text = capsys.readouterr().out
+    report = json.loads(text[text.index("{") :])
+    assert [m["asset"] for m in report["inputs"][0]["materials"]] == ["Bricks (b)"]
+    assert report["collisions"][0]["renamed_to"] == "Bricks (b)"
 
 
 def _uv_probe_plain(material):

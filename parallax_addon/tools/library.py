@@ -5,9 +5,11 @@ Inputs are opened without their scripts and never saved. Materials that have no 
 parallax options are given (--method, --layers... as in batch: the height map is found by
 api.find_height, or --height). A library file changed since the last export is not overwritten
 without --force. Two inputs with a material of the same name: the first keeps it, later ones are
-renamed "Name (input)", and the report lists every rename. Report: JSON on stdout; progress on stderr.
+renamed "Name (input)" (so are names that a library file already in the folder, from other inputs,
+holds), and the report lists every rename. Report: JSON on stdout; progress on stderr.
 Exit status 0, 1 (an input failed, the others were exported) or 2 (bad usage, nothing done)."""
 
+import argparse
 import json
 import os
 import sys
@@ -29,6 +31,8 @@ def add_arguments(parser):
     parser.add_argument("--no-pack", action="store_true", help="images as files under DIR/textures, not packed")
     parser.add_argument("--force", action="store_true", help="overwrite library files changed since the last export")
     parser.add_argument("--report", metavar="PATH", help="also write the JSON report to PATH")
+    # The export operator runs this on a copy of the open file: the manifest records the original.
+    parser.add_argument("--copy-of", metavar="PATH", help=argparse.SUPPRESS)
     options.add_parallax_arguments(parser)
 
 
@@ -44,7 +48,7 @@ def run(args):
         print("error: {}".format(library_export.refusal_message(args.out, blocked)), file=sys.stderr)
         return 2
     settings = options.settings_from_args(args)
-    taken = {}  # asset name -> input that has it
+    taken = _assets_kept(args.out, set(lib_names.values()))  # asset name -> input that has it
     images = {}  # image name -> inputs
     report = {"out": os.path.abspath(args.out), "inputs": [], "collisions": [], "failed": 0}
     for i, source in enumerate(sources, 1):
@@ -70,6 +74,7 @@ def run(args):
                     preview_size=args.preview_size,
                     pack=not args.no_pack,
                     force=args.force,
+                    input_path=args.copy_of or source,
                 )
             )
             for asset in names.values():
@@ -105,6 +110,17 @@ def _usage_problem(args):
     if getattr(args, "auto_layers", None) is not None:
         return "--auto-layers needs the batch command (it predicts per camera); run batch first, then library"
     return ""
+
+
+def _assets_kept(out_dir, rewritten):
+    """The assets of library files already in the folder that this run does not rewrite (an earlier
+    export of other inputs): their names are taken too."""
+    kept = {}
+    for lib, entry in library_export.load_manifest(out_dir)["libraries"].items():
+        if lib not in rewritten and os.path.isfile(os.path.join(out_dir, lib)):
+            for asset in entry.get("assets", []):
+                kept[asset] = entry.get("source", lib)
+    return kept
 
 
 def _library_names(sources):

@@ -97,13 +97,15 @@ def export(
     pack=True,
     force=False,
     target=None,
+    input_path=None,
 ):
     """Write `materials` (with parallax) of the current data as the library file for `source`.
 
     names: {material name: asset name} (collisions between sources resolved by the caller).
     catalog: the catalog path ("Parallax/<source>" by default). preview: plane | sphere | none.
     target: the Blender version the library is for (None: this one); passed through for
-    version-dependent export, nothing depends on it yet.
+    version-dependent export, nothing depends on it yet. input_path: the file the data came from,
+    recorded in the folder's manifest.
     Raises api.ParallaxError before anything is written when a file to write was changed since
     (unless force). Returns the report: what was written, per material."""
     if preview not in previews.KINDS:
@@ -131,7 +133,7 @@ def export(
     written = _write_library(materials, plans, out_dir, lib_rel, stem, uuids[catalog], pack)
     for plan in plans:
         written += _write_engine_files(plan, out_dir)
-    _record(out_dir, written, lib_rel, source, plans)
+    _record(out_dir, written, lib_rel, input_path or source, plans)
     return {
         "library": lib_rel,
         "catalog": catalog,
@@ -406,6 +408,7 @@ def export_current_file(out_dir, *, catalog=None, preview="plane", pack=True, fo
         bpy.data.libraries.write(copy, set(materials) | set(users), fake_user=True, path_remap="ABSOLUTE")
         report_path = os.path.join(work, "report.json")
         argv = ["library", copy, "--out", os.path.abspath(bpy.path.abspath(out_dir)), "--report", report_path]
+        argv += ["--copy-of", bpy.data.filepath or source]
         argv += ["--preview", preview] + (["--catalog", catalog] if catalog else [])
         argv += ([] if pack else ["--no-pack"]) + (["--force"] if force else [])
         run = subprocess.run(_command(argv), capture_output=True, text=True, timeout=timeout)
