@@ -20,10 +20,11 @@ LAYERED = ("steep", "pom", "relief", "secant")
 REFINED = ("relief", "secant")
 
 
-def surface(uv_area, world_area, texture_width=None, object_scale=1.0):
+def surface(uv_area, world_area, texture_width=None, object_scale=1.0, metres_per_u=None, metres_per_v=None):
     """The UV density of a mesh: UV units per metre (isotropic: sqrt of UV area over world area),
-    metres per UV unit, texels per metre (with the height map's width), and the scale along the
-    normal that Object-space depth is multiplied by. None when nothing was measured."""
+    metres per UV unit (and per U and per V unit, when measured: they differ on stretched UVs),
+    texels per metre (with the height map's width), and the scale along the normal that Object-space
+    depth is multiplied by. None when nothing was measured."""
     if not uv_area or not world_area or uv_area <= 0 or world_area <= 0:
         return None
     uv_per_metre = math.sqrt(uv_area / world_area)
@@ -32,6 +33,8 @@ def surface(uv_area, world_area, texture_width=None, object_scale=1.0):
         "world_area_m2": world_area,
         "uv_per_metre": uv_per_metre,
         "metres_per_uv": 1.0 / uv_per_metre,
+        "metres_per_u": metres_per_u or 1.0 / uv_per_metre,
+        "metres_per_v": metres_per_v or 1.0 / uv_per_metre,
         "object_scale": object_scale,
     }
     if texture_width:
@@ -146,7 +149,8 @@ def unity_hdrp(settings, depth_m, density, texture_path):
     UV offsets with the primitive's size in metres per UV unit (_PPDPrimitiveLength/Width)."""
     method = settings["method"]
     lo, hi = layer_range(settings, *ENGINE_LAYERS["unity_hdrp"])
-    metres_per_uv = 1.0 if density is None else density["metres_per_uv"]
+    per_u = 1.0 if density is None else density.get("metres_per_u", density["metres_per_uv"])
+    per_v = 1.0 if density is None else density.get("metres_per_v", density["metres_per_uv"])
     units = settings.get("units", "UV")
     extra = []
     if method in ("parallax", "offset_limited", "steep"):
@@ -165,8 +169,8 @@ def unity_hdrp(settings, depth_m, density, texture_path):
         "_PPDMinSamples": lo,
         "_PPDMaxSamples": hi,
         "_PPDLodThreshold": 5,  # HDRP's default; the add-on has no mip fade
-        "_PPDPrimitiveLength": metres_per_uv,
-        "_PPDPrimitiveWidth": metres_per_uv,
+        "_PPDPrimitiveLength": per_u,  # along U
+        "_PPDPrimitiveWidth": per_v,  # along V
         "_DisplacementLockObjectScale": 1 if units == "OBJECT" else 0,
         "_DisplacementLockTilingScale": 1 if units == "UV" else 0,
     }
@@ -177,8 +181,8 @@ def unity_hdrp(settings, depth_m, density, texture_path):
         "parameters": params,
         "units": {
             "_HeightPoMAmplitude": "cm",
-            "_PPDPrimitiveLength": "m per UV unit",
-            "_PPDPrimitiveWidth": "m per UV unit",
+            "_PPDPrimitiveLength": "m per U unit",
+            "_PPDPrimitiveWidth": "m per V unit",
         },
         "confirmed": sorted(params),
         "cannot_express": _limits(settings, "unity_hdrp", extra),

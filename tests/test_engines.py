@@ -59,6 +59,13 @@ def test_four_centimetres_of_relief():
     assert "draft" in out["engines"]["gltf"]["status"]
 
 
+def test_hdrp_primitive_size_per_uv_axis():
+    stretched = engines.surface(1.0, 12.0, metres_per_u=6.0, metres_per_v=2.0)
+    hdrp = engines.engine_parameters(_settings(), stretched, "h")["engines"]["unity_hdrp"]["parameters"]
+    assert (hdrp["_PPDPrimitiveLength"], hdrp["_PPDPrimitiveWidth"]) == (6.0, 2.0)
+    assert hdrp["_HeightPoMAmplitude"] == pytest.approx(4.0)
+
+
 def test_uv_units_and_object_scale():
     # UV depth 0.05 on a 2 m tile is 0.1 m of world depth
     d_m, d_uv, assumed = engines.relief_depth(_settings(units="UV", scale=0.05), TWO_METRE_PLANE)

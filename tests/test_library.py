@@ -350,7 +350,16 @@ def test_uv_density_measured_from_the_mesh(fresh):
     assert d["uv_per_metre"] == pytest.approx(1 / 6)
     assert d["texels_per_metre"] == pytest.approx(256 / 6)
     assert d["object_scale"] == pytest.approx(3.0)
+    assert d["metres_per_u"] == pytest.approx(6.0) and d["metres_per_v"] == pytest.approx(6.0)
     assert surface.measure(bpy.data.materials.new("unused")) is None
+    # stretched 3:1 and rotated: one density from the areas, one length per UV axis for HDRP
+    stretched = scenes.plane("S", size=2.0, scale=(3, 1, 1), rotation=(0.3, 0, 0.5))
+    other = bpy.data.materials.new("S")
+    stretched.data.materials.append(other)
+    d = surface.measure(other)
+    assert d["uv_per_metre"] == pytest.approx(12**-0.5)
+    assert (d["metres_per_u"], d["metres_per_v"]) == (pytest.approx(6.0), pytest.approx(2.0))
+    assert d["object_scale"] == pytest.approx(1.0)
 
 
 CASES = [

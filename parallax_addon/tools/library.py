@@ -60,6 +60,13 @@ def run(args):
             api.upgrade_groups()  # in memory only: the library holds current groups
             _apply_options(entry, settings, args.height)
             materials = library_export.parallax_materials()
+            for linked in [m for m in bpy.data.materials if m.library is not None and api.has_record(m)]:
+                entry["skipped"].append(
+                    {
+                        "material": linked.name,
+                        "reason": "linked from {}: export that file".format(linked.library.filepath),
+                    }
+                )
             names = _asset_names(materials, source, taken, report["collisions"])
             for name in sorted({im.name for m in materials for im in library_export.images_of([m])}):
                 images.setdefault(name, []).append(source)

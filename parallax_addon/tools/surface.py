@@ -9,9 +9,10 @@ from .. import engines
 
 def measure(material, uv_map="", texture_width=None):
     """engines.surface(...) for every mesh object whose faces use `material`, or None when none does.
+    metres_per_u / metres_per_v: the area-weighted lengths of dP/du and dP/dv.
     object_scale is the area-weighted world depth of a unit Object-space displacement (N . W, with
     W = M normalize(M^T N), as Cycles scales object-space displacement)."""
-    uv_total = world_total = scale_sum = 0.0
+    uv_total = world_total = scale_sum = u_sum = v_sum = 0.0
     for obj in bpy.data.objects:
         if obj.type != "MESH" or obj.library is not None:
             continue
@@ -22,20 +23,29 @@ def measure(material, uv_map="", texture_width=None):
         uv_layer = mesh.uv_layers.get(uv_map) if uv_map else mesh.uv_layers.active
         if uv_layer is None:
             continue
-        uv_a, world_a, scale_a = _areas(mesh, uv_layer, slots, np.array(obj.matrix_world, dtype=np.float64))
+        uv_a, world_a, scale_a, u_a, v_a = _areas(mesh, uv_layer, slots, np.array(obj.matrix_world, dtype=np.float64))
         uv_total += uv_a
         world_total += world_a
         scale_sum += scale_a
+        u_sum += u_a
+        v_sum += v_a
     if world_total <= 0 or uv_total <= 0:
         return None
-    return engines.surface(uv_total, world_total, texture_width, object_scale=scale_sum / world_total)
+    return engines.surface(
+        uv_total,
+        world_total,
+        texture_width,
+        object_scale=scale_sum / world_total,
+        metres_per_u=u_sum / world_total,
+        metres_per_v=v_sum / world_total,
+    )
 
 
 def _areas(mesh, uv_layer, slots, matrix):
     mesh.calc_loop_triangles()
     n = len(mesh.loop_triangles)
     if n == 0:
-        return 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0
     loops = np.empty(n * 3, dtype=np.int64)
     mesh.loop_triangles.foreach_get("loops", loops)
     index = np.empty(n, dtype=np.int64)
@@ -62,4 +72,14 @@ def _areas(mesh, uv_layer, slots, matrix):
     w /= np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-30)
     w = w @ m3.T  # M normalize(M^T N)
     factor = np.abs(np.sum(normal * w, axis=1))
-    return float(uv_area.sum()), float(world.sum()), float((factor * world).sum())
+    # dP/du and dP/dv per triangle: [P1 - P0, P2 - P0] = J [t1 - t0, t2 - t0]; degenerate UVs skipped
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    ok = np.abs(det) > 1e-12
+    d1, d2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    safe = np.where(ok, det, 1.0)[:, None]
+    dpdu = (d1 * e2[:, 1:2] - d2 * e1[:, 1:2]) / safe
+    dpdv = (d2 * e1[:, 0:1] - d1 * e2[:, 0:1]) / safe
+    w_ok = np.where(ok, world, 0.0)
+    per_u = float((np.linalg.norm(dpdu, axis=1) * w_ok).sum())
+    per_v = float((np.linalg.norm(dpdv, axis=1) * w_ok).sum())
+    return float(uv_area.sum()), float(world.sum()), float((factor * world).sum()), per_u, per_v
