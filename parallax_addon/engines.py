@@ -88,6 +88,8 @@ def _limits(settings, engine, extra=()):
     channel = (settings.get("height") or {}).get("channel", "R")
     if channel not in ("R", "L"):
         out.append("height in channel {}: the engine reads R, so move the heights there".format(channel))
+    if (settings.get("height") or {}).get("group"):
+        out.append("a procedural height (node group): bake it to an image first")
     if settings.get("clip_edges"):
         out.append("clip edges (transparent where the UV leaves [0, 1]): not built in")
     if method in LAYERED and settings.get("refine_steps") and engine != "unity_hdrp":
@@ -220,6 +222,8 @@ def unreal(settings, depth_uv, texture_path):
 def gltf(settings, depth_uv, texture_path):
     """glTF has no ratified height extension; KHR_parallax_mapping (a closed draft) is the closest."""
     extra = ["everything but the texture and the factor: the draft leaves the method to the viewer"]
+    if (settings.get("height") or {}).get("group"):
+        extra.append("a procedural height (node group): bake it to an image first")
     if _flips_depth(settings):
         extra.append("a depth map (0 is the top): the draft reads heights; invert the texture")
     if float(settings.get("reference", 0.0)) != 0.0:

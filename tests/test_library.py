@@ -241,7 +241,10 @@ def test_unpacked_library_links_its_images_relative(library):
     appended material still renders the source's UVs."""
     tmp, _out, _code, _ = library
     lib = tmp / "lib_nopack"
-    assert main(["library", str(tmp / "a.blend"), "--out", str(lib), "--no-pack", "--preview", "none"]) == 0
+    args = ["library", str(tmp / "a.blend"), "--out", str(lib), "--no-pack", "--preview", "none"]
+    assert main([*args, "--catalog", "Materials/Walls"]) == 0
+    assert {p for p, _ in catalogs.read(str(lib)).values()} == {"Materials", "Materials/Walls"}
+    assert json.loads((lib / "engines" / "Bricks.json").read_text())["asset"]["catalog"] == "Materials/Walls"
     assert sorted(os.listdir(lib / "textures" / "a")) == ["albedo.png", "height.exr", "tiles_albedo.png"]
     with bpy.data.libraries.load(str(lib / "a.blend")) as (src, dst):
         dst.images = list(src.images)
@@ -252,6 +255,7 @@ def test_unpacked_library_links_its_images_relative(library):
     assert all(i.packed_file is None for i in dst.images)
     result, isolated_px = _isolated(tmp, lib / "a.blend", "Bricks")
     assert result["importable"] is False
+    assert result["materials"]["Bricks"]["catalog_id"] == catalogs.catalog_uuid("Materials/Walls")
     files = result["materials"]["Bricks"]["image_files"]
     assert files and all(ok for _, ok in files), files  # found and loaded from textures/
     assert not any(packed for _, packed in result["materials"]["Bricks"]["images"])
@@ -318,8 +322,9 @@ def test_reexport_is_stable_and_refuses_changed_files(library, capsys):
     assert changed.read_bytes() != kept
 
 
-def test_library_options_apply_parallax_first(tmp_path, capsys):
-    """--method/--layers as in batch: a material without parallax gets it (height found by the rule)."""
+def test_library_options_apply_parallax_first(tmp_path):
+    """As a user runs it (python -m): --method/--layers as in batch give a material without parallax
+    its parallax first (height found by the rule); stdout is the JSON report alone, progress on stderr."""
     _scene()
     height = scenes.float_image("relief", harness.smooth_field(32))
     mat = _material("Plain", height, _albedo("albedo", 4))
@@ -327,19 +332,24 @@ def test_library_options_apply_parallax_first(tmp_path, capsys):
     src = tmp_path / "plain.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(src))
     before = src.read_bytes()
-    capsys.readouterr()
-    code = main(["library", str(src), "--out", str(tmp_path / "lib"), "--method", "steep", "--layers", "4",
-                 "--preview", "none"])  # fmt: skip
-    out = capsys.readouterr().out
-    report = json.loads(out[out.index("{") :])  # the JSON report on stdout
-    assert code == 0, report
+    lib = tmp_path / "lib"
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    run = subprocess.run(
+        [sys.executable, "-m", "parallax_addon", "library", str(src), "--out", str(lib), "--method", "steep",
+         "--layers", "4"],
+        cwd=root, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-2000:]
+    report = json.loads(run.stdout)  # nothing else on stdout: Cycles' progress went to stderr
+    assert "library: [1/1]" in run.stderr
     assert report["inputs"][0]["applied"][0]["status"] == "applied"
-    spec = json.loads((tmp_path / "lib" / "engines" / "Plain.json").read_text())["parallax"]
+    spec = json.loads((lib / "engines" / "Plain.json").read_text())["parallax"]
     assert (spec["method"], spec["layers"], spec["height"]["image"]) == ("steep", 4, "relief")
     assert src.read_bytes() == before  # the input is never saved
-    assert not (tmp_path / "lib" / "previews").exists()
-    assert main(["library", str(tmp_path / "missing.blend"), "--out", str(tmp_path / "lib")]) == 2
-    assert main(["library", str(src), "--out", str(tmp_path / "lib"), "--preview-size", "64"]) == 2
+    assert (lib / "previews" / "Plain.png").is_file()
+    assert main(["library", str(tmp_path / "missing.blend"), "--out", str(lib)]) == 2
+    assert main(["library", str(src), "--out", str(lib), "--preview-size", "64"]) == 2
+    assert main(["library", str(src), "--out", str(lib), "--auto-layers", "0.5"]) == 2
 
 
 def test_uv_density_measured_from_the_mesh(fresh):

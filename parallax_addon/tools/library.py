@@ -10,6 +10,7 @@ holds), and the report lists every rename. Report: JSON on stdout; progress on s
 Exit status 0, 1 (an input failed, the others were exported) or 2 (bad usage, nothing done)."""
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -48,6 +49,17 @@ def run(args):
         print("error: {}".format(library_export.refusal_message(args.out, blocked)), file=sys.stderr)
         return 2
     settings = options.settings_from_args(args)
+    with _stdout_to_stderr():  # Blender and Cycles print progress on stdout; it carries only the report
+        report = _export_all(args, sources, lib_names, settings)
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.report:
+        with open(args.report, "w", encoding="utf-8") as f:
+            f.write(text + "\n")
+    return 1 if report["failed"] else 0
+
+
+def _export_all(args, sources, lib_names, settings):
     taken = _assets_kept(args.out, set(lib_names.values()))  # asset name -> input that has it
     images = {}  # image name -> inputs
     report = {"out": os.path.abspath(args.out), "inputs": [], "collisions": [], "failed": 0}
@@ -95,12 +107,20 @@ def run(args):
             report["collisions"].append(
                 {"kind": "image", "name": name, "inputs": where, "resolved": "each library file keeps its own"}
             )
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.report:
-        with open(args.report, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
-    return 1 if report["failed"] else 0
+    return report
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _usage_problem(args):
