@@ -49,7 +49,7 @@ if __name__ == "__main__":
         lib = os.path.join(OUT, kind)
         if main(["library", source, "--out", lib, "--preview", kind, "--force"]) != 0:
             sys.exit(1)
-        tiles += [read_png(os.path.join(lib, "previews", name + ".png")) for name, _, _ in ASSETS]
+        tiles += [read_png(os.path.join(lib, "previews", "materials", name + ".png")) for name, _, _ in ASSETS]
     os.makedirs(os.path.join(ROOT, "docs"), exist_ok=True)
     render.save_png(os.path.join(ROOT, "docs", "library_previews.png"), np.concatenate(tiles, axis=1))
     print("wrote docs/library_previews.png", file=sys.stderr)

@@ -194,9 +194,11 @@ def test_library_layout_and_report(library):
     assert ("image", "height") in kinds and ("image", "albedo") in kinds
     assets = {m["asset"] for entry in report["inputs"] for m in entry["materials"]}
     assert assets == {"Bricks", "Tiles", "Bricks (b)"}
-    for name in ("Bricks", "Tiles", "Bricks_b"):
+    for name in ("a/Bricks", "a/Tiles", "b/Bricks_b"):
         assert (out / "engines" / f"{name}.json").is_file() and (out / "engines" / f"{name}.tres").is_file()
         assert (out / "previews" / f"{name}.png").is_file()
+    tres = (out / "engines" / "a" / "Bricks.tres").read_text()
+    assert 'path="../../textures/a/height.exr"' in tres  # relative to the .tres
     assert (out / "textures" / "a" / "height.exr").is_file() and (out / "textures" / "b" / "height.exr").is_file()
     entries = catalogs.read(str(out))
     assert {p for p, _ in entries.values()} == {"Parallax", "Parallax/a", "Parallax/b"}
@@ -244,7 +246,7 @@ def test_unpacked_library_links_its_images_relative(library):
     args = ["library", str(tmp / "a.blend"), "--out", str(lib), "--no-pack", "--preview", "none"]
     assert main([*args, "--catalog", "Materials/Walls"]) == 0
     assert {p for p, _ in catalogs.read(str(lib)).values()} == {"Materials", "Materials/Walls"}
-    assert json.loads((lib / "engines" / "Bricks.json").read_text())["asset"]["catalog"] == "Materials/Walls"
+    assert json.loads((lib / "engines" / "a" / "Bricks.json").read_text())["asset"]["catalog"] == "Materials/Walls"
     assert sorted(os.listdir(lib / "textures" / "a")) == ["albedo.png", "height.exr", "tiles_albedo.png"]
     with bpy.data.libraries.load(str(lib / "a.blend")) as (src, dst):
         dst.images = list(src.images)
@@ -270,11 +272,11 @@ def test_engine_files_and_earlier_libraries_are_respected(library, capsys):
     into the same folder does not reuse the asset names an earlier library file holds."""
     tmp, out, code, _ = library
     assert code == 0
-    changed = out / "engines" / "Tiles.json"
+    changed = out / "engines" / "a" / "Tiles.json"
     changed.write_text("{}\n")
     capsys.readouterr()
     assert main(["library", str(tmp / "a.blend"), "--out", str(out)]) == 1
-    assert "engines/Tiles.json" in capsys.readouterr().err
+    assert "engines/a/Tiles.json" in capsys.readouterr().err
     assert changed.read_text() == "{}\n"
     assert main(["library", str(tmp / "a.blend"), "--out", str(out), "--force"]) == 0
     assert json.loads(changed.read_text())["parallax"]["method"] == "secant"
@@ -343,10 +345,10 @@ def test_library_options_apply_parallax_first(tmp_path):
     report = json.loads(run.stdout)  # nothing else on stdout: Cycles' progress went to stderr
     assert "library: [1/1]" in run.stderr
     assert report["inputs"][0]["applied"][0]["status"] == "applied"
-    spec = json.loads((lib / "engines" / "Plain.json").read_text())["parallax"]
+    spec = json.loads((lib / "engines" / "plain" / "Plain.json").read_text())["parallax"]
     assert (spec["method"], spec["layers"], spec["height"]["image"]) == ("steep", 4, "relief")
     assert src.read_bytes() == before  # the input is never saved
-    assert (lib / "previews" / "Plain.png").is_file()
+    assert (lib / "previews" / "plain" / "Plain.png").is_file()
     assert main(["library", str(tmp_path / "missing.blend"), "--out", str(lib)]) == 2
     assert main(["library", str(src), "--out", str(lib), "--preview-size", "64"]) == 2
     assert main(["library", str(src), "--out", str(lib), "--auto-layers", "0.5"]) == 2

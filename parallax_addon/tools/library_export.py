@@ -5,10 +5,10 @@ For one source (an opened .blend, or the current file) it writes, under the libr
   <source>.blend               the materials as assets (catalog, tags, description, preview) with their
                                parallax groups as assets too, images packed (or under textures/)
   blender_assets.cats.txt      VERSION 1; UUIDs derived from the catalog path (catalogs.py)
-  engines/<asset>.json         the add-on's settings (api.apply_spec reads them) and engine parameters
-  engines/<asset>.tres         a Godot StandardMaterial3D
+  engines/<source>/<asset>.json  the add-on's settings (api.apply_spec reads them), engine parameters
+  engines/<source>/<asset>.tres  a Godot StandardMaterial3D
   textures/<source>/<image>    the height maps (for the engines), and every image with pack=False
-  previews/<asset>.png         the preview, as a file
+  previews/<source>/<asset>.png  the preview, as a file
   parallax_library.json        what this command wrote, with hashes: a file changed since is not
                                overwritten without force
 
@@ -185,23 +185,25 @@ def _plan(material, asset, stem, catalog, preview):
         "groups": [],
         "image": image.name if image is not None else None,
         "height_rel": _texture_rel(stem, image) if image is not None else None,
-        "json": "engines/{}.json".format(base),
-        "tres": "engines/{}.tres".format(base) if image is not None else None,
-        "png": "previews/{}.png".format(base) if preview != "none" else None,
+        "folder": file_name(stem),
+        "has_tres": image is not None,
+        "has_png": preview != "none",
     }
 
 
 def _unique_files(plans):
-    """Two assets whose names map to the same file name get _2, _3... (in order)."""
+    """The engine and preview files, in a folder per source (so sources never share a file): two
+    assets whose names map to the same file name get _2, _3... (in order)."""
     seen = {}
     for plan in plans:
         key = plan["base"].lower()
         seen[key] = seen.get(key, 0) + 1
         if seen[key] > 1:
             plan["base"] = "{}_{}".format(plan["base"], seen[key])
-            plan["json"] = "engines/{}.json".format(plan["base"])
-            plan["tres"] = plan["tres"] and "engines/{}.tres".format(plan["base"])
-            plan["png"] = plan["png"] and "previews/{}.png".format(plan["base"])
+        where = "{}/{}".format(plan["folder"], plan["base"])
+        plan["json"] = "engines/{}.json".format(where)
+        plan["tres"] = "engines/{}.tres".format(where) if plan["has_tres"] else None
+        plan["png"] = "previews/{}.png".format(where) if plan["has_png"] else None
 
 
 def _texture_rel(stem, image):
@@ -349,7 +351,7 @@ def _image_bytes(image, probe=False):
 
 def _write_engine_files(plan, out_dir):
     """The material's JSON (settings + engine parameters) and Godot .tres."""
-    texture = "../" + plan["height_rel"] if plan["height_rel"] else None
+    texture = "../../" + plan["height_rel"] if plan["height_rel"] else None  # from engines/<source>/
     data = engines.engine_parameters(plan["settings"], plan["density"], texture)
     data["asset"] = {
         "name": plan["asset"],

@@ -25,7 +25,7 @@ def test_export_operator_writes_a_library_and_leaves_the_file_alone(scene, tmp_p
     with bpy.data.libraries.load(str(out / "untitled.blend"), assets_only=True) as (src, _dst):
         assert list(src.materials) == ["Tiles"]
         assert list(src.node_groups) == [api.parallax_node(mat).node_tree.name]
-    spec = json.loads((out / "engines" / "Tiles.json").read_text())["parallax"]
+    spec = json.loads((out / "engines" / "untitled" / "Tiles.json").read_text())["parallax"]
     assert spec == json.loads(json.dumps(api.settings(mat)))
     # the current file: no asset mark, no rename, no packing, no preview scene left behind
     assert mat.asset_data is None and mat.name == "Tiles"
