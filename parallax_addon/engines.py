@@ -183,6 +183,7 @@ def unity_hdrp(settings, depth_m, density, texture_path):
         "parameters": params,
         "units": {
             "_HeightPoMAmplitude": "cm",
+            "_HeightCenter": "midlevel: the height on the polygon (the nearest meaning)",
             "_PPDPrimitiveLength": "m per U unit",
             "_PPDPrimitiveWidth": "m per V unit",
         },
@@ -212,7 +213,10 @@ def unreal(settings, depth_uv, texture_path):
     return {
         "function": "ParallaxOcclusionMapping",
         "parameters": params,
-        "units": {"Height Ratio": "UV units", "Reference Plane": "height that stays on the polygon (midlevel)"},
+        "units": {
+            "Height Ratio": "UV units (not confirmed)",
+            "Reference Plane": "height that stays on the polygon (midlevel; not confirmed)",
+        },
         "confirmed": ["Heightmap Texture", "Height Ratio"],
         "unconfirmed": ["Min Steps", "Max Steps", "Reference Plane", "Heightmap Channel"],
         "cannot_express": _limits(settings, "unreal", extra),
