@@ -275,14 +275,14 @@ def test_engine_files_and_earlier_libraries_are_respected(library, capsys):
     changed = out / "engines" / "a" / "Tiles.json"
     changed.write_text("{}\n")
     capsys.readouterr()
-    assert main(["library", str(tmp / "a.blend"), "--out", str(out)]) == 1
+    assert main(["library", str(tmp / "a.blend"), "--out", str(out), "--preview", "none"]) == 1
     assert "engines/a/Tiles.json" in capsys.readouterr().err
     assert changed.read_text() == "{}\n"
-    assert main(["library", str(tmp / "a.blend"), "--out", str(out), "--force"]) == 0
+    assert main(["library", str(tmp / "a.blend"), "--out", str(out), "--force", "--preview", "none"]) == 0
     assert json.loads(changed.read_text())["parallax"]["method"] == "secant"
     # b.blend alone, into the folder that holds a.blend's library: its Bricks is still renamed
     capsys.readouterr()
-    assert main(["library", str(tmp / "b.blend"), "--out", str(out), "--force"]) == 0
+    assert main(["library", str(tmp / "b.blend"), "--out", str(out), "--force", "--preview", "none"]) == 0
     text = capsys.readouterr().out
     report = json.loads(text[text.index("{") :])
     assert [m["asset"] for m in report["inputs"][0]["materials"]] == ["Bricks (b)"]
@@ -320,7 +320,7 @@ def test_reexport_is_stable_and_refuses_changed_files(library, capsys):
     err = capsys.readouterr().err
     assert "b.blend" in err and "--force" in err
     assert changed.read_bytes() == kept
-    assert main([*args, "--force"]) == 0
+    assert main([*args, "--force", "--preview", "none"]) == 0
     assert changed.read_bytes() != kept
 
 
