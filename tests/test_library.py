@@ -30,6 +30,8 @@ def _scene():
 
 def _material(name, height, albedo):
     mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
     nt = mat.node_tree
     bsdf = nt.nodes["Principled BSDF"]
     colour = nt.nodes.new("ShaderNodeTexImage")
