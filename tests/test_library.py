@@ -206,6 +206,7 @@ def test_library_layout_and_report(library):
     assert {p for p, _ in entries.values()} == {"Parallax", "Parallax/a", "Parallax/b"}
 
 
+@pytest.mark.smoke
 def test_library_loads_without_the_addon_and_renders_equal(library, tmp_path):
     tmp, out, code, _ = library
     assert code == 0
