@@ -13,7 +13,7 @@ import pytest
 
 from parallax_addon import api, render, scenes
 from parallax_addon.__main__ import main
-from parallax_addon.tools import catalogs, library_export, surface
+from parallax_addon.tools import catalogs, library_export, previews, surface
 
 RES = 64
 
@@ -408,3 +408,20 @@ def test_apply_spec_round_trip(fresh, case):
     with pytest.raises(api.ParallaxError, match="not in this file"):
         api.apply_spec(bare, {**spec["parallax"], "height": {**spec["parallax"]["height"], "image": "gone"}})
     assert not api.has_record(bare)
+
+
+def test_preview_shows_the_relief(fresh):
+    """The plane preview of a parallax material differs from the same material without parallax (the
+    relief moves the texture), and the preview scene is gone afterwards."""
+    _scene()
+    height = scenes.float_image("h", harness.steep_field(64))
+    mat = _material("Relief", height, height)
+    api.apply(mat, height=height, method="pom", layers=16, scale=0.08)
+    flat = mat.copy()
+    api.remove(flat)
+    objects, scenes_before = len(bpy.data.objects), len(bpy.data.scenes)
+    a = previews.render_preview(mat, "plane", size=128, samples=4)
+    b = previews.render_preview(flat, "plane", size=128, samples=4)
+    assert a.shape == (128, 128, 4) and 0.0 <= a.min() and a.max() <= 1.0
+    assert np.abs(a[..., :3] - b[..., :3]).mean() > 0.02  # measured 0.079
+    assert (len(bpy.data.objects), len(bpy.data.scenes)) == (objects, scenes_before)
