@@ -18,7 +18,8 @@ The modules behind it, one job each: groups (settings and get-or-build), materia
 remove, settings), record (the change record remove() undoes), consumers (who reads the UV), clip
 (clip edges), displacement (true displacement and dicing), reading (an existing Output/Displacement),
 detection (find_height: which texture is the height map), ensure (apply_or_update: idempotent set-up),
-specs (apply_spec: parallax again from a stored settings() dict).
+specs (apply_spec: parallax again from a stored settings() dict),
+prediction (the camera-view error prediction the panel and the batch command show).
 """
 
 from ..snapshot import snapshot
@@ -37,6 +38,8 @@ from .materials import (
     update,
     use_true_displacement,
 )
+from .prediction import Prediction, predict_error
+from .prediction import smallest_layers_applied as smallest_layers
 from .record import STATE_PROP, has_record
 from .specs import apply_spec
 
@@ -46,6 +49,7 @@ __all__ = [
     "NODE_NAME",
     "STATE_PROP",
     "ParallaxError",
+    "Prediction",
     "HeightFound",
     "adaptive_subdivision",
     "apply",
@@ -58,9 +62,11 @@ __all__ = [
     "has_record",
     "make_spec",
     "parallax_node",
+    "predict_error",
     "remove",
     "resolve_image",
     "settings",
+    "smallest_layers",
     "snapshot",
     "update",
     "upgrade_groups",
