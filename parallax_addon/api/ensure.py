@@ -20,12 +20,9 @@ def apply_or_update(material, **settings):
     if not record.has_record(material):
         node = materials.apply(material, **settings)
         spec = node_groups.spec_of(node.node_tree)
-        how = (
-            "from its Displacement node"
-            if settings.get("from_displacement")
-            else "height {!r}".format(spec.height.image or spec.height.group)
-        )
-        return "applied", "{} ({})".format(spec.label(), how)
+        source = spec.height.image or spec.height.group
+        how = "its Displacement node" if settings.get("from_displacement") else repr(source)
+        return "applied", "{}, height from {}".format(node.node_tree.name, how)
     settings.pop("from_displacement", None)
     changed = differences(material, settings)
     if not changed:

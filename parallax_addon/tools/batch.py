@@ -1,0 +1,369 @@
+"""Apply parallax to the materials of .blend files, save them and optionally render them, unattended.
+
+Every material gets a status: applied, updated (it had parallax and something differed), skipped (it
+already matches, or has no height map) or failed (with the reason). The height map is found by
+api.find_height: a Displacement node feeding the output wins, then the one Non-Color image texture that
+no colour input uses, then --height. Inputs are opened with scripts disabled and never modified unless
+--in-place; outputs go to OUT/<stem>.blend and are not overwritten without --force. Exit status: 0 when
+nothing failed, 1 when something failed (the rest still ran), 2 for bad usage found before any work."""
+
+import argparse
+import fnmatch
+import json
+import os
+import sys
+import time
+
+from . import options
+
+HELP = "apply parallax to every material of .blend files (and render them), with a JSON report"
+
+
+def add_arguments(parser):
+    parser.add_argument("files", nargs="+", metavar="FILE.blend", help="input .blend files")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder: DIR/<stem>.blend, renders")
+    parser.add_argument("--report", metavar="PATH", help="JSON report (default DIR/report.json)")
+    parser.add_argument("--materials", metavar="GLOB", default="*", help="only materials whose name matches")
+    options.add_parallax_arguments(parser)
+    parser.add_argument("--render", action="store_true", help="render the scene's frames to DIR/<stem>/")
+    parser.add_argument("--frames", metavar="A..B", help="with --render: these frames, not the scene's range")
+    parser.add_argument("--shard", metavar="K/N", help="do only the K-th of N parts of the (file, frame) work")
+    parser.add_argument("--dry-run", action="store_true", help="report what would happen; write no .blend")
+    parser.add_argument("--in-place", action="store_true", help="save the changes into the input files")
+    parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+class Usage(Exception):
+    """Bad usage found before any work (exit status 2)."""
+
+
+def run(args):
+    try:
+        plan = _plan(args)
+    except Usage as err:
+        print("error: {}".format(err), file=sys.stderr)
+        return 2
+    report = Batch(args, plan).run()
+    path = plan["report"]
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(report, f, indent=1)
+    _say(args, "report: {} ({})".format(path, "ok" if report["ok"] else "something failed"))
+    return 0 if report["ok"] else 1
+
+
+# --------------------------------------------------------------------------------------------------
+# Checks before any work: everything that makes the command wrong, not a file
+
+
+def _plan(args):
+    settings = options.settings_from_args(args)
+    _check_settings(settings, args)
+    files = [os.path.abspath(f) for f in args.files]
+    for f in files:
+        if not os.path.isfile(f):
+            raise Usage("input file {!r} does not exist; check the path".format(f))
+        if not f.endswith(".blend"):
+            raise Usage("input file {!r} is not a .blend file".format(f))
+    if len(set(files)) != len(files):
+        raise Usage("an input file is given twice; give each once")
+    out = os.path.abspath(args.out)
+    stems = [os.path.splitext(os.path.basename(f))[0] for f in files]
+    if not args.in_place and len(set(stems)) != len(stems):
+        raise Usage("two inputs have the same name, so their outputs in {!r} would collide; rename one".format(out))
+    frames = _frames(args.frames) if args.frames else None
+    if args.frames and not args.render:
+        raise Usage("--frames needs --render")
+    shard = _shard(args.shard) if args.shard else (1, 1)
+    outputs = {f: f if args.in_place else os.path.join(out, s + ".blend") for f, s in zip(files, stems)}
+    if not args.dry_run:
+        for f, o in outputs.items():
+            if o == f and not args.in_place:
+                raise Usage("output {!r} would replace its input; choose another --out or pass --in-place".format(o))
+            if o != f and os.path.exists(o) and not args.force:
+                raise Usage("output {!r} exists; pass --force to overwrite it or choose another --out".format(o))
+    default_report = "report.json" if shard == (1, 1) else "report-{}-of-{}.json".format(*shard)
+    return {
+        "settings": settings,
+        "files": files,
+        "outputs": outputs,
+        "stems": dict(zip(files, stems)),
+        "out": out,
+        "frames": frames,
+        "shard": shard,
+        "report": os.path.abspath(args.report or os.path.join(out, default_report)),
+    }
+
+
+def _check_settings(settings, args):
+    """The option values every material would refuse (a layer count of 0, a negative scale...)."""
+    from .._deps import node_groups
+    from ..api import errors
+    from ..api.groups import make_spec  # noqa: F401  (bpy is loaded by now)
+
+    try:
+        if "scale" in settings:
+            errors.depth_scale(settings["scale"])
+        if "midlevel" in settings:
+            errors.finite("midlevel", settings["midlevel"])
+        spec = node_groups.GroupSpec(
+            method=settings.get("method", "pom"),
+            layers=settings.get("layers", 32),
+            adaptive=settings.get("adaptive", False),
+            min_layers=settings.get("min_layers", 1),
+            max_layers=settings.get("max_layers", node_groups.spec.MAX_LAYERS),
+            refine_steps=settings.get("refine_steps", 0),
+            height=node_groups.HeightSource(image="check"),
+        )
+        spec.validate()
+    except (errors.ParallaxError, node_groups.SpecError) as err:
+        raise Usage(str(err)) from None
+    if args.auto_layers is not None and not args.auto_layers > 0:
+        raise Usage("--auto-layers takes an error budget in texels above 0, e.g. 0.5")
+
+
+def _frames(text):
+    try:
+        a, b = (int(x) for x in text.split(".."))
+    except ValueError:
+        raise Usage("--frames {!r}: give a range A..B, e.g. 1..24".format(text)) from None
+    if b < a:
+        raise Usage("--frames {!r}: the range ends before it starts".format(text))
+    return a, b
+
+
+def _shard(text):
+    try:
+        k, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise Usage("--shard {!r}: give K/N, e.g. 1/4 (the first of four parts)".format(text)) from None
+    if not 1 <= k <= n:
+        raise Usage("--shard {!r}: K must be from 1 to N".format(text))
+    return k, n
+
+
+def _say(args, text):
+    if not args.quiet:
+        print(text, file=sys.stderr, flush=True)
+
+
+# --------------------------------------------------------------------------------------------------
+# The work
+
+
+def open_untrusted(path):
+    """Open a .blend file without running the scripts it carries (drivers and text blocks stay off)."""
+    import bpy
+
+    bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
+
+
+class Batch:
+    """One run: the shard's share of the (file, frame) work, in a deterministic order."""
+
+    def __init__(self, args, plan):
+        self.args = args
+        self.plan = plan
+        self.t0 = time.perf_counter()
+        self.done = 0
+
+    def run(self):
+        work = self._work()
+        k, n = self.plan["shard"]
+        mine = [item for i, item in enumerate(work) if i % n == k - 1]
+        self.total = len(mine)
+        first = {}
+        for i, (path, _frame) in enumerate(work):
+            first.setdefault(path, i)
+        files = []
+        for path in self.plan["files"]:
+            frames = [frame for f, frame in mine if f == path and frame is not None]
+            owner = first[path] % n == k - 1  # the shard with the file's first item saves its output
+            if frames or owner:
+                files.append(self._file(path, frames, save=owner))
+        ok = all(not f.get("error") and all(m["status"] != "failed" for m in f["materials"]) for f in files)
+        ok = ok and all(r.get("error") is None for f in files for r in f["renders"])
+        return {
+            "ok": ok,
+            "dry_run": self.args.dry_run,
+            "shard": "{}/{}".format(k, n),
+            "settings": {k: v for k, v in self.plan["settings"].items()},
+            "seconds": round(time.perf_counter() - self.t0, 3),
+            "files": files,
+        }
+
+    def _work(self):
+        """Every (file, frame) pair in order (frame None without --render): what shards split."""
+        work = []
+        for path in self.plan["files"]:
+            if not self.args.render:
+                work.append((path, None))
+                continue
+            frames = self.plan["frames"] or _scene_range(path)
+            work += [(path, frame) for frame in range(frames[0], frames[1] + 1)]
+        return work
+
+    def _tick(self, text):
+        self.done += 1
+        elapsed = time.perf_counter() - self.t0
+        eta = elapsed / self.done * (self.total - self.done) if self.done else 0.0
+        _say(self.args, "[{}/{}] {}  ETA {:.0f}s".format(self.done, self.total, text, eta))
+
+    def _file(self, path, frames, save):
+        import bpy
+
+        from .. import api
+
+        stem = self.plan["stems"][path]
+        output = self.plan["outputs"][path] if save else None  # None: another shard saves it
+        entry = {"input": path, "output": output, "saved": False, "materials": [], "renders": []}
+        try:
+            open_untrusted(path)
+        except Exception as err:  # a corrupt or unreadable file fails alone; the others still run
+            entry["error"] = "cannot open: {}".format(err)
+            self._tick("{} failed to open".format(stem))
+            return entry
+        fallback = None
+        if self.args.height:
+            try:
+                fallback = api.resolve_image(self.args.height)
+            except api.ParallaxError as err:
+                entry["error"] = str(err)
+        chosen = [
+            m for m in bpy.data.materials if not m.is_grease_pencil and fnmatch.fnmatchcase(m.name, self.args.materials)
+        ]
+        # A linked material may share a local one's name: order by name, then library.
+        chosen.sort(key=lambda m: (m.name, m.library.filepath if m.library else ""))
+        for material in chosen:
+            result = self._material(material, fallback)
+            entry["materials"].append(result)
+            _say(
+                self.args,
+                "[{}/{}] {} {} {} ({})".format(
+                    self.done + 1, self.total, stem, material.name, result["status"], result["reason"]
+                ),
+            )
+        if output is not None and not self.args.dry_run:
+            try:
+                os.makedirs(os.path.dirname(output), exist_ok=True)
+                bpy.ops.wm.save_as_mainfile(filepath=output, check_existing=False)
+                entry["saved"] = True
+            except Exception as err:
+                entry["error"] = "cannot save {!r}: {}".format(output, err)
+        if save and not self.args.render:  # with --render the items are frames
+            self._tick("{} {}".format(stem, "checked" if self.args.dry_run else "saved"))
+        for frame in frames:
+            entry["renders"].append(self._render(stem, frame))
+        return entry
+
+    def _material(self, material, fallback):
+        from .. import api
+
+        result = {"material": material.name}
+        if material.library is not None:
+            result["library"] = material.library.filepath
+        settings = dict(self.plan["settings"])
+        try:
+            if not api.has_record(material):
+                found = api.find_height(material, fallback)
+                result["height_found"] = found.how
+                if found.candidates:
+                    result["candidates"] = found.candidates
+                if not found.ok:
+                    if found.how == "ambiguous":
+                        return dict(result, status="failed", reason=found.reason)
+                    return dict(result, status="skipped", reason=found.reason)
+                settings.update(found.settings)
+            status, reason = api.apply_or_update(material, **settings)
+            if self.args.auto_layers is not None:
+                status, reason = self._auto_layers(material, status, reason)
+        except api.ParallaxError as err:
+            return dict(result, status="failed", reason=str(err))
+        result.update(status=status, reason=reason)
+        applied = api.settings(material)
+        result["settings"] = {
+            k: applied[k]
+            for k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "units", "scale")
+        }
+        result["settings"]["height"] = applied["height"]["image"] or applied["height"]["group"]
+        result["reads"] = _reads(applied)
+        if self.args.dry_run:
+            predicted = api.predict_error(material, cameras=_cameras())
+            result["predicted"] = _prediction(predicted)
+        return result
+
+    def _auto_layers(self, material, status, reason):
+        from .. import api
+
+        layers, predicted, met = api.smallest_layers(material, self.args.auto_layers, cameras=_cameras())
+        if layers is None:
+            return status, "{}; no auto layers: {}".format(reason, predicted.reason)
+        key = "max_layers" if api.settings(material)["adaptive"] else "layers"
+        if api.settings(material)[key] != layers:
+            api.update(material, **{key: layers})
+            status = "updated" if status == "skipped" else status
+            reason = reason if status != "updated" or "changed" in reason else "changed layers"
+        verdict = "within" if met else "over"
+        return status, "{}; auto layers {} (predicted p95 {:.3g} texel, {} {:g})".format(
+            reason, layers, predicted.p95, verdict, self.args.auto_layers
+        )
+
+    def _render(self, stem, frame):
+        import bpy
+
+        scene = bpy.context.scene
+        folder = os.path.join(self.plan["out"], stem)
+        entry = {"frame": frame}
+        if self.args.dry_run:
+            entry["path"] = None
+            self._tick("{} frame {} (dry run: not rendered)".format(stem, frame))
+            return entry
+        try:
+            os.makedirs(folder, exist_ok=True)
+            scene.frame_set(frame)
+            scene.render.filepath = os.path.join(folder, "")
+            path = scene.render.frame_path(frame=frame)
+            scene.render.filepath = path
+            t = time.perf_counter()
+            bpy.ops.render.render(write_still=True)
+            entry.update(path=path, seconds=round(time.perf_counter() - t, 3))
+        except Exception as err:  # one frame failing leaves the others to run
+            entry["error"] = str(err)
+        self._tick("{} frame {} {}".format(stem, frame, "failed" if entry.get("error") else "rendered"))
+        return entry
+
+
+def _scene_range(path):
+    """The frame range of the scene a file opens with."""
+    import bpy
+
+    open_untrusted(path)
+    scene = bpy.context.scene
+    return scene.frame_start, scene.frame_end
+
+
+def _cameras():
+    import bpy
+
+    return [o for o in bpy.context.scene.objects if o.type == "CAMERA"]
+
+
+def _reads(applied):
+    from .._deps import node_groups
+
+    steps = applied["max_layers"] if applied["adaptive"] else applied["layers"]
+    return node_groups.reads_per_point(applied["method"], steps, applied["refine_steps"])
+
+
+def _prediction(p):
+    if not p.ok:
+        return {"reason": p.reason}
+    return {"mean": round(float(p.mean), 5), "p95": round(float(p.p95), 5), "points": int(p.n)}
+
+
+def main(argv):
+    """`blender -b ... -P batch_script.py -- ARGS` and tests: parse ARGS as the batch command's."""
+    parser = argparse.ArgumentParser(prog="batch", description=__doc__)
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
