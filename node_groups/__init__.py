@@ -32,6 +32,7 @@ __all__ = [
     "spec_of",
     "is_current",
     "is_generated",
+    "is_intact",
     "node_counts",
     "read_height",
 ]
@@ -72,6 +73,13 @@ def is_current(group):
     from . import trees
 
     return group.get(trees.VERSION_PROP) == GROUP_VERSION
+
+
+def is_intact(group):
+    """Whether none of the internal groups it uses was deleted (else it is rebuilt on the next write)."""
+    from . import trees
+
+    return trees.intact(group)
 
 
 def node_counts(group):

@@ -25,6 +25,20 @@ def find_group(kind, key):
     return None
 
 
+def intact(group, seen=None):
+    """Whether every group node inside `group` (and inside those, recursively) still has its group:
+    deleting an internal `.PX ...` group by hand leaves empty group nodes that render nothing."""
+    seen = set() if seen is None else seen
+    if group.name_full in seen:
+        return True
+    seen.add(group.name_full)
+    for node in group.nodes:
+        if node.bl_idname == "ShaderNodeGroup":
+            if node.node_tree is None or not intact(node.node_tree, seen):
+                return False
+    return True
+
+
 def settings_key(kind, settings):
     text = json.dumps({"kind": kind, **settings}, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:10]
@@ -43,7 +57,7 @@ def ensure_group(kind, settings, name, inputs, outputs, build, group=None):
         name = f"{name} {key[:6]}"
     if group is None:
         group = find_group(kind, key)
-        if group is not None and group.get(VERSION_PROP) == GROUP_VERSION:
+        if group is not None and group.get(VERSION_PROP) == GROUP_VERSION and intact(group):
             return group
     taken = bpy.data.node_groups.get(name)
     if taken is not None and taken != group:

@@ -23,6 +23,32 @@ def uv_consumers(tree, uv_map):
     return found
 
 
+def inside_groups(tree):
+    """The UV readers uv_consumers cannot reroute because they sit inside the user's node groups:
+    "Group/Node" names of Image Textures with no vector link and of nodes fed by a Texture Coordinate
+    UV or a UV Map node there. A group may be shared by other materials (and by other places in this
+    one), so apply() does not edit it; these textures keep the flat UV, and apply() reports them.
+    The fix: give the group a Vector input, connect it to those textures, and feed it the UV."""
+    from .._deps import node_groups
+
+    found, seen = [], set()
+
+    def walk(group, path):
+        if group is None or group.name_full in seen or node_groups.is_generated(group):
+            return
+        seen.add(group.name_full)
+        for node, _socket in uv_consumers(group, ""):
+            found.append("{}/{}".format(path + group.name, node.name))
+        for node in group.nodes:
+            if node.bl_idname == "ShaderNodeGroup":
+                walk(node.node_tree, path + group.name + "/")
+
+    for node in tree.nodes:
+        if node.bl_idname == "ShaderNodeGroup":
+            walk(node.node_tree, "")
+    return sorted(set(found))
+
+
 def users(material):
     """The mesh objects that use `material` in any slot."""
     return [o for o in bpy.data.objects if o.type == "MESH" and any(s.material == material for s in o.material_slots)]

@@ -84,7 +84,7 @@ def switch_off(material, tree, state):
             obj = bpy.data.objects.get(obj_name)
             if obj is not None:
                 obj.cycles.use_adaptive_subdivision = was
-    node = tree.nodes.get(state["node"])
+    node = record.find_node(tree, state)
     if node is not None:
         node.inputs["Parallax"].default_value = 1.0
 

@@ -1,6 +1,9 @@
 """The API's one error type and the checks of plain values that every entry point shares."""
 
 import math
+import numbers
+
+FLOAT32_MAX = 3.4028234663852886e38  # every value ends in a float socket
 
 
 class ParallaxError(ValueError):
@@ -15,7 +18,27 @@ def finite(name, value):
         raise ParallaxError("{} must be a number, got {!r}".format(name, value)) from None
     if not math.isfinite(value):
         raise ParallaxError("{0} must be a finite number, got {1}; pass e.g. {0}=0.05".format(name, value))
+    if abs(value) > FLOAT32_MAX:
+        raise ParallaxError(
+            "{}={} does not fit a node socket (a 32-bit float, at most {:.4g}); pass a smaller value".format(
+                name, value, FLOAT32_MAX
+            )
+        )
     return value
+
+
+def whole(name, value):
+    """An integral number of any type (17, 17.0, numpy.int64(16), numpy.float64(17.0)) as an int; None
+    passes through. Anything else is refused, naming the setting, before anything is built."""
+    if value is None:
+        return None
+    if isinstance(value, bool):
+        raise ParallaxError("{} must be a whole number, got {!r}".format(name, value))
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, numbers.Real) and math.isfinite(float(value)) and float(value).is_integer():
+        return int(value)
+    raise ParallaxError("{} must be a whole number, got {!r}".format(name, value))
 
 
 def depth_scale(value):

@@ -4,7 +4,7 @@ the groups a change left without users."""
 import bpy
 
 from .._deps import node_groups
-from .errors import ParallaxError, finite
+from .errors import ParallaxError, depth_scale, whole
 
 DEFAULT_REFINE = node_groups.DEFAULT_REFINE
 
@@ -26,7 +26,14 @@ def make_spec(
     interpolation=None,
     extension=None,
 ):
-    """Validated GroupSpec from keyword settings (see build_group)."""
+    """Validated GroupSpec from keyword settings (see build_group). Counts may be any integral number
+    (17, 17.0, numpy.int64(17)); they are stored as int."""
+    layers, min_layers, max_layers = (
+        whole("layers", layers),
+        whole("min_layers", min_layers),
+        whole("max_layers", max_layers),
+    )
+    refine_steps = whole("refine_steps", refine_steps)
     source = height_source(height, channel, convention, invert, interpolation, extension)
     if refine_steps is None:
         refine_steps = DEFAULT_REFINE.get(method, 0)
@@ -67,9 +74,11 @@ def build_group(method="pom", layers=32, height=None, scale=None, **options):
     Identical settings return the same group.
     """
     spec = make_spec(method, layers, height, **options)
+    if scale is not None:
+        scale = depth_scale(scale)  # validated before anything is built, as apply() does
     group = build(spec)
     if scale is not None:
-        group.interface.items_tree["Scale"].default_value = finite("scale", scale)
+        group.interface.items_tree["Scale"].default_value = scale
     return group
 
 
@@ -90,10 +99,15 @@ def group_spec(group):
 
 
 def upgrade_groups():
-    """Rebuild in place every parallax group saved by an older version of the add-on (links and
-    values are kept); returns their names. The one place stale groups are upgraded: on file load
-    (a load_post handler) and before an API call changes a material."""
-    stale = [g for g in bpy.data.node_groups if node_groups.spec_of(g) is not None and not node_groups.is_current(g)]
+    """Rebuild in place every parallax group saved by an older version of the add-on, or missing an
+    internal group deleted by hand (links and values are kept); returns their names. The one place
+    stale groups are upgraded: on file load (a load_post handler) and before an API call changes a
+    material."""
+    stale = [
+        g
+        for g in bpy.data.node_groups
+        if node_groups.spec_of(g) is not None and not (node_groups.is_current(g) and node_groups.is_intact(g))
+    ]
     for group in stale:
         if group.library is None:
             build(node_groups.spec_of(group), group=group)

@@ -68,6 +68,7 @@ def apply(
     if displacement_link is not None:  # the height texture stays on its own UV, for true displacement
         found = [(n, sock) for n, sock in found if n != height]
     output = clip.surface_output(tree) if clip_edges else None
+    unrouted = consumers.inside_groups(tree)
     groups.upgrade_groups()
     group = groups.build(spec)
 
@@ -81,6 +82,7 @@ def apply(
     node = tree.nodes.new("ShaderNodeGroup")
     node.node_tree = group
     node.name = node.label = NODE_NAME
+    node[record.NODE_TAG] = "parallax"
     node.location = (x, y)
     node.width = 200
     added += [source.name, node.name]
@@ -102,6 +104,7 @@ def apply(
         added += clipped
 
     state = {"nodes": added, "links": rewired, "node": node.name, "uv_map": uv_map or "", "clip": clipped}
+    state["unrouted"] = unrouted
     if clipped:
         state["clip_link"] = rewired[-1]  # the Surface link clip.add recorded last
     record.save(material, state)
@@ -112,7 +115,8 @@ def remove(material):
     """Undo apply(): delete the nodes it added and restore every link it changed."""
     tree = record.editable_tree(material)
     state = record.load(material)
-    node = tree.nodes.get(state["node"])
+    node = record.find_node(tree, state)
+    record.sync_node_name(state, node)
     dropped = groups.used_groups([node.node_tree] if node is not None and node.bl_idname == "ShaderNodeGroup" else [])
     if state.get("displacement"):
         displacement.switch_off(material, tree, state)
@@ -127,12 +131,14 @@ def parallax_node(material):
     """The group node apply() added, or None."""
     if material is None or not record.has_record(material) or material.node_tree is None:
         return None
-    return material.node_tree.nodes.get(record.load(material)["node"])
+    return record.find_node(material.node_tree, record.load(material))
 
 
 def settings(material):
     """The material's parallax settings: the group's spec fields plus scale, reference (and midlevel,
-    its Displacement-node name), clip_edges, uv_map and whether true displacement is on. Reads only."""
+    its Displacement-node name), clip_edges, uv_map, whether true displacement is on, and `unrouted`:
+    the textures inside the user's node groups that still read the flat UV (consumers.inside_groups).
+    Reads only."""
     node = _require_node(material)
     state = record.load(material)
     out = node_groups.spec_of(node.node_tree).canonical()
@@ -145,6 +151,7 @@ def settings(material):
         clip_edges=bool(state.get("clip")),
         true_displacement=bool(state.get("displacement")),
         dicing_rate=(state.get("displacement") or {}).get("dicing_rate"),
+        unrouted=list(state.get("unrouted", [])),
     )
     return out
 
@@ -158,6 +165,7 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
     node = _require_node(material)
     tree = material.node_tree
     state = record.load(material)
+    record.sync_node_name(state, node)
     if scale is not None:
         scale = depth_scale(scale)
     reference = reference_plane(reference, midlevel, None)
@@ -234,6 +242,7 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
     node = _require_node(material)
     tree = material.node_tree
     state = record.load(material)
+    record.sync_node_name(state, node)
     dicing_rate = displacement.check_dicing_rate(dicing_rate)
     if enabled:
         displacement.check_can_switch_on(material, tree, node_groups.spec_of(node.node_tree))

@@ -436,6 +436,7 @@ def applied(material):
     from . import groups, materials
 
     a = materials.settings(material)
+    a.pop("unrouted")
     h = a.pop("height")
     s = SimpleNamespace(**a, **{k: h[k] for k in ("channel", "convention", "invert", "interpolation", "extension")})
     return s, groups.height_datablock(node_groups.HeightSource(**h))

@@ -8,6 +8,7 @@ import bpy
 from .errors import ParallaxError
 
 STATE_PROP = "px_state"  # on the material: what apply() changed, as JSON
+NODE_TAG = "px_node"  # on the group node apply() added: found by this, not by its name, which users rename
 
 
 def has_record(material):
@@ -79,6 +80,25 @@ def restore_link(tree, record):
         source = _socket(tree, from_node, from_id, "outputs")
         if source is not None:
             tree.links.new(source, target)
+
+
+def find_node(tree, state):
+    """The group node apply() added: the recorded name if that node carries the tag, else the tagged
+    node (renamed by hand), else the recorded name (records made before the tag existed)."""
+    named = tree.nodes.get(state["node"])
+    if named is not None and named.get(NODE_TAG) == "parallax":
+        return named
+    tagged = [n for n in tree.nodes if n.get(NODE_TAG) == "parallax"]
+    if tagged:
+        return tagged[0]
+    return named
+
+
+def sync_node_name(state, node):
+    """After a hand rename of the node, make the record use its new name (a write: before record.save)."""
+    if node is not None and state["node"] != node.name:
+        state["nodes"] = [node.name if n == state["node"] else n for n in state["nodes"]]
+        state["node"] = node.name
 
 
 def remove_nodes(tree, names):

@@ -288,6 +288,11 @@ class Batch:
         }
         result["settings"]["height"] = applied["height"]["image"] or applied["height"]["group"]
         result["reads"] = _reads(applied)
+        if applied["unrouted"]:
+            result["unrouted"] = applied["unrouted"]
+            result["reason"] += "; {} texture(s) inside node groups keep the flat UV: {}".format(
+                len(applied["unrouted"]), ", ".join(applied["unrouted"])
+            )
         if self.args.dry_run:
             predicted = api.predict_error(material, cameras=_cameras())
             result["predicted"] = _prediction(predicted)

@@ -250,6 +250,7 @@ def pending_changes(material):
     values = {k: applied.pop(k) for k in ("scale", "reference", "midlevel", "clip_edges", "uv_map")}
     applied.pop("true_displacement")  # a switch of its own (the True Displacement button), not a setting
     applied.pop("dicing_rate")  # belongs to that switch too
+    applied.pop("unrouted")  # a report about the material, not a setting
     wanted.pop("uv_map")  # settings() reports the map the material reads, whatever the units
     same = (
         applied == wanted
