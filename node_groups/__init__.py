@@ -35,7 +35,11 @@ __all__ = [
     "is_intact",
     "node_counts",
     "read_height",
+    "image_of",
+    "IMAGE_UID_PROP",
 ]
+
+IMAGE_UID_PROP = "px_image_uid"  # on an Image: its identity in HeightSource.image_uid
 
 
 def build(spec, group=None):
@@ -88,6 +92,18 @@ def node_counts(group):
     from . import trees
 
     return trees.node_counts(group)
+
+
+def image_of(source):
+    """The Image a HeightSource reads: the one carrying its identity tag (kept by renames and appends),
+    else the image of that name (sources saved before tags existed); None when there is none."""
+    import bpy
+
+    if source.image_uid:
+        tagged = [i for i in bpy.data.images if i.get(IMAGE_UID_PROP) == source.image_uid]
+        if tagged:
+            return next((i for i in tagged if i.name == source.image), tagged[0])
+    return bpy.data.images.get(source.image) if source.image else None
 
 
 def read_height(tree, height, uv, top=1.0, origin=(0.0, 0.0)):

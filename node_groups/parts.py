@@ -130,7 +130,9 @@ def read_height(t, height, uv, top=0.0):
         a, b = -a, 1.0 - b
     col = t.col
     if height.image:
-        image = bpy.data.images.get(height.image)
+        from . import image_of
+
+        image = image_of(height)
         if image is None:
             raise SpecError("height image {!r} is not in this file; load it or pick another".format(height.image))
         tex = t.add("ShaderNodeTexImage", image=image, interpolation=height.interpolation, extension=height.extension)

@@ -73,7 +73,9 @@ class SpecError(ValueError):
 
 @dataclass(frozen=True)
 class HeightSource:
-    """Where heights come from: an image (by name) or a node group (UV in, value out)."""
+    """Where heights come from: an image or a node group (UV in, value out). An image is named and, once
+    the API has tagged it, identified by `image_uid` (the tag on the datablock), which renames and
+    appends keep: two images that share a name never share a group."""
 
     image: str = ""
     group: str = ""
@@ -82,6 +84,7 @@ class HeightSource:
     invert: bool = False
     interpolation: str = "Linear"
     extension: str = "REPEAT"
+    image_uid: str = ""
 
     def validate(self):
         if bool(self.image) == bool(self.group):

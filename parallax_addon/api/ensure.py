@@ -2,6 +2,7 @@
 update it where it differs, leave it alone where it already matches. Running it twice changes nothing
 the second time (no second group, no second node)."""
 
+import dataclasses
 import math
 
 from .._deps import node_groups
@@ -53,6 +54,15 @@ def differences(material, settings):
         if not same:
             changed[key] = want
     spec_keys = {k: v for k, v in settings.items() if k not in _VALUES and v is not None}
-    if spec_keys and materials.merged_spec(node, state, spec_keys) != node_groups.spec_of(node.node_tree):
+    if spec_keys and _same(materials.merged_spec(node, state, spec_keys)[0]) != _same(
+        node_groups.spec_of(node.node_tree)
+    ):
         changed.update(spec_keys)
     return changed
+
+
+def _same(spec):
+    """What makes two specs the same group: a tagged image by its tag, not its name (a rename is no change)."""
+    if spec.height.image_uid:
+        return dataclasses.replace(spec, height=dataclasses.replace(spec.height, image=""))
+    return spec

@@ -1,6 +1,9 @@
 """Parallax node groups as the API hands them out: validated settings, get-or-build, and clean-up of
 the groups a change left without users."""
 
+import dataclasses
+import uuid
+
 import bpy
 
 from .._deps import node_groups
@@ -76,7 +79,7 @@ def build_group(method="pom", layers=32, height=None, scale=None, **options):
     spec = make_spec(method, layers, height, **options)
     if scale is not None:
         scale = depth_scale(scale)  # validated before anything is built, as apply() does
-    group = build(spec)
+    group = build(tagged(spec, height))
     if scale is not None:
         group.interface.items_tree["Scale"].default_value = scale
     return group
@@ -147,6 +150,7 @@ def height_source(height, channel, convention, invert, interpolation, extension)
         raise ParallaxError("no height given; {}".format(hint))
     group = ""
     image = ""
+    image_uid = ""
     if isinstance(height, bpy.types.ShaderNodeTexImage):
         interpolation = interpolation or height.interpolation
         extension = extension or height.extension
@@ -159,6 +163,7 @@ def height_source(height, channel, convention, invert, interpolation, extension)
                 "height image {!r} has no pixels (missing file?); reload or repack it".format(height.name)
             )
         image = height.name
+        image_uid = height.get(node_groups.IMAGE_UID_PROP, "")
     elif isinstance(height, bpy.types.NodeTree):
         if height.bl_idname != "ShaderNodeTree":
             raise ParallaxError(
@@ -184,9 +189,28 @@ def height_source(height, channel, convention, invert, interpolation, extension)
         invert=bool(invert),
         interpolation=interpolation or "Linear",
         extension=extension or "REPEAT",
+        image_uid=image_uid,
     )
 
 
 def height_datablock(source):
-    """The Image or node group a HeightSource names, or None when it is gone."""
-    return bpy.data.images.get(source.image) if source.image else bpy.data.node_groups.get(source.group)
+    """The Image (by its identity tag, see node_groups.image_of) or node group a HeightSource reads, or
+    None when it is gone."""
+    return node_groups.image_of(source) if source.image else bpy.data.node_groups.get(source.group)
+
+
+def tagged(spec, height):
+    """`spec` with its image identified by the tag on the datablock `height` (an Image or Image Texture
+    node), tagging the image first when it has no tag or shares one with another image (a copy): a
+    write, for the changing phase of apply / update / build_group."""
+    if isinstance(height, bpy.types.ShaderNodeTexImage):
+        height = height.image
+    if not isinstance(height, bpy.types.Image) or not spec.height.image:
+        return spec
+    uid = height.get(node_groups.IMAGE_UID_PROP, "")
+    if not uid or any(i != height and i.get(node_groups.IMAGE_UID_PROP) == uid for i in bpy.data.images):
+        uid = uuid.uuid4().hex[:16]
+        height[node_groups.IMAGE_UID_PROP] = uid
+    if uid == spec.height.image_uid:
+        return spec
+    return dataclasses.replace(spec, height=dataclasses.replace(spec.height, image_uid=uid))

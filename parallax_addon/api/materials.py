@@ -70,7 +70,7 @@ def apply(
     output = clip.surface_output(tree) if clip_edges else None
     unrouted = consumers.inside_groups(tree)
     groups.upgrade_groups()
-    group = groups.build(spec)
+    group = groups.build(groups.tagged(spec, height))
 
     # From here on nothing can fail on bad input: record every change for remove().
     added, rewired = [], []
@@ -141,7 +141,11 @@ def settings(material):
     Reads only."""
     node = _require_node(material)
     state = record.load(material)
-    out = node_groups.spec_of(node.node_tree).canonical()
+    spec = node_groups.spec_of(node.node_tree)
+    out = spec.canonical()
+    image = node_groups.image_of(spec.height) if spec.height.image else None
+    if image is not None:
+        out["height"]["image"] = image.name  # its name now (the group recorded the name it was built with)
     reference = node.inputs["Reference"].default_value
     out.update(
         scale=node.inputs["Scale"].default_value,
@@ -173,7 +177,7 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
         consumers.check_uv_map(material, uv_map)
         changes["uv_map"] = uv_map
     output = clip.surface_output(tree) if clip_edges and not state.get("clip") else None
-    new = merged_spec(node, state, changes) if changes else None
+    new, height = merged_spec(node, state, changes) if changes else (None, None)
     if new is not None and state.get("displacement") and new.units == "UV":
         raise ParallaxError(
             "true displacement is on and needs physical units; turn it off first "
@@ -185,6 +189,8 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
     displaced = state.get("displacement")
     if displaced:
         displacement.switch_off(material, tree, state)
+    if new is not None:
+        new = groups.tagged(new, height)
     if new is not None and new != node_groups.spec_of(node.node_tree):
         _swap_group(node, new)
     if uv_map is not None and uv_map != state.get("uv_map", ""):
@@ -226,7 +232,13 @@ def merged_spec(node, state, changes):
         kwargs["refine_steps"] = None
     kwargs.update(changes)
     height = kwargs.pop("height", None) or groups.height_datablock(h)
-    return groups.make_spec(kwargs.pop("method"), kwargs.pop("layers"), height, **kwargs)
+    if height is None and h.image:
+        raise ParallaxError(
+            "the height image {!r} of {!r} is gone from the file; pass height= another image".format(
+                h.image, node.id_data.name
+            )
+        )
+    return groups.make_spec(kwargs.pop("method"), kwargs.pop("layers"), height, **kwargs), height
 
 
 def use_true_displacement(material, enabled=True, dicing_rate=None):
