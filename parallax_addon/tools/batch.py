@@ -40,12 +40,13 @@ class Usage(Exception):
 
 def run(args):
     try:
-        plan = _plan(args)
+        job = Batch(args, _plan(args))
+        job.prepare()
     except Usage as err:
         print("error: {}".format(err), file=sys.stderr)
         return 2
-    report = Batch(args, plan).run()
-    path = plan["report"]
+    report = job.run()
+    path = job.plan["report"]
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     with open(path, "w") as f:
         json.dump(report, f, indent=1)
@@ -77,12 +78,9 @@ def _plan(args):
         raise Usage("--frames needs --render")
     shard = _shard(args.shard) if args.shard else (1, 1)
     outputs = {f: f if args.in_place else os.path.join(out, s + ".blend") for f, s in zip(files, stems)}
-    if not args.dry_run:
-        for f, o in outputs.items():
-            if o == f and not args.in_place:
-                raise Usage("output {!r} would replace its input; choose another --out or pass --in-place".format(o))
-            if o != f and os.path.exists(o) and not args.force:
-                raise Usage("output {!r} exists; pass --force to overwrite it or choose another --out".format(o))
+    for f, o in outputs.items():
+        if o == f and not args.in_place:
+            raise Usage("output {!r} would replace its input; choose another --out or pass --in-place".format(o))
     default_report = "report.json" if shard == (1, 1) else "report-{}-of-{}.json".format(*shard)
     return {
         "settings": settings,
@@ -168,7 +166,9 @@ class Batch:
         self.t0 = time.perf_counter()
         self.done = 0
 
-    def run(self):
+    def prepare(self):
+        """Split the work and check the outputs this shard writes (Usage: exit status 2, nothing done).
+        Without --frames, --render reads each file's frame range (opening it changes nothing)."""
         work = self._work()
         k, n = self.plan["shard"]
         mine = [item for i, item in enumerate(work) if i % n == k - 1]
@@ -176,12 +176,19 @@ class Batch:
         first = {}
         for i, (path, _frame) in enumerate(work):
             first.setdefault(path, i)
-        files = []
+        self.jobs = []
         for path in self.plan["files"]:
             frames = [frame for f, frame in mine if f == path and frame is not None]
             owner = first[path] % n == k - 1  # the shard with the file's first item saves its output
+            output = self.plan["outputs"][path]
+            if owner and not self.args.dry_run and output != path and os.path.exists(output) and not self.args.force:
+                raise Usage("output {!r} exists; pass --force to overwrite it or choose another --out".format(output))
             if frames or owner:
-                files.append(self._file(path, frames, save=owner))
+                self.jobs.append((path, frames, owner))
+
+    def run(self):
+        k, n = self.plan["shard"]
+        files = [self._file(path, frames, save=owner) for path, frames, owner in self.jobs]
         ok = all(not f.get("error") and all(m["status"] != "failed" for m in f["materials"]) for f in files)
         ok = ok and all(r.get("error") is None for f in files for r in f["renders"])
         return {

@@ -1,0 +1,238 @@
+"""The batch command, run as a pipeline runs it: a subprocess over .blend files built here like users'
+files. Checks statuses, the report, exit codes 0/1/2, untouched inputs, idempotence, shards, dry runs,
+and that the outputs render with parallax in a process that cannot import the add-on."""
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+
+import blendfiles
+import bpy
+import numpy as np
+import pytest
+
+from parallax_addon import api, render, scenes
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def batch(*args):
+    """Run `python -m parallax_addon batch ARGS` from the repository root; (exit status, stderr)."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "parallax_addon", "batch", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    return proc.returncode, proc.stderr
+
+
+def digest(path):
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest(), os.path.getmtime(path)
+
+
+def statuses(report, stem):
+    entry = next(f for f in report["files"] if os.path.basename(f["input"]) == stem + ".blend")
+    return {m["material"]: m["status"] for m in entry["materials"]}
+
+
+def probe_material(name, height, obj):
+    """Emission of the Texture Coordinate UV (rerouted through the parallax UV once applied), with an
+    unlinked Non-Color height texture: the rendered colour is the UV the surface reads."""
+    mat = blendfiles.material(name, obj)
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out, emit, coords = (
+        nt.nodes.new(t) for t in ("ShaderNodeOutputMaterial", "ShaderNodeEmission", "ShaderNodeTexCoord")
+    )
+    nt.links.new(coords.outputs["UV"], emit.inputs["Color"])
+    nt.links.new(emit.outputs[0], out.inputs["Surface"])
+    nt.nodes.new("ShaderNodeTexImage").image = height
+    return mat
+
+
+@pytest.fixture
+def files(fresh, tmp_path):
+    """a.blend: a probe (unlinked height), a Displacement material, one with no height;
+    b.blend: a mesh without UV map; c.blend: a linked material. Heights are EXR files beside them."""
+    src = tmp_path / "in"
+    src.mkdir()
+    paths = {}
+    blendfiles.scene_with_camera()
+    bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, 3
+    probe_material("Probe", blendfiles.height_image(src, "probe_h", blendfiles.field(1)), scenes.plane("Probe"))
+    hidden = scenes.plane("Hidden", location=(0, 0, -5))
+    blendfiles.with_displacement("Disp", blendfiles.height_image(src, "disp_h", blendfiles.field(2)), hidden)
+    blendfiles.material("Glass", hidden)
+    paths["a"] = blendfiles.save(src / "a.blend")
+
+    blendfiles.scene_with_camera()
+    blendfiles.with_unlinked_height(
+        "NoUV", blendfiles.height_image(src, "b_h", blendfiles.field(3)), blendfiles.no_uv_mesh()
+    )
+    paths["b"] = blendfiles.save(src / "b.blend")
+
+    scenes.reset()
+    lib_obj = scenes.plane("LibPlane")
+    blendfiles.with_unlinked_height("LibMat", blendfiles.height_image(src, "lib_h", blendfiles.field(4)), lib_obj)
+    lib = blendfiles.save(src / "lib.blend")
+    blendfiles.scene_with_camera()
+    obj = scenes.plane()
+    with bpy.data.libraries.load(lib, link=True) as (_, dst):
+        dst.materials = ["LibMat"]
+    obj.data.materials.append(dst.materials[0])
+    paths["c"] = blendfiles.save(src / "c.blend")
+    scenes.reset()
+    return paths
+
+
+def test_statuses_report_progress_and_untouched_inputs(files, tmp_path):
+    before = {k: digest(p) for k, p in files.items()}
+    out = tmp_path / "out"
+    code, err = batch(files["a"], files["b"], files["c"], "--out", out, "--layers", "8")
+    assert code == 1, "a failed material makes the exit status 1; the rest still ran"
+    report = json.loads((out / "report.json").read_text())
+    assert report["ok"] is False and [os.path.basename(f["output"]) for f in report["files"]] == [
+        "a.blend",
+        "b.blend",
+        "c.blend",
+    ]
+    assert statuses(report, "a") == {"Disp": "applied", "Glass": "skipped", "Probe": "applied"}
+    assert statuses(report, "b") == {"NoUV": "failed"}
+    assert statuses(report, "c") == {"LibMat": "failed"}
+    a, b, c = report["files"]
+    disp = next(m for m in a["materials"] if m["material"] == "Disp")
+    assert disp["height_found"] == "displacement" and disp["settings"]["units"] == "OBJECT"
+    assert disp["settings"]["layers"] == 8 and disp["reads"] == 9
+    assert "no Displacement node" in next(m for m in a["materials"] if m["material"] == "Glass")["reason"]
+    assert "no UV map" in b["materials"][0]["reason"]
+    assert "linked from" in c["materials"][0]["reason"] and "make it local" in c["materials"][0]["reason"]
+    assert all(f["saved"] for f in report["files"])
+    assert "[1/3] a Disp applied" in err and "ETA" in err
+    assert {k: digest(p) for k, p in files.items()} == before, "inputs are never modified"
+
+    # the saved output has parallax; the linked material's library is untouched too
+    bpy.ops.wm.open_mainfile(filepath=str(out / "a.blend"), load_ui=False, use_scripts=False)
+    assert api.settings(bpy.data.materials["Probe"])["layers"] == 8
+    assert api.settings(bpy.data.materials["Disp"])["units"] == "OBJECT"
+
+
+def test_a_second_run_over_the_outputs_adds_nothing(files, tmp_path):
+    code, _ = batch(files["a"], "--out", tmp_path / "one", "--layers", "8")
+    assert code == 0
+    code, err = batch(tmp_path / "one" / "a.blend", "--out", tmp_path / "two", "--layers", "8", "--quiet")
+    assert code == 0 and err == ""
+    report = json.loads((tmp_path / "two" / "report.json").read_text())
+    assert set(statuses(report, "a").values()) == {"skipped"}
+
+    def groups(path):
+        bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False, use_scripts=False)
+        return sorted(g.name for g in bpy.data.node_groups), sorted(
+            n.name for m in bpy.data.materials for n in m.node_tree.nodes
+        )
+
+    assert groups(tmp_path / "one" / "a.blend") == groups(tmp_path / "two" / "a.blend")
+    code, _ = batch(tmp_path / "one" / "a.blend", "--out", tmp_path / "three", "--layers", "12")
+    report = json.loads((tmp_path / "three" / "report.json").read_text())
+    assert code == 0 and statuses(report, "a") == {"Disp": "updated", "Glass": "skipped", "Probe": "updated"}
+
+
+def test_bad_usage_exits_2_before_any_work(files, tmp_path):
+    out = tmp_path / "out"
+    assert batch(files["a"], "--out", out, "--no-such-option")[0] == 2
+    code, err = batch(files["a"], tmp_path / "missing.blend", "--out", out)
+    assert code == 2 and "does not exist" in err
+    assert batch(files["a"], "--out", out, "--layers", "0")[0] == 2
+    assert batch(files["a"], "--out", out, "--shard", "3/2")[0] == 2
+    assert batch(files["a"], "--out", out, "--frames", "1..3")[0] == 2, "--frames needs --render"
+    assert not out.exists(), "nothing written"
+    assert batch(files["a"], "--out", out)[0] == 0
+    stamp = digest(out / "a.blend")
+    code, err = batch(files["a"], "--out", out)
+    assert code == 2 and "--force" in err and digest(out / "a.blend") == stamp, "no silent overwrite"
+    assert batch(files["a"], "--out", out, "--force", "--layers", "4")[0] == 0
+    assert digest(out / "a.blend") != stamp
+
+
+def test_shards_cover_every_file_and_frame_once(files, tmp_path):
+    out = tmp_path / "out"
+    inputs = [files["a"], files["b"], files["c"]]
+    reports = []
+    for k in (1, 2):
+        batch(*inputs, "--out", out, "--shard", "{}/2".format(k), "--render", "--frames", "1..2", "--quiet")
+        reports.append(json.loads((out / "report-{}-of-2.json".format(k)).read_text()))
+    frames = sorted((f["input"], r["frame"]) for rep in reports for f in rep["files"] for r in f["renders"])
+    assert frames == sorted((p, n) for p in inputs for n in (1, 2)), "each (file, frame) once"
+    saved = sorted(f["input"] for rep in reports for f in rep["files"] if f["saved"])
+    assert saved == sorted(inputs), "each output saved by exactly one shard"
+    rendered = [r["path"] for rep in reports for f in rep["files"] for r in f["renders"] if "a.blend" in f["input"]]
+    assert sorted(os.path.basename(p) for p in rendered) == ["0001.exr", "0002.exr"]
+    assert all(os.path.isfile(p) for p in rendered)
+
+
+def test_dry_run_writes_no_blend_and_predicts(files, tmp_path):
+    out = tmp_path / "out"
+    code, _ = batch(files["a"], "--out", out, "--layers", "16", "--dry-run")
+    assert code == 0
+    assert sorted(os.listdir(out)) == ["report.json"]
+    report = json.loads((out / "report.json").read_text())
+    probe = next(m for m in report["files"][0]["materials"] if m["material"] == "Probe")
+    assert report["dry_run"] and probe["status"] == "applied" and probe["reads"] == 17
+    assert probe["predicted"]["points"] > 100 and 0 <= probe["predicted"]["p95"] < 1.0
+    disp = next(m for m in report["files"][0]["materials"] if m["material"] == "Disp")
+    assert disp["predicted"] == {"reason": "no camera sees the material"}
+
+
+def test_auto_layers_and_in_place(files, tmp_path):
+    out = tmp_path / "out"
+    code, _ = batch(files["a"], "--out", out, "--auto-layers", "0.5", "--method", "pom", "--in-place")
+    assert code == 0
+    report = json.loads((out / "report.json").read_text())
+    probe = next(m for m in report["files"][0]["materials"] if m["material"] == "Probe")
+    assert report["files"][0]["output"] == files["a"] and "auto layers" in probe["reason"]
+    layers = probe["settings"]["layers"]
+    assert 1 <= layers < 32
+    code, _ = batch(files["a"], "--out", out, "--auto-layers", "0.5", "--method", "pom", "--in-place")
+    report = json.loads((out / "report.json").read_text())
+    assert statuses(report, "a")["Probe"] == "skipped", "the same budget gives the same layers"
+
+
+ISOLATED = """
+import importlib.util, sys
+import bpy
+assert importlib.util.find_spec("parallax_addon") is None and importlib.util.find_spec("node_groups") is None
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1], load_ui=False, use_scripts=False)
+bpy.context.scene.render.filepath = sys.argv[2]
+bpy.ops.render.render(write_still=True)
+"""
+
+
+def test_outputs_render_with_parallax_without_the_add_on(files, tmp_path):
+    out = tmp_path / "out"
+    assert batch(files["a"], "--out", out, "--layers", "16", "--scale", "0.1")[0] == 0
+    # -I: isolated mode, no PYTHONPATH, no user site, and cwd (elsewhere anyway) not on sys.path
+    shot = tmp_path / "isolated.exr"
+    proc = subprocess.run(
+        [sys.executable, "-I", "-c", ISOLATED, str(out / "a.blend"), str(shot)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    isolated = render.read_exr(str(shot))
+
+    bpy.ops.wm.open_mainfile(filepath=str(out / "a.blend"), load_ui=False, use_scripts=False)
+    here, _ = render.render_array(bpy.context.scene)
+    bpy.ops.wm.open_mainfile(filepath=files["a"], load_ui=False, use_scripts=False)
+    flat, _ = render.render_array(bpy.context.scene)
+
+    covered = flat[..., 3] > 0.5
+    assert covered.mean() > 0.2
+    assert np.abs(isolated - here)[covered].max() < 1e-6, "identical without the add-on"
+    shift = np.linalg.norm((isolated - flat)[..., :2][covered], axis=-1)
+    assert np.median(shift) > 1e-3, "the saved output renders with parallax, not the flat UV"
