@@ -185,6 +185,12 @@ def test_dry_run_writes_no_blend_and_predicts(files, tmp_path):
     assert probe["predicted"]["points"] > 100 and 0 <= probe["predicted"]["p95"] < 1.0
     disp = next(m for m in report["files"][0]["materials"] if m["material"] == "Disp")
     assert disp["predicted"] == {"reason": "no camera sees the material"}
+    # --height settles materials detection finds nothing in; --materials picks by name
+    code, _ = batch(files["a"], "--out", out, "--dry-run", "--height", "disp_h", "--materials", "[GP]*")
+    report = json.loads((out / "report.json").read_text())
+    glass = report["files"][0]["materials"][0]
+    assert statuses(report, "a") == {"Glass": "applied", "Probe": "applied"}
+    assert glass["height_found"] == "fallback" and glass["settings"]["height"] == "disp_h"
 
 
 def test_auto_layers_and_in_place(files, tmp_path):
@@ -236,3 +242,50 @@ def test_outputs_render_with_parallax_without_the_add_on(files, tmp_path):
     assert np.abs(isolated - here)[covered].max() < 1e-6, "identical without the add-on"
     shift = np.linalg.norm((isolated - flat)[..., :2][covered], axis=-1)
     assert np.median(shift) > 1e-3, "the saved output renders with parallax, not the flat UV"
+
+
+WRAPPER = """
+import runpy, sys
+sys.path.insert(0, sys.argv[1])  # what Blender does for its extension repositories: bl_ext is importable
+script = sys.argv[2]
+sys.argv = ["blender", "-b", "-P", script, "--", *sys.argv[3:]]
+try:
+    runpy.run_path(script, run_name="__main__")
+except SystemExit as done:
+    used = sorted(m for m in sys.modules if m.endswith("tools.batch"))
+    print("USED", used, "CHECKOUT", "parallax_addon" in sys.modules)
+    sys.exit(done.code)
+"""
+
+
+@pytest.mark.parametrize("installed", [True, False])
+def test_blender_binary_script_finds_its_package(files, tmp_path, installed):
+    """tools/batch_script.py (`blender -b -P ... -- ARGS`) imports the add-on as bl_ext.<repo>.<id> when it
+    belongs to an installed extension, and from the checkout otherwise."""
+    import shutil
+
+    if installed:
+        root = tmp_path / "ext"
+        ext = root / "bl_ext" / "user_default" / "parallax_mapping"
+        for package in ("parallax_addon", "node_groups"):
+            shutil.copytree(os.path.join(ROOT, package), ext / package, ignore=shutil.ignore_patterns("__pycache__"))
+        shutil.copy(os.path.join(ROOT, "__init__.py"), ext / "__init__.py")
+        for folder in (root / "bl_ext", root / "bl_ext" / "user_default"):
+            (folder / "__init__.py").write_text("")
+        script = ext / "parallax_addon" / "tools" / "batch_script.py"
+    else:
+        root, script = tmp_path, os.path.join(ROOT, "parallax_addon", "tools", "batch_script.py")
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-I", "-c", WRAPPER, str(root), str(script), files["a"], "--out", str(out), "--quiet"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    if installed:
+        assert "USED ['bl_ext.user_default.parallax_mapping.parallax_addon.tools.batch'] CHECKOUT False" in proc.stdout
+    else:
+        assert "USED ['parallax_addon.tools.batch'] CHECKOUT True" in proc.stdout
+    assert statuses(json.loads((out / "report.json").read_text()), "a")["Probe"] == "applied"
