@@ -100,6 +100,8 @@ def _check_settings(settings, args):
     from ..api import errors
     from ..api.groups import make_spec  # noqa: F401  (bpy is loaded by now)
 
+    if args.layers is not None and (args.min_layers is not None or args.max_layers is not None):
+        raise Usage("give --layers (a fixed count) or --min-layers/--max-layers (adaptive), not both")
     try:
         if "scale" in settings:
             errors.depth_scale(settings["scale"])
@@ -293,6 +295,7 @@ class Batch:
             k: applied[k]
             for k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "units", "scale")
         }
+        result["settings"]["scale"] = float("{:.6g}".format(applied["scale"]))  # as typed, not float32's tail
         result["settings"]["height"] = applied["height"]["image"] or applied["height"]["group"]
         result["reads"] = _reads(applied)
         if applied["unrouted"]:

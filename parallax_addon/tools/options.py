@@ -66,8 +66,8 @@ def add_parallax_arguments(parser):
 
 def settings_from_args(args):
     """The api keyword arguments (apply / update / apply_or_update) of the parallax options given.
-    --min-layers / --max-layers turn on adaptive layers; --height and --auto-layers are left to the
-    command (they are read through their own names on `args`)."""
+    --min-layers / --max-layers turn on adaptive layers, --layers alone turns them off; --height and
+    --auto-layers are left to the command (they are read through their own names on `args`)."""
     out = {}
     for _flag, dest, _kwargs in OPTIONS:
         value = getattr(args, dest, None)
@@ -75,4 +75,6 @@ def settings_from_args(args):
             out[dest] = value
     if "min_layers" in out or "max_layers" in out:
         out["adaptive"] = True
+    elif "layers" in out:
+        out["adaptive"] = False  # a fixed count, also on a material that had adaptive layers
     return out
