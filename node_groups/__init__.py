@@ -3,6 +3,8 @@
 Callers read a group's stored identity only through these functions (spec_of, is_current, ...), never
 through its ID property keys, which belong to trees.py."""
 
+import json
+
 from .spec import (
     DEFAULT_REFINE,
     GROUP_VERSION,
@@ -33,6 +35,7 @@ __all__ = [
     "is_current",
     "is_generated",
     "is_intact",
+    "sampler_source",
     "node_counts",
     "read_height",
     "image_of",
@@ -70,6 +73,15 @@ def spec_of(group):
     if group is None or group.get(trees.KIND_PROP) != methods.KIND or trees.SETTINGS_PROP not in group:
         return None
     return spec_from_json(group[trees.SETTINGS_PROP])
+
+
+def sampler_source(group):
+    """The HeightSource an internal height-sampler group was built for, or None for any other tree."""
+    from . import trees
+
+    if group is None or group.get(trees.KIND_PROP) != "height_sampler" or trees.SETTINGS_PROP not in group:
+        return None
+    return HeightSource(**json.loads(group[trees.SETTINGS_PROP]))
 
 
 def is_current(group):

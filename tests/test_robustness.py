@@ -300,3 +300,30 @@ def test_apply_or_update_is_idempotent(plane):
     status, reason = api.apply_or_update(mat, layers=16, scale=0.1)
     assert status == "updated" and reason == "changed layers, scale"
     assert api.settings(mat)["layers"] == 16
+
+
+def test_a_copied_image_gets_its_own_group(plane):
+    image = scenes.float_image("h", blendfiles.field(13))
+    mat = blendfiles.with_unlinked_height("M", image, plane)
+    api.apply(mat, height=image, layers=4)
+    copy = image.copy()  # carries the original's tag
+    copy.pixels.foreach_set(np.zeros(len(copy.pixels), np.float32))
+    other = blendfiles.with_unlinked_height("Other", copy, plane)
+    node = api.apply(other, height=copy, layers=4)
+    assert node.node_tree != api.parallax_node(mat).node_tree
+    assert _sampler_images(node.node_tree) == {copy}
+    assert _sampler_images(api.parallax_node(mat).node_tree) == {image}
+    assert api.settings(mat)["height"]["image"] == "h"
+
+
+def test_the_original_keeps_its_tag_when_used_after_a_copy(plane):
+    image = scenes.float_image("h", blendfiles.field(13))
+    mat = blendfiles.with_unlinked_height("M", image, plane)
+    api.apply(mat, height=image, layers=4)
+    copy = image.copy()
+    other = blendfiles.with_unlinked_height("Other", image, plane)
+    api.apply(other, height=image, layers=4)  # the original again: shares the first group
+    assert api.parallax_node(other).node_tree == api.parallax_node(mat).node_tree
+    third = blendfiles.with_unlinked_height("Third", copy, plane)
+    assert _sampler_images(api.apply(third, height=copy, layers=4).node_tree) == {copy}
+    assert api.settings(mat)["height"]["image"] == "h"

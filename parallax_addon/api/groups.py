@@ -117,6 +117,17 @@ def upgrade_groups():
     return [g.name for g in stale]
 
 
+def _sampled(uid):
+    """The image that the height samplers built for image tag `uid` read, or None."""
+    for group in bpy.data.node_groups:
+        spec = node_groups.sampler_source(group)
+        if spec is not None and spec.image_uid == uid:
+            images = [n.image for n in group.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image]
+            if images:
+                return images[0]
+    return None
+
+
 def used_groups(trees):
     """Every generated group the given trees use, themselves included, before a change drops them:
     what purge() may remove afterwards."""
@@ -201,16 +212,23 @@ def height_datablock(source):
 
 def tagged(spec, height):
     """`spec` with its image identified by the tag on the datablock `height` (an Image or Image Texture
-    node), tagging the image first when it has no tag or shares one with another image (a copy): a
-    write, for the changing phase of apply / update / build_group."""
+    node), tagging the image first when it has no tag: a write, for the changing phase of apply /
+    update / build_group. Image.copy() copies the tag too: of the images sharing one, the image the
+    existing groups sample keeps it and the others get new tags."""
     if isinstance(height, bpy.types.ShaderNodeTexImage):
         height = height.image
     if not isinstance(height, bpy.types.Image) or not spec.height.image:
         return spec
-    uid = height.get(node_groups.IMAGE_UID_PROP, "")
-    if not uid or any(i != height and i.get(node_groups.IMAGE_UID_PROP) == uid for i in bpy.data.images):
-        uid = uuid.uuid4().hex[:16]
-        height[node_groups.IMAGE_UID_PROP] = uid
+    prop = node_groups.IMAGE_UID_PROP
+    uid = height.get(prop, "")
+    sharing = [i for i in bpy.data.images if i != height and uid and i.get(prop) == uid]
+    if sharing and _sampled(uid) not in (None, height):
+        sharing = [height]  # another image owns the tag: this one is the copy
+    if not uid:
+        sharing = [height]
+    for image in sharing:
+        image[prop] = uuid.uuid4().hex[:16]
+    uid = height[prop]
     if uid == spec.height.image_uid:
         return spec
     return dataclasses.replace(spec, height=dataclasses.replace(spec.height, image_uid=uid))
