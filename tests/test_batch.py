@@ -141,6 +141,14 @@ def test_a_second_run_over_the_outputs_adds_nothing(files, tmp_path):
     assert code == 0 and statuses(report, "a") == {"Disp": "updated", "Glass": "skipped", "Probe": "updated"}
 
 
+def test_options_given_win_over_the_displacement_node(files, tmp_path):
+    code, _ = batch(files["a"], "--out", tmp_path / "out", "--scale", "0.2", "--materials", "Disp")
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    disp = report["files"][0]["materials"][0]
+    assert code == 0 and disp["status"] == "applied" and "scale as given" in disp["reason"]
+    assert (disp["settings"]["scale"], disp["settings"]["units"]) == (0.2, "OBJECT")
+
+
 def test_bad_usage_exits_2_before_any_work(files, tmp_path):
     out = tmp_path / "out"
     assert batch(files["a"], "--out", out, "--no-such-option")[0] == 2

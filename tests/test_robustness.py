@@ -327,3 +327,15 @@ def test_the_original_keeps_its_tag_when_used_after_a_copy(plane):
     third = blendfiles.with_unlinked_height("Third", copy, plane)
     assert _sampler_images(api.apply(third, height=copy, layers=4).node_tree) == {copy}
     assert api.settings(mat)["height"]["image"] == "h"
+
+
+def test_apply_or_update_from_displacement_with_overrides(plane, tmp_path):
+    image = blendfiles.height_image(tmp_path, "h", blendfiles.field(14))
+    mat = blendfiles.with_displacement("D", image, plane, scale=0.1, midlevel=0.5)
+    before = api.snapshot(mat)
+    with pytest.raises(api.ParallaxError, match="midlevel"):  # refused after apply: rolled back
+        api.apply_or_update(mat, from_displacement=True, midlevel=float("nan"), scale=0.3)
+    assert api.snapshot(mat) == before and not api.has_record(mat) and _generated() == []
+    status, reason = api.apply_or_update(mat, from_displacement=True, scale=0.3)
+    s = api.settings(mat)
+    assert status == "applied" and (s["units"], s["scale"], s["midlevel"]) == ("OBJECT", pytest.approx(0.3), 0.5)

@@ -7,23 +7,39 @@ import math
 
 from .._deps import node_groups
 from . import materials, record
+from .errors import ParallaxError
 
 # Settings that are values on the group node (or clip nodes), not part of the group.
 _VALUES = ("scale", "reference", "midlevel", "clip_edges", "uv_map")
+# What apply(from_displacement=True) reads from the Displacement node; given explicitly, they win.
+_FROM_NODE = ("channel", "units", "scale", "midlevel")
 
 
 def apply_or_update(material, **settings):
     """(status, reason): "applied" (apply(material, **settings)), "updated" (update() with the settings
     that differ) or "skipped" (everything already as asked). Bad input raises ParallaxError before
-    anything changes, as apply and update do. On a material that has parallax, height and
+    anything changes, as apply and update do. With from_displacement=True, the channel, units, scale
+    and midlevel given win over the Displacement node's. On a material that has parallax, height and
     from_displacement are left as applied unless `height` names another source."""
     record.editable_tree(material)
     if not record.has_record(material):
+        later = {}
+        if settings.get("from_displacement"):
+            later = {k: settings.pop(k) for k in _FROM_NODE if settings.get(k) is not None}
         node = materials.apply(material, **settings)
+        if later:
+            try:
+                materials.update(material, **later)
+            except ParallaxError:
+                materials.remove(material)  # back exactly to before: a refused call changes nothing
+                raise
         spec = node_groups.spec_of(node.node_tree)
         source = spec.height.image or spec.height.group
         how = "its Displacement node" if settings.get("from_displacement") else repr(source)
-        return "applied", "{}, height from {}".format(node.node_tree.name, how)
+        reason = "{}, height from {}".format(node.node_tree.name, how)
+        if later:
+            reason += "; {} as given, not the node's".format(", ".join(sorted(later)))
+        return "applied", reason
     settings.pop("from_displacement", None)
     changed = differences(material, settings)
     if not changed:
