@@ -156,6 +156,9 @@ def test_bad_usage_exits_2_before_any_work(files, tmp_path):
     assert code == 2 and "does not exist" in err
     assert batch(files["a"], "--out", out, "--layers", "0")[0] == 2
     assert batch(files["a"], "--out", out, "--shard", "3/2")[0] == 2
+    assert batch(files["a"], "--out", out, "--layers", "8", "--max-layers", "16")[0] == 2
+    assert batch(files["a"], "--out", out, "--layers", "8", "--auto-layers", "0.5")[0] == 2
+    assert batch(files["a"], "--out", out, "--scale", "-1")[0] == 2
     assert batch(files["a"], "--out", out, "--frames", "1..3")[0] == 2, "--frames needs --render"
     assert not out.exists(), "nothing written"
     assert batch(files["a"], "--out", out)[0] == 0

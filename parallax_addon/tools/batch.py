@@ -102,6 +102,8 @@ def _check_settings(settings, args):
 
     if args.layers is not None and (args.min_layers is not None or args.max_layers is not None):
         raise Usage("give --layers (a fixed count) or --min-layers/--max-layers (adaptive), not both")
+    if args.layers is not None and args.auto_layers is not None:
+        raise Usage("--auto-layers chooses the layer count; drop --layers")
     try:
         if "scale" in settings:
             errors.depth_scale(settings["scale"])
@@ -197,7 +199,7 @@ class Batch:
             "ok": ok,
             "dry_run": self.args.dry_run,
             "shard": "{}/{}".format(k, n),
-            "settings": {k: v for k, v in self.plan["settings"].items()},
+            "settings": dict(self.plan["settings"]),
             "seconds": round(time.perf_counter() - self.t0, 3),
             "files": files,
         }
@@ -317,8 +319,8 @@ class Batch:
         key = "max_layers" if api.settings(material)["adaptive"] else "layers"
         if api.settings(material)[key] != layers:
             api.update(material, **{key: layers})
-            status = "updated" if status == "skipped" else status
-            reason = reason if status != "updated" or "changed" in reason else "changed layers"
+            if status == "skipped":
+                status, reason = "updated", "changed {}".format(key)
         verdict = "within" if met else "over"
         return status, "{}; auto layers {} (predicted p95 {:.3g} texel, {} {:g})".format(
             reason, layers, predicted.p95, verdict, self.args.auto_layers
