@@ -339,3 +339,17 @@ def test_apply_or_update_from_displacement_with_overrides(plane, tmp_path):
     status, reason = api.apply_or_update(mat, from_displacement=True, scale=0.3)
     s = api.settings(mat)
     assert status == "applied" and (s["units"], s["scale"], s["midlevel"]) == ("OBJECT", pytest.approx(0.3), 0.5)
+
+
+def test_update_with_true_displacement_and_a_deleted_height_is_refused_whole(plane, tmp_path):
+    image = blendfiles.height_image(tmp_path, "h", blendfiles.field(15))
+    mat = blendfiles.with_unlinked_height("M", image, plane)
+    api.apply(mat, height=image, layers=4, units="OBJECT", scale=0.05)
+    api.use_true_displacement(mat, True)
+    mat.node_tree.nodes.remove(mat.node_tree.nodes["Height"])
+    bpy.data.images.remove(image)
+    before = api.snapshot(mat)
+    with pytest.raises(api.ParallaxError, match="gone from the file"):
+        api.update(mat, scale=0.08)
+    assert api.snapshot(mat) == before and api.settings(mat)["true_displacement"]
+    assert mat.displacement_method == "DISPLACEMENT"

@@ -29,6 +29,19 @@ def check_can_switch_on(material, tree, spec):
             "switch to physical depth first: api.update(material, units='OBJECT', scale=...)".format(material.name)
         )
     output_node(tree)  # fails early if there is nowhere to plug displacement
+    check_height_exists(material, spec)
+
+
+def check_height_exists(material, spec):
+    """The Displacement path reads the group's height source: it must still be in the file (checked
+    before update() switches the path off to put it back)."""
+    source = spec.height
+    found = node_groups.image_of(source) if source.image else bpy.data.node_groups.get(source.group)
+    if found is None:
+        raise ParallaxError(
+            "the height {!r} of {!r} is gone from the file, so true displacement cannot be rebuilt; "
+            "pass height= another source to api.update()".format(source.image or source.group, material.name)
+        )
 
 
 def switch_on(material, tree, node, state, dicing_rate):

@@ -184,6 +184,9 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
             "(api.use_true_displacement(material, False)) or keep units OBJECT/WORLD"
         )
 
+    if state.get("displacement") and new is None:  # the path is rebuilt from the current source
+        displacement.check_height_exists(material, node_groups.spec_of(node.node_tree))
+
     # Validated; now change things.
     groups.upgrade_groups()
     displaced = state.get("displacement")

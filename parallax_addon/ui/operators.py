@@ -97,6 +97,13 @@ class PARALLAX_OT_apply(bpy.types.Operator):
         result = _run(self, apply_all, undo, where=lambda: materials[len(done)].name)
         if result == {"FINISHED"}:
             self.report({"INFO"}, "Parallax applied to {}".format(", ".join(m.name for m in done)))
+            unrouted = [t for m in done for t in api.settings(m)["unrouted"]]
+            if unrouted:  # inside node groups, which may be shared: not edited, so said
+                self.report(
+                    {"WARNING"},
+                    "These textures inside node groups keep the flat UV: {}; give the group a Vector input "
+                    "fed by the Parallax UV".format(", ".join(unrouted)),
+                )
         return result
 
 
