@@ -300,3 +300,40 @@ def test_blender_binary_script_finds_its_package(files, tmp_path, installed):
     else:
         assert "USED ['parallax_addon.tools.batch'] CHECKOUT True" in proc.stdout
     assert statuses(json.loads((out / "report.json").read_text()), "a")["Probe"] == "applied"
+
+
+def test_appended_material_with_a_colliding_image_name(fresh, tmp_path):
+    """A file whose own image 'h' collides with the image of a material appended from a library that
+    already has parallax: each keeps sampling its own image, in the saved output too."""
+    (tmp_path / "lib").mkdir()
+    scenes.reset()
+    lib_image = blendfiles.height_image(tmp_path / "lib", "h", blendfiles.field(5))
+    lib_mat = blendfiles.with_unlinked_height("Appended", lib_image, scenes.plane("LibPlane"))
+    api.apply(lib_mat, height=lib_image, layers=8)
+    lib = blendfiles.save(tmp_path / "lib" / "lib.blend")
+    blendfiles.scene_with_camera()
+    obj = scenes.plane()
+    blendfiles.with_unlinked_height("Mine", blendfiles.height_image(tmp_path, "h", blendfiles.field(6)), obj)
+    with bpy.data.libraries.load(lib, link=False) as (_, dst):
+        dst.materials = ["Appended"]
+    obj.data.materials.append(dst.materials[0])
+    path = blendfiles.save(tmp_path / "d.blend")
+
+    code, _ = batch(path, "--out", tmp_path / "out", "--layers", "8")
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert code == 0 and statuses(report, "d") == {"Appended": "skipped", "Mine": "applied"}
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "out" / "d.blend"), load_ui=False, use_scripts=False)
+
+    def sampled(name):
+        group = api.parallax_node(bpy.data.materials[name]).node_tree
+        sampler = next(
+            n.node_tree for n in group.nodes if n.bl_idname == "ShaderNodeGroup" and "Height" in n.node_tree.name
+        )
+        return {
+            os.path.normpath(bpy.path.abspath(n.image.filepath))
+            for n in sampler.nodes
+            if n.bl_idname == "ShaderNodeTexImage"
+        }
+
+    assert sampled("Mine") == {str(tmp_path / "h.exr")}
+    assert sampled("Appended") == {str(tmp_path / "lib" / "h.exr")}
