@@ -90,6 +90,7 @@ def files(fresh, tmp_path):
     return paths
 
 
+@pytest.mark.smoke
 def test_statuses_report_progress_and_untouched_inputs(files, tmp_path):
     before = {k: digest(p) for k, p in files.items()}
     out = tmp_path / "out"
@@ -228,6 +229,7 @@ bpy.ops.render.render(write_still=True)
 """
 
 
+@pytest.mark.smoke
 def test_outputs_render_with_parallax_without_the_add_on(files, tmp_path):
     out = tmp_path / "out"
     assert batch(files["a"], "--out", out, "--layers", "16", "--scale", "0.1")[0] == 0

@@ -47,6 +47,7 @@ def _library(tmp_path):
     return blendfiles.save(tmp_path / "lib.blend")
 
 
+@pytest.mark.smoke
 def test_linked_material_is_refused_and_nothing_changes(tmp_path):
     lib = _library(tmp_path)
     scenes.reset()
@@ -86,6 +87,7 @@ def test_library_override_is_refused(tmp_path):
 # Images by datablock, not by name
 
 
+@pytest.mark.smoke
 def test_renamed_height_image_keeps_update_and_true_displacement_working(plane, tmp_path):
     image = blendfiles.height_image(tmp_path, "h", blendfiles.field(2))
     mat = blendfiles.with_unlinked_height("M", image, plane)
@@ -103,6 +105,7 @@ def test_renamed_height_image_keeps_update_and_true_displacement_working(plane, 
     assert _sampler_images(api.parallax_node(mat).node_tree) == {image}
 
 
+@pytest.mark.smoke
 def test_appended_material_with_a_colliding_image_name_never_shares_a_group(tmp_path):
     # library: its own image "h" and a material with parallax reading it
     scenes.reset()
