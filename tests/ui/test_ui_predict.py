@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from ui_support import height_values, textured_material
 
-from parallax_addon import numpy_parallax, scenes
-from parallax_addon.ui import predict
+from parallax_addon import api, numpy_parallax, scenes
+from parallax_addon.ui import predict, properties
 
 # --------------------------------------------------------------------------------------------------
 # Prediction
@@ -135,3 +135,20 @@ def test_view_vectors_match_the_node_group_in_cycles(fresh, units):
     assert len(index) > 100
     got = pixels[..., :3].reshape(-1, 3)[index]
     assert np.abs(got - view).max() < 1e-4 * max(1.0, np.abs(view).max())
+
+
+def test_the_api_predicts_what_the_panel_predicts_for_the_applied_settings(scene):
+    """api.predict_error / api.smallest_layers (the batch command's) read the applied settings; the
+    panel's prediction reads the panel's: for the same settings they agree exactly."""
+    mat = scene["mat"]
+    s = mat.parallax
+    s.method, s.layers, s.scale = "pom", 6, 0.08
+    api.apply(mat, **properties.api_kwargs(mat))
+    predict.clear_cache()
+    panel, applied = predict.predict(mat), api.predict_error(mat)
+    assert applied.ok and applied.n > 100
+    assert (applied.mean, applied.p95) == (panel.mean, panel.p95)
+    layers, result, met = api.smallest_layers(mat, 0.2, cameras=[scene["cam"]])
+    assert met and layers == predict.smallest_layers(mat, 0.2, [scene["cam"]])[0]
+    s.layers = layers
+    assert predict.predict(mat).p95 == result.p95 <= 0.2
