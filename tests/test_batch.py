@@ -184,6 +184,8 @@ def test_shards_cover_every_file_and_frame_once(files, tmp_path):
     rendered = [r["path"] for rep in reports for f in rep["files"] for r in f["renders"] if "a.blend" in f["input"]]
     assert sorted(os.path.basename(p) for p in rendered) == ["0001.exr", "0002.exr"]
     assert all(os.path.isfile(p) for p in rendered)
+    code, err = batch(files["a"], "--out", out, "--in-place", "--render", "--frames", "1..1")
+    assert code == 2 and "0001.exr' exists" in err, "frames are not overwritten silently"
 
 
 def test_dry_run_writes_no_blend_and_predicts(files, tmp_path):
@@ -198,7 +200,10 @@ def test_dry_run_writes_no_blend_and_predicts(files, tmp_path):
     disp = next(m for m in report["files"][0]["materials"] if m["material"] == "Disp")
     assert disp["predicted"] == {"reason": "no camera sees the material"}
     # --height settles materials detection finds nothing in; --materials picks by name
-    code, _ = batch(files["a"], "--out", out, "--dry-run", "--height", "disp_h", "--materials", "[GP]*")
+    code, err = batch(files["a"], "--out", out, "--dry-run", "--height", "disp_h")
+    assert code == 2 and "report.json' exists" in err, "the report is not overwritten silently either"
+    args = ("--dry-run", "--height", "disp_h", "--materials", "[GP]*", "--force")
+    code, _ = batch(files["a"], "--out", out, *args)
     report = json.loads((out / "report.json").read_text())
     glass = report["files"][0]["materials"][0]
     assert statuses(report, "a") == {"Glass": "applied", "Probe": "applied"}
@@ -214,7 +219,7 @@ def test_auto_layers_and_in_place(files, tmp_path):
     assert report["files"][0]["output"] == files["a"] and "auto layers" in probe["reason"]
     layers = probe["settings"]["layers"]
     assert 1 <= layers < 32
-    code, _ = batch(files["a"], "--out", out, "--auto-layers", "0.5", "--method", "pom", "--in-place")
+    code, _ = batch(files["a"], "--out", out, "--auto-layers", "0.5", "--method", "pom", "--in-place", "--force")
     report = json.loads((out / "report.json").read_text())
     assert statuses(report, "a")["Probe"] == "skipped", "the same budget gives the same layers"
 

@@ -10,6 +10,7 @@ The rule, in order:
    ambiguous material when it is one of the candidates.
 Reads only."""
 
+import os
 from dataclasses import dataclass, field
 
 import bpy
@@ -94,8 +95,6 @@ def _feeds_colour(link, depth=0):
 def resolve_image(name_or_path):
     """An image for a --height option: one of the file's images by name, else an image file loaded
     (an existing datablock of that file reused). ParallaxError when neither."""
-    import os
-
     image = bpy.data.images.get(name_or_path)
     if image is not None:
         return image

@@ -9,6 +9,7 @@ nothing failed, 1 when something failed (the rest still ran), 2 for bad usage fo
 
 import argparse
 import fnmatch
+import glob
 import json
 import os
 import sys
@@ -171,7 +172,8 @@ class Batch:
         self.done = 0
 
     def prepare(self):
-        """Split the work and check the outputs this shard writes (Usage: exit status 2, nothing done).
+        """Split the work and check that the outputs this shard writes (its .blend files, frames and report)
+        do not exist unless --force (Usage: exit status 2, nothing done).
         Without --frames, --render reads each file's frame range (opening it changes nothing)."""
         work = self._work()
         k, n = self.plan["shard"]
@@ -185,10 +187,21 @@ class Batch:
             frames = [frame for f, frame in mine if f == path and frame is not None]
             owner = first[path] % n == k - 1  # the shard with the file's first item saves its output
             output = self.plan["outputs"][path]
-            if owner and not self.args.dry_run and output != path and os.path.exists(output) and not self.args.force:
-                raise Usage("output {!r} exists; pass --force to overwrite it or choose another --out".format(output))
+            if owner and not self.args.dry_run and output != path:
+                self._not_there(output)
+            if not self.args.dry_run:
+                folder = os.path.join(self.plan["out"], self.plan["stems"][path])
+                for frame in frames:
+                    for name in glob.glob(os.path.join(glob.escape(folder), "{:04d}.*".format(frame))):
+                        self._not_there(name)
             if frames or owner:
                 self.jobs.append((path, frames, owner))
+        self._not_there(self.plan["report"])
+
+    def _not_there(self, path):
+        """Outputs are never overwritten silently: an existing one is bad usage without --force."""
+        if os.path.exists(path) and not self.args.force:
+            raise Usage("output {!r} exists; pass --force to overwrite it or choose another --out".format(path))
 
     def run(self):
         k, n = self.plan["shard"]
