@@ -92,16 +92,17 @@ def files(fresh, tmp_path):
 
 @pytest.mark.smoke
 def test_statuses_report_progress_and_untouched_inputs(files, tmp_path):
+    broken = tmp_path / "in" / "broken.blend"
+    broken.write_bytes(b"not a blend file")
+    files = dict(files, broken=str(broken))
     before = {k: digest(p) for k, p in files.items()}
     out = tmp_path / "out"
-    code, err = batch(files["a"], files["b"], files["c"], "--out", out, "--layers", "8")
+    code, err = batch(files["broken"], files["a"], files["b"], files["c"], "--out", out, "--layers", "8")
     assert code == 1, "a failed material makes the exit status 1; the rest still ran"
     report = json.loads((out / "report.json").read_text())
-    assert report["ok"] is False and [os.path.basename(f["output"]) for f in report["files"]] == [
-        "a.blend",
-        "b.blend",
-        "c.blend",
-    ]
+    assert [os.path.basename(f["output"]) for f in report["files"]] == ["broken.blend", "a.blend", "b.blend", "c.blend"]
+    assert report["ok"] is False and "cannot open" in report["files"][0]["error"]
+    report["files"].pop(0)
     assert statuses(report, "a") == {"Disp": "applied", "Glass": "skipped", "Probe": "applied"}
     assert statuses(report, "b") == {"NoUV": "failed"}
     assert statuses(report, "c") == {"LibMat": "failed"}
@@ -113,7 +114,7 @@ def test_statuses_report_progress_and_untouched_inputs(files, tmp_path):
     assert "no UV map" in b["materials"][0]["reason"]
     assert "linked from" in c["materials"][0]["reason"] and "make it local" in c["materials"][0]["reason"]
     assert all(f["saved"] for f in report["files"])
-    assert "[1/3] a Disp applied" in err and "ETA" in err
+    assert "[2/4] a Disp applied" in err and "ETA" in err
     assert {k: digest(p) for k, p in files.items()} == before, "inputs are never modified"
 
     # the saved output has parallax; the linked material's library is untouched too
