@@ -96,10 +96,10 @@ def _plan(args):
 
 
 def _check_settings(settings, args):
-    """The option values every material would refuse (a layer count of 0, a negative scale...)."""
+    """The option values every material would refuse (a layer count of 0, a negative scale...), checked
+    with the settings' own validation on a stand-in height."""
     from .._deps import node_groups
     from ..api import errors
-    from ..api.groups import make_spec  # noqa: F401  (bpy is loaded by now)
 
     if args.layers is not None and (args.min_layers is not None or args.max_layers is not None):
         raise Usage("give --layers (a fixed count) or --min-layers/--max-layers (adaptive), not both")
@@ -111,7 +111,7 @@ def _check_settings(settings, args):
         if "midlevel" in settings:
             errors.finite("midlevel", settings["midlevel"])
         spec = node_groups.GroupSpec(
-            method=settings.get("method", "pom"),
+            method=settings.get("method", "relief" if "refine_steps" in settings else "pom"),
             layers=settings.get("layers", 32),
             adaptive=settings.get("adaptive", False),
             min_layers=settings.get("min_layers", 1),
