@@ -356,3 +356,20 @@ def test_update_with_true_displacement_and_a_deleted_height_is_refused_whole(pla
         api.update(mat, scale=0.08)
     assert api.snapshot(mat) == before and api.settings(mat)["true_displacement"]
     assert mat.displacement_method == "DISPLACEMENT"
+
+
+def test_a_group_whose_height_group_was_deleted_is_refused_and_blocks_nothing_else(plane):
+    waves = bpy.data.node_groups.new("Waves", "ShaderNodeTree")
+    waves.interface.new_socket("UV", in_out="INPUT", socket_type="NodeSocketVector")
+    waves.interface.new_socket("Height", in_out="OUTPUT", socket_type="NodeSocketFloat")
+    wave, out = waves.nodes.new("ShaderNodeTexWave"), waves.nodes.new("NodeGroupOutput")
+    waves.links.new(wave.outputs["Fac"], out.inputs[0])
+    mat = blendfiles.material("Procedural", plane)
+    api.apply(mat, height=waves, method="steep", layers=4)
+    bpy.data.node_groups.remove(waves)
+    with pytest.raises(api.ParallaxError, match="'Waves' of 'Procedural' is gone"):
+        api.update(mat, scale=0.1)
+    assert api.settings(mat)["height"]["group"] == "Waves", "reads still work"
+    image = scenes.float_image("h", blendfiles.field(16))
+    other = blendfiles.with_unlinked_height("Other", image, plane)
+    assert api.apply_or_update(other, height=image, layers=4)[0] == "applied"

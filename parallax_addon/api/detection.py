@@ -77,7 +77,7 @@ def height_candidates(tree):
     for node in tree.nodes:
         if node.bl_idname != "ShaderNodeTexImage" or node.image is None:
             continue
-        if node.image.colorspace_settings.name != "Non-Color":
+        if not node.image.colorspace_settings.is_data:  # Non-Color, or another data space of the config
             continue
         if not any(_feeds_colour(link) for out in node.outputs for link in out.links):
             found.append(node)

@@ -112,8 +112,10 @@ def upgrade_groups():
         if node_groups.spec_of(g) is not None and not (node_groups.is_current(g) and node_groups.is_intact(g))
     ]
     for group in stale:
-        if group.library is None:
+        if group.library is None and height_datablock(node_groups.spec_of(group).height) is not None:
             build(node_groups.spec_of(group), group=group)
+        # else its height source is gone and it cannot be rebuilt: left as it is, and a call on a
+        # material that uses it refuses clearly (materials._require_node) instead of every call failing
     return [g.name for g in stale]
 
 

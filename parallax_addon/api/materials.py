@@ -139,7 +139,7 @@ def settings(material):
     its Displacement-node name), clip_edges, uv_map, whether true displacement is on, and `unrouted`:
     the textures inside the user's node groups that still read the flat UV (consumers.inside_groups).
     Reads only."""
-    node = _require_node(material)
+    node = _require_node(material, repairable=False)
     state = record.load(material)
     spec = node_groups.spec_of(node.node_tree)
     out = spec.canonical()
@@ -279,7 +279,7 @@ def has_displacement_node(material):
         return False
 
 
-def _require_node(material):
+def _require_node(material, repairable=True):
     record.material_tree(material)
     record.load(material)
     node = parallax_node(material)
@@ -287,6 +287,8 @@ def _require_node(material):
         raise ParallaxError(
             "the parallax node of {!r} was deleted or replaced; run api.remove() to clean up".format(material.name)
         )
+    if repairable and not node_groups.is_intact(node.node_tree):  # the next write rebuilds it, height permitting
+        displacement.check_height_exists(material, node_groups.spec_of(node.node_tree))
     return node
 
 
