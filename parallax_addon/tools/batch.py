@@ -304,6 +304,8 @@ class Batch:
                 status, reason = self._auto_layers(material, status, reason)
         except api.ParallaxError as err:
             return dict(result, status="failed", reason=str(err))
+        except Exception as err:  # a bug or a Blender error: this material fails, the batch goes on
+            return dict(result, status="failed", reason="unexpected {}: {}".format(type(err).__name__, err))
         result.update(status=status, reason=reason)
         applied = api.settings(material)
         result["settings"] = {
