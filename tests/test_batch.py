@@ -182,11 +182,19 @@ def test_shards_cover_every_file_and_frame_once(files, tmp_path):
     assert frames == sorted((p, n) for p in inputs for n in (1, 2)), "each (file, frame) once"
     saved = sorted(f["input"] for rep in reports for f in rep["files"] if f["saved"])
     assert saved == sorted(inputs), "each output saved by exactly one shard"
+    assert not any("error" in f for rep in reports for f in rep["files"])
     rendered = [r["path"] for rep in reports for f in rep["files"] for r in f["renders"] if "a.blend" in f["input"]]
     assert sorted(os.path.basename(p) for p in rendered) == ["0001.exr", "0002.exr"]
     assert all(os.path.isfile(p) for p in rendered)
     code, err = batch(files["a"], "--out", out, "--in-place", "--render", "--frames", "1..1")
     assert code == 2 and "0001.exr' exists" in err, "frames are not overwritten silently"
+    # the scene's own frame range (1..3 in a.blend), and a file that cannot be opened fails alone
+    broken = tmp_path / "broken.blend"
+    broken.write_bytes(b"not a blend file")
+    code, _ = batch(broken, files["a"], "--out", tmp_path / "range", "--render", "--quiet")
+    report = json.loads((tmp_path / "range" / "report.json").read_text())
+    assert code == 1 and "cannot open" in report["files"][0]["error"]
+    assert [r["frame"] for r in report["files"][1]["renders"]] == [1, 2, 3]
 
 
 def test_dry_run_writes_no_blend_and_predicts(files, tmp_path):

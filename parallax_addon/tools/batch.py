@@ -225,6 +225,9 @@ class Batch:
                 work.append((path, None))
                 continue
             frames = self.plan["frames"] or _scene_range(path)
+            if frames is None:  # it cannot be opened: one item, that fails with the reason when run
+                work.append((path, None))
+                continue
             work += [(path, frame) for frame in range(frames[0], frames[1] + 1)]
         return work
 
@@ -275,7 +278,7 @@ class Batch:
                 entry["saved"] = True
             except Exception as err:
                 entry["error"] = "cannot save {!r}: {}".format(output, err)
-        if save and not self.args.render:  # with --render the items are frames
+        if save and not frames:  # with --render the items are frames
             self._tick("{} {}".format(stem, "checked" if self.args.dry_run else "saved"))
         for frame in frames:
             entry["renders"].append(self._render(stem, frame))
@@ -367,10 +370,13 @@ class Batch:
 
 
 def _scene_range(path):
-    """The frame range of the scene a file opens with."""
+    """The frame range of the scene a file opens with, or None when it cannot be opened."""
     import bpy
 
-    open_untrusted(path)
+    try:
+        open_untrusted(path)
+    except RuntimeError:
+        return None
     scene = bpy.context.scene
     return scene.frame_start, scene.frame_end
 
