@@ -280,6 +280,13 @@ def test_find_height_follows_the_documented_rule(plane, tmp_path):
     nt.links.new(ntex.outputs["Color"], nmap.inputs["Color"])
     assert api.find_height(normal).height.image == h1
 
+    twice = blendfiles.with_unlinked_height("Twice", h1)  # one image in two nodes is one candidate
+    bump = twice.node_tree.nodes.new("ShaderNodeBump")
+    second = twice.node_tree.nodes.new("ShaderNodeTexImage")
+    second.image = h1
+    twice.node_tree.links.new(second.outputs["Color"], bump.inputs["Height"])
+    assert api.find_height(twice).how == "image"
+
     both = blendfiles.with_unlinked_height("Both", h1)
     both.node_tree.nodes.new("ShaderNodeTexImage").image = h2
     found = api.find_height(both)

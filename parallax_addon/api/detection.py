@@ -3,7 +3,7 @@
 The rule, in order:
 1. A Displacement node feeding the active Material Output wins: its Height texture, space, scale and
    midlevel are taken (apply(from_displacement=True)).
-2. Else the one Image Texture whose image is Non-Color data and whose outputs feed no colour input
+2. Else the one image, in Image Textures, that is Non-Color data and whose outputs feed no colour input
    (a colour input is a Base Color, an Emission Color, a Normal Map's Color...: albedo and normal maps
    are never heights). Two or more such textures are ambiguous: reported with their images, not guessed.
 3. Else the caller's fallback image (a batch command's --height); the fallback also settles an
@@ -49,6 +49,8 @@ def find_height(material, fallback=None):
         else:
             return HeightFound(taken["height"], "displacement", settings={"from_displacement": True})
     candidates = height_candidates(tree)
+    # One image read by several nodes (a Bump's and an unlinked one, say) is one candidate.
+    candidates = [n for i, n in enumerate(candidates) if n.image not in [c.image for c in candidates[:i]]]
     names = [node.image.name for node in candidates]
     if displacement_error:
         found = HeightFound(reason=displacement_error, candidates=names)
