@@ -279,6 +279,9 @@ def test_find_height_follows_the_documented_rule(plane, tmp_path):
     ntex.image = h2
     nt.links.new(ntex.outputs["Color"], nmap.inputs["Color"])
     assert api.find_height(normal).height.image == h1
+    again = normal.node_tree.nodes.new("ShaderNodeTexImage")  # the normal map's image, unlinked here
+    again.image = h2
+    assert api.find_height(normal).candidates == ["h1"], "an image a colour input uses is never a height"
 
     twice = blendfiles.with_unlinked_height("Twice", h1)  # one image in two nodes is one candidate
     bump = twice.node_tree.nodes.new("ShaderNodeBump")

@@ -74,16 +74,11 @@ def find_height(material, fallback=None):
 
 
 def height_candidates(tree):
-    """Image Texture nodes with a Non-Color image none of whose outputs reach a colour input."""
-    found = []
-    for node in tree.nodes:
-        if node.bl_idname != "ShaderNodeTexImage" or node.image is None:
-            continue
-        if not node.image.colorspace_settings.is_data:  # Non-Color, or another data space of the config
-            continue
-        if not any(_feeds_colour(link) for out in node.outputs for link in out.links):
-            found.append(node)
-    return found
+    """Image Texture nodes with a Non-Color image that no node of the tree feeds into a colour input."""
+    textures = [n for n in tree.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image is not None]
+    coloured = {n.image for n in textures if any(_feeds_colour(link) for out in n.outputs for link in out.links)}
+    # is_data: Non-Color, or another data space of the colour configuration
+    return [n for n in textures if n.image.colorspace_settings.is_data and n.image not in coloured]
 
 
 def _feeds_colour(link, depth=0):
