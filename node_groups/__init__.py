@@ -39,6 +39,7 @@ __all__ = [
     "node_counts",
     "read_height",
     "image_of",
+    "sampled_image",
     "IMAGE_UID_PROP",
 ]
 
@@ -116,6 +117,23 @@ def image_of(source):
         if tagged:
             return next((i for i in tagged if i.name == source.image), tagged[0])
     return bpy.data.images.get(source.image) if source.image else None
+
+
+def sampled_image(group):
+    """The Image the height sampler inside a parallax group actually reads (the node's pointer, which
+    renames and appends keep), or None (a node-group height, or a broken group)."""
+    from . import trees
+
+    seen, todo = set(), [group]
+    while todo:
+        tree = todo.pop()
+        if tree is None or tree.name_full in seen:
+            continue
+        seen.add(tree.name_full)
+        if tree.get(trees.KIND_PROP) == "height_sampler":
+            return next((n.image for n in tree.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image), None)
+        todo += [n.node_tree for n in tree.nodes if n.bl_idname == "ShaderNodeGroup"]
+    return None
 
 
 def read_height(tree, height, uv, top=1.0, origin=(0.0, 0.0)):

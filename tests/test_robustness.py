@@ -383,3 +383,42 @@ def test_a_group_whose_height_group_was_deleted_is_refused_and_blocks_nothing_el
     image = scenes.float_image("h", blendfiles.field(16))
     other = blendfiles.with_unlinked_height("Other", image, plane)
     assert api.apply_or_update(other, height=image, layers=4)[0] == "applied"
+
+
+def _untag(image):
+    """Make the file look as if saved before images were tagged: no tag, groups record the name only."""
+    import json
+
+    del image["px_image_uid"]
+    for group in bpy.data.node_groups:
+        if "px_settings" in group:
+            settings = json.loads(group["px_settings"])
+            (settings.get("height") or settings).pop("image_uid", None)
+            group["px_settings"] = json.dumps(settings, sort_keys=True)
+
+
+def test_an_appended_material_from_an_older_file_keeps_reading_its_own_image(tmp_path):
+    (tmp_path / "lib").mkdir()
+    scenes.reset()
+    lib_image = blendfiles.height_image(tmp_path / "lib", "h", blendfiles.field(17))
+    lib_mat = blendfiles.with_unlinked_height("Appended", lib_image, scenes.plane("LibPlane"))
+    api.apply(lib_mat, height=lib_image, layers=8, units="OBJECT", scale=0.05)
+    _untag(lib_image)
+    lib = blendfiles.save(tmp_path / "lib.blend")
+    scenes.reset()
+    obj = scenes.plane()
+    own = blendfiles.height_image(tmp_path, "h", blendfiles.field(18))
+    mine = blendfiles.with_unlinked_height("Mine", own, obj)
+    with bpy.data.libraries.load(lib, link=False) as (src, dst):
+        dst.materials = ["Appended"]
+    appended = dst.materials[0]
+    obj.data.materials.append(appended)
+    theirs = bpy.data.images["h.001"]
+    assert api.settings(appended)["height"]["image"] == "h.001", "the image it samples, not the recorded name"
+    assert _sampler_images(api.apply(mine, height=own, layers=8).node_tree) == {own}
+    api.update(appended, layers=12)
+    assert _sampler_images(api.parallax_node(appended).node_tree) == {theirs}
+    api.use_true_displacement(appended, True)
+    disp_tex = [n for n in appended.node_tree.nodes if n.bl_idname == "ShaderNodeTexImage" and "Displacement" in n.name]
+    assert [n.image for n in disp_tex] == [theirs]
+    assert _sampler_images(api.parallax_node(mine).node_tree) == {own}

@@ -6,7 +6,7 @@ to be put back."""
 import bpy
 
 from .._deps import node_groups
-from . import consumers, record
+from . import consumers, groups, record
 from .errors import ParallaxError, finite
 from .reading import output_node
 
@@ -22,22 +22,22 @@ def check_dicing_rate(dicing_rate):
     return dicing_rate
 
 
-def check_can_switch_on(material, tree, spec):
+def check_can_switch_on(material, tree, group):
+    spec = node_groups.spec_of(group)
     if spec.units == "UV":
         raise ParallaxError(
             "material {!r} uses UV units, which have no size on the mesh; "
             "switch to physical depth first: api.update(material, units='OBJECT', scale=...)".format(material.name)
         )
     output_node(tree)  # fails early if there is nowhere to plug displacement
-    check_height_exists(material, spec)
+    check_height_exists(material, group)
 
 
-def check_height_exists(material, spec):
+def check_height_exists(material, group):
     """The Displacement path reads the group's height source: it must still be in the file (checked
     before update() switches the path off to put it back)."""
-    source = spec.height
-    found = node_groups.image_of(source) if source.image else bpy.data.node_groups.get(source.group)
-    if found is None:
+    source = node_groups.spec_of(group).height
+    if groups.current_height(group) is None:
         raise ParallaxError(
             "the height {!r} of {!r} is gone from the file, so true displacement cannot be rebuilt; "
             "pass height= another source to api.update()".format(source.image or source.group, material.name)

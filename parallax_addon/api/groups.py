@@ -212,6 +212,24 @@ def height_datablock(source):
     return node_groups.image_of(source) if source.image else bpy.data.node_groups.get(source.group)
 
 
+def current_height(group):
+    """The height datablock a parallax group reads now: its node group; its image by tag; for a group
+    built before images were tagged, the image its sampler points at (not the recorded name, which an
+    append may have given to another image)."""
+    source = node_groups.spec_of(group).height
+    if source.group:
+        return bpy.data.node_groups.get(source.group)
+    if source.image_uid:
+        return node_groups.image_of(source)
+    return node_groups.sampled_image(group) or node_groups.image_of(source)
+
+
+def is_untagged(group):
+    """A group whose image source was recorded by name only (built before images were tagged)."""
+    source = node_groups.spec_of(group).height
+    return bool(source.image) and not source.image_uid
+
+
 def tagged(spec, height):
     """`spec` with its image identified by the tag on the datablock `height` (an Image or Image Texture
     node), tagging the image first when it has no tag: a write, for the changing phase of apply /

@@ -143,7 +143,7 @@ def settings(material):
     state = record.load(material)
     spec = node_groups.spec_of(node.node_tree)
     out = spec.canonical()
-    image = node_groups.image_of(spec.height) if spec.height.image else None
+    image = groups.current_height(node.node_tree) if spec.height.image else None
     if image is not None:
         out["height"]["image"] = image.name  # its name now (the group recorded the name it was built with)
     reference = node.inputs["Reference"].default_value
@@ -177,7 +177,10 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
         consumers.check_uv_map(material, uv_map)
         changes["uv_map"] = uv_map
     output = clip.surface_output(tree) if clip_edges and not state.get("clip") else None
-    new, height = merged_spec(node, state, changes) if changes else (None, None)
+    # A group recorded by image name only is re-keyed by the image's tag on this write (as a changed
+    # setting would be), so that true displacement and later calls read the image it samples.
+    legacy = groups.is_untagged(node.node_tree)
+    new, height = merged_spec(node, state, changes) if changes or legacy else (None, None)
     if new is not None and state.get("displacement") and new.units == "UV":
         raise ParallaxError(
             "true displacement is on and needs physical units; turn it off first "
@@ -185,7 +188,7 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
         )
 
     if state.get("displacement") and new is None:  # the path is rebuilt from the current source
-        displacement.check_height_exists(material, node_groups.spec_of(node.node_tree))
+        displacement.check_height_exists(material, node.node_tree)
 
     # Validated; now change things.
     groups.upgrade_groups()
@@ -234,7 +237,7 @@ def merged_spec(node, state, changes):
     if "method" in changes and "refine_steps" not in changes:
         kwargs["refine_steps"] = None
     kwargs.update(changes)
-    height = kwargs.pop("height", None) or groups.height_datablock(h)
+    height = kwargs.pop("height", None) or groups.current_height(node.node_tree)
     if height is None and h.image:
         raise ParallaxError(
             "the height image {!r} of {!r} is gone from the file; pass height= another image".format(
@@ -260,8 +263,11 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
     record.sync_node_name(state, node)
     dicing_rate = displacement.check_dicing_rate(dicing_rate)
     if enabled:
-        displacement.check_can_switch_on(material, tree, node_groups.spec_of(node.node_tree))
+        displacement.check_can_switch_on(material, tree, node.node_tree)
+        legacy = merged_spec(node, state, {}) if groups.is_untagged(node.node_tree) else None
         groups.upgrade_groups()
+        if legacy is not None:  # re-keyed by the image's tag first (see update), so the path reads it
+            _swap_group(node, groups.tagged(*legacy))
         if state.get("displacement"):
             displacement.switch_off(material, tree, state)
         displacement.switch_on(material, tree, node, state, dicing_rate)
@@ -288,7 +294,7 @@ def _require_node(material, repairable=True):
             "the parallax node of {!r} was deleted or replaced; run api.remove() to clean up".format(material.name)
         )
     if repairable and not node_groups.is_intact(node.node_tree):  # the next write rebuilds it, height permitting
-        displacement.check_height_exists(material, node_groups.spec_of(node.node_tree))
+        displacement.check_height_exists(material, node.node_tree)
     return node
 
 
