@@ -6,7 +6,9 @@
 - height sampler: UV -> normalised depth (0 = top of the relief), the only place heights are read;
 - layer step: one iteration of the tutorial's loop, carrying (UV, T, D, Prev) forward;
 - layer chunk: a run of layer steps, so a 256-layer group holds 16 nodes instead of 256;
-- refine step: one bisection (relief) or regula falsi (secant) step on the bracket around the hit.
+- refine step: one bisection (relief) or regula falsi (secant) step on the bracket around the hit;
+- tangent frame / surface frame and relief normal: the Normal output (the relief's world normal at
+  the traced UV, from four height reads).
 
 Internal groups are named with a leading dot so Blender's group menus hide them.
 """
@@ -14,9 +16,10 @@ Internal groups are named with a leading dot so Blender's group menus hide them.
 import bpy
 
 from . import trees
-from .spec import SpecError
+from .spec import PROCEDURAL_NORMAL_STEP, SpecError
 
 CHUNK = 16  # layer steps per chunk group
+_FRAME = [("A", "VECTOR", None), ("B", "VECTOR", None), ("C", "VECTOR", None)]
 
 # The Normal Map node returns the world tangent and the signed bitangent exactly for rotated,
 # mirrored and negatively scaled objects (tests/test_tangent_frame.py); the third colour gives its base normal.
@@ -66,31 +69,9 @@ def surface_view(units):
         t.at(0, 0)
         geo = t.add("ShaderNodeNewGeometry")
         incoming, ng = geo.outputs["Incoming"], geo.outputs["True Normal"]
-        u, v, _ = t.separate(uv)
-        grads = []
-        for k, comp in enumerate((u, v)):
-            t.at(1, 2 * k)
-            bump = t.add("ShaderNodeBump")
-            t.set(bump.inputs["Height"], comp)
-            t.set(bump.inputs["Normal"], ng)
-            bump.inputs["Distance"].default_value = 1.0  # divided out below
-            if "Filter Width" in bump.inputs:  # 4.3+: 1 pixel, the widest (most precise) difference
-                bump.inputs["Filter Width"].default_value = 1.0
-            t.at(2, 2 * k)
-            cos = t.vmath("DOT_PRODUCT", bump.outputs[0], ng)
-            t.at(3, 2 * k)
-            grads.append(t.vmath("SUBTRACT", ng, t.vmath("SCALE", bump.outputs[0], scale=t.math("DIVIDE", 1.0, cos))))
+        grads = _uv_gradients(t, uv, ng)
         t.at(4, 0)
-        if units == "WORLD":
-            w = geo.outputs["Normal"]
-        else:  # OBJECT: Cycles displaces by M * normalize(M^T N), so non-uniform scale stretches depth
-            to_obj = t.add("ShaderNodeVectorTransform", vector_type="NORMAL", convert_from="WORLD", convert_to="OBJECT")
-            t.set(to_obj.inputs[0], geo.outputs["Normal"])
-            to_world = t.add(
-                "ShaderNodeVectorTransform", vector_type="VECTOR", convert_from="OBJECT", convert_to="WORLD"
-            )
-            t.set(to_world.inputs[0], t.vmath("NORMALIZE", to_obj.outputs[0]))
-            w = to_world.outputs[0]
+        w = _displacement_direction(t, geo, units)
         t.at(5, 0)
         v_n = t.vmath("DOT_PRODUCT", incoming, ng)
         vz = t.math("DIVIDE", v_n, t.vmath("DOT_PRODUCT", ng, w))
@@ -115,6 +96,133 @@ def surface_view(units):
         f".PX Surface View {units.title()}",
         inputs=[("UV", "VECTOR", None)],
         outputs=[("View", "VECTOR", None), ("Cos", "FLOAT", None)],
+        build=build,
+    )
+
+
+def _uv_gradients(t, uv, ng):
+    """World surface gradients of the u and v components of `uv`, from two Bump nodes (columns 1-3)."""
+    u, v, _ = t.separate(uv)
+    grads = []
+    for k, comp in enumerate((u, v)):
+        t.at(1, 2 * k)
+        bump = t.add("ShaderNodeBump")
+        t.set(bump.inputs["Height"], comp)
+        t.set(bump.inputs["Normal"], ng)
+        bump.inputs["Distance"].default_value = 1.0  # divided out below
+        if "Filter Width" in bump.inputs:  # 4.3+: 1 pixel, the widest (most precise) difference
+            bump.inputs["Filter Width"].default_value = 1.0
+        t.at(2, 2 * k)
+        cos = t.vmath("DOT_PRODUCT", bump.outputs[0], ng)
+        t.at(3, 2 * k)
+        grads.append(t.vmath("SUBTRACT", ng, t.vmath("SCALE", bump.outputs[0], scale=t.math("DIVIDE", 1.0, cos))))
+    return grads
+
+
+def _displacement_direction(t, geo, units):
+    """W: the Displacement node's direction per unit of Scale, in world space."""
+    if units == "WORLD":
+        return geo.outputs["Normal"]
+    # OBJECT: Cycles displaces by M * normalize(M^T N), so non-uniform scale stretches depth
+    to_obj = t.add("ShaderNodeVectorTransform", vector_type="NORMAL", convert_from="WORLD", convert_to="OBJECT")
+    t.set(to_obj.inputs[0], geo.outputs["Normal"])
+    to_world = t.add("ShaderNodeVectorTransform", vector_type="VECTOR", convert_from="OBJECT", convert_to="WORLD")
+    t.set(to_world.inputs[0], t.vmath("NORMALIZE", to_obj.outputs[0]))
+    return to_world.outputs[0]
+
+
+def tangent_frame(uv_map):
+    """The UV units' frame as world vectors: A = tangent, B = signed bitangent, C = shading normal
+    (the axes tangent_view projects the view on), for the Normal output."""
+
+    def build(t):
+        t.at(0, 0)
+        axes = []
+        for colour in _FRAME_COLOURS:
+            nm = t.add("ShaderNodeNormalMap", space="TANGENT", uv_map=uv_map)
+            nm.inputs["Color"].default_value = colour
+            axes.append(nm.outputs[0])
+        t.output(1, A=axes[0], B=axes[1], C=axes[2])
+
+    return trees.ensure_group(
+        "tangent_frame",
+        {"uv_map": uv_map},
+        ".PX Tangent Frame",
+        inputs=[],
+        outputs=_FRAME,
+        build=build,
+    )
+
+
+def surface_frame(units):
+    """The physical units' frame as world vectors, for the Normal output: A = grad'u, B = grad'v,
+    C = Ns / (Ns.W), the dual basis of (dP/du, dP/dv, W) taken with the shading normal Ns (so smooth
+    meshes shade smooth; on a flat face Ns is the true normal and this is surface_view's basis).
+    The relief surface P - Scale * depth * W then has the normal C + Scale * (d_u depth A + d_v depth B)."""
+
+    def build(t):
+        t.at(0, 0)
+        geo = t.add("ShaderNodeNewGeometry")
+        ns = geo.outputs["Normal"]
+        grads = _uv_gradients(t, t.i("UV"), geo.outputs["True Normal"])
+        t.at(4, 0)
+        w = _displacement_direction(t, geo, units)
+        t.at(5, 0)
+        c = t.vmath("SCALE", ns, scale=t.math("DIVIDE", 1.0, t.vmath("DOT_PRODUCT", ns, w)))
+        t.at(6, 0)
+        a, b = (t.vmath("SUBTRACT", g, t.vmath("SCALE", c, scale=t.vmath("DOT_PRODUCT", g, w))) for g in grads)
+        t.output(7, A=a, B=b, C=c)
+
+    return trees.ensure_group(
+        "surface_frame",
+        {"units": units},
+        f".PX Surface Frame {units.title()}",
+        inputs=[("UV", "VECTOR", None)],
+        outputs=_FRAME,
+        build=build,
+    )
+
+
+def normal_step(height):
+    """The Normal output's difference step (du, dv) in UV: one texel of the height image (so it equals
+    a normal map baked with central differences), PROCEDURAL_NORMAL_STEP for a node group."""
+    if height.image:
+        image = bpy.data.images.get(height.image)
+        if image is None:
+            raise SpecError(f"height image {height.image!r} is not in this file; load it or pick another")
+        w, h = image.size
+        return (1.0 / max(w, 1), 1.0 / max(h, 1))
+    return (PROCEDURAL_NORMAL_STEP, PROCEDURAL_NORMAL_STEP)
+
+
+def relief_normal(sampler, step):
+    """Normal = normalize(C + Scale * (d_u depth * A + d_v depth * B)) at UV, with the depth's
+    derivatives from central differences `step` apart (4 reads): the gradient of the relief
+    w + Scale * depth(u, v) in a frame whose dual basis is (A, B, C)."""
+    su, sv = step
+
+    def build(t):
+        uv, scale = t.i("UV"), t.i("Scale")
+        derivs = []
+        for k, offset in enumerate(((su, 0.0, 0.0), (0.0, sv, 0.0))):
+            t.at(0, 2 * k)
+            plus = t.group(sampler, t.vmath("ADD", uv, offset)).outputs[0]
+            minus = t.group(sampler, t.vmath("SUBTRACT", uv, offset)).outputs[0]
+            t.at(1, 2 * k)
+            derivs.append(t.math("MULTIPLY", t.math("SUBTRACT", plus, minus), 0.5 / (su if k == 0 else sv)))
+        t.at(2, 0)
+        slope = t.vmath("MULTIPLY_ADD", t.i("B"), derivs[1], t.vmath("SCALE", t.i("A"), scale=derivs[0]))
+        t.at(3, 0)
+        n = t.vmath("MULTIPLY_ADD", slope, scale, t.i("C"))
+        t.at(4, 0)
+        t.output(5, Normal=t.vmath("NORMALIZE", n))
+
+    return trees.ensure_group(
+        "relief_normal",
+        {"sampler": sampler[trees.KEY_PROP], "step": [su, sv]},
+        ".PX Relief Normal",
+        inputs=[("UV", "VECTOR", None), ("Scale", "FLOAT", 0.0)] + _FRAME,
+        outputs=[("Normal", "VECTOR", None)],
         build=build,
     )
 

@@ -62,6 +62,10 @@ UNITS = tuple(UNIT_INFO)
 PHYSICAL = ("OBJECT", "WORLD")
 MAX_LAYERS = 256
 MAX_REFINE = 32
+# The Normal output's reads: central differences along u and v at the traced UV, one texel each side.
+NORMAL_READS = 4
+# The difference step of a procedural height (no texel size to take it from), in UV units.
+PROCEDURAL_NORMAL_STEP = 1.0 / 1024.0
 
 # Bump when the generated trees change shape, so stored groups are rebuilt in place.
 GROUP_VERSION = 3
@@ -108,9 +112,12 @@ class GroupSpec:
     units: str = "UV"  # what the Scale input means (see UNITS)
     uv_map: str = ""  # "" is the active render UV map; only the UV units' tangent frame uses it
     height: HeightSource = field(default_factory=HeightSource)
+    shading_normal: bool = False  # a Normal output: the relief's world normal at the traced UV
 
     def validate(self):
         _one_of("method", self.method, METHODS)
+        if not isinstance(self.shading_normal, bool):
+            raise SpecError(f"shading_normal must be True or False, got {self.shading_normal!r}")
         _one_of("units", self.units, UNITS)
         self.height.validate()
         if self.method in LAYERED:
@@ -138,8 +145,9 @@ class GroupSpec:
 
     @property
     def reads(self):
-        """Height reads per shading point (reads_per_point)."""
-        return reads_per_point(self.method, self.steps, self.refine_steps)
+        """Height reads per shading point (reads_per_point), the Normal output's included."""
+        extra = NORMAL_READS if self.shading_normal else 0
+        return reads_per_point(self.method, self.steps, self.refine_steps) + extra
 
     def canonical(self):
         """The settings that matter for this method, as a plain dict (unused ones at defaults)."""
@@ -154,6 +162,8 @@ class GroupSpec:
             d["refine_steps"] = 0
         if self.units != "UV":
             d["uv_map"] = ""  # the frame comes from whatever UV is plugged in
+        if not self.shading_normal:
+            del d["shading_normal"]  # so groups built before the option keep their keys
         return d
 
     def label(self):
@@ -166,6 +176,8 @@ class GroupSpec:
             name += f" +{self.refine_steps}"
         if self.units != "UV":
             name += f" {self.units.title()}"
+        if self.shading_normal:
+            name += " Normal"
         return "Parallax {} ({})".format(name, self.height.image or self.height.group)
 
 

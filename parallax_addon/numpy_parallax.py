@@ -284,6 +284,50 @@ def reads_per_point(method, layers=None, min_layers=None, max_layers=None, refin
 
 
 # --------------------------------------------------------------------------------------------------
+# Shading normal: the relief's normal at the traced UV
+
+
+def normal_step(depth_at, procedural=node_groups.spec.PROCEDURAL_NORMAL_STEP):
+    """The difference step (du, dv) the Normal output uses: one texel of a HeightField."""
+    size = getattr(depth_at, "size", None)
+    return (procedural, procedural) if size is None else (1.0 / size[0], 1.0 / size[1])
+
+
+def relief_normal(uv, depth_at, scale, a, b, c, step=None):
+    """World normal (N, 3) of the relief at `uv` (the traced UV), as node_groups.parts.relief_normal:
+    normalize(c + scale * (d_u depth * a + d_v depth * b)), the derivatives by central differences
+    `step` apart. (a, b, c) is the frame's dual basis: tangent_frame(...) in UV units,
+    surface_frame(...) in physical units. Four depth reads."""
+    uv = np.asarray(uv, F32).reshape(-1, 2)
+    su, sv = normal_step(depth_at) if step is None else step
+    a, b, c = (np.broadcast_to(np.asarray(x, F32), (uv.shape[0], 3)) for x in (a, b, c))
+    derivs = []
+    for k, off in enumerate((np.array([su, 0.0], F32), np.array([0.0, sv], F32))):
+        diff = (depth_at((uv + off).astype(F32)) - depth_at((uv - off).astype(F32))).astype(F32)
+        derivs.append((diff * F32(0.5 / (su if k == 0 else sv))).astype(F32))
+    slope = (b * derivs[1][:, None] + a * derivs[0][:, None]).astype(F32)
+    n = (slope * F32(scale) + c).astype(np.float64)
+    return (n / np.linalg.norm(n, axis=1, keepdims=True)).astype(F32)
+
+
+def tangent_frame(tangent, bitangent, normal):
+    """The UV units' (a, b, c): the world tangent, signed bitangent and normal themselves."""
+    return tuple(np.asarray(x, np.float64) for x in (tangent, bitangent, normal))
+
+
+def surface_frame(grad_u, grad_v, normal, w):
+    """The physical units' (a, b, c), as node_groups.parts.surface_frame: c = N / (N.W) and
+    a, b = grad u, grad v less their W component along c, so that (a, b, c) is the dual basis of
+    (dP/du, dP/dv, W) (N: the shading normal; on a flat face the true one)."""
+    dot = lambda x, y: np.einsum("ij,ij->i", x, y)[:, None]
+    grad_u, grad_v, normal, w = np.broadcast_arrays(
+        *(np.atleast_2d(np.asarray(x, np.float64)) for x in (grad_u, grad_v, normal, w))
+    )
+    c = normal / dot(normal, w)
+    return grad_u - c * dot(grad_u, w), grad_v - c * dot(grad_v, w), c
+
+
+# --------------------------------------------------------------------------------------------------
 # Ground truth: the first hit of the view ray with the height field
 
 

@@ -28,6 +28,7 @@ def make_spec(
     invert=False,
     interpolation=None,
     extension=None,
+    shading_normal=False,
 ):
     """Validated GroupSpec from keyword settings (see build_group). Counts may be any integral number
     (17, 17.0, numpy.int64(17)); they are stored as int."""
@@ -50,6 +51,7 @@ def make_spec(
         units=units,
         uv_map=uv_map or "",
         height=source,
+        shading_normal=shading_normal,
     )
     try:
         return spec.validate()
@@ -73,6 +75,9 @@ def build_group(method="pom", layers=32, height=None, scale=None, **options):
     channel (R/G/B/A, or L: luminance, the fastest, exact for greyscale maps), convention (HEIGHT:
     1 is the top; DEPTH: 0 is the top), invert,
     interpolation, extension (default: the image node's, else Linear/REPEAT), uv_map ("" = active).
+    shading_normal: True adds a Normal output, the relief's world normal at the traced UV (4 more
+        height reads, central differences one texel apart): wire it to a BSDF's Normal for the
+        lighting of the relief without a normal map.
     scale: if given, the default of the group's Scale input (relief depth in `units`).
     Identical settings return the same group.
     """
