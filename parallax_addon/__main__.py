@@ -30,6 +30,12 @@ def main(argv=None):
     bench.add_argument("--samples", type=int, help="samples of the timed renders (full 8, quick 1)")
     bench.add_argument("--repeats", type=int, help="timed renders per config (full 3, quick 1)")
     bench.add_argument("--no-eevee", action="store_true", help="skip EEVEE compile times")
+    bench.add_argument(
+        "--config",
+        action="append",
+        help="only this parallax config, as labelled in the table (repeatable): "
+        "'pom 16', 'secant 8+3', 'pom 16 N' (lit by the group's Normal output)",
+    )
     for name, module in TOOLS.items():
         tool = importlib.import_module(f".tools.{module}", __package__)
         tool.add_arguments(sub.add_parser(name, help=tool.HELP, description=tool.__doc__))
@@ -64,6 +70,7 @@ def main(argv=None):
             samples=args.samples,
             repeats=args.repeats,
             eevee="off" if args.no_eevee else "auto",
+            configs=args.config,
         )
         return 0 if rows else 1
     elif args.command == "bench-build":

@@ -4,7 +4,7 @@ Every function validates all of its input before it changes anything. Reads (set
 change nothing; stale groups are upgraded by the first write (and on file load, by the add-on)."""
 
 from .._deps import node_groups
-from . import clip, consumers, displacement, groups, reading, record
+from . import clip, consumers, displacement, groups, normals, reading, record
 from .errors import ParallaxError, depth_scale, reference_plane
 
 NODE_NAME = "Parallax"
@@ -29,8 +29,10 @@ def apply(
 
     Image textures with no vector link, and every link from a Texture Coordinate UV output or a UV Map
     node on the same map, are rerouted to the group's UV output. clip_edges=True mixes the surface with
-    a Transparent BSDF where the displaced UV leaves [0, 1]. Returns the group node (input UV, outputs
-    UV, Depth, Mask). Undo with remove().
+    a Transparent BSDF where the displaced UV leaves [0, 1]. shading_normal=True gives the group a
+    Normal output (the relief's normal at the traced UV) and links it into every shader whose Normal
+    input is free. Returns the group node (input UV, outputs UV, Depth, Mask, and Normal / Shell with
+    shading_normal / curvature). Undo with remove().
 
     reference: depth of the polygon inside the relief (0: the polygon is the top). With physical units
     give midlevel instead, as on the Displacement node (the height that stays on the polygon);
@@ -107,6 +109,8 @@ def apply(
     state["unrouted"] = unrouted
     if clipped:
         state["clip_link"] = rewired[-1]  # the Surface link clip.add recorded last
+    if spec.shading_normal:
+        state["normal"] = normals.wire(tree, node, rewired)
     record.save(material, state)
     return node
 
@@ -153,6 +157,7 @@ def settings(material):
         midlevel=1.0 - reference,
         uv_map=state.get("uv_map", ""),
         clip_edges=bool(state.get("clip")),
+        shading_normal=spec.shading_normal,
         true_displacement=bool(state.get("displacement")),
         dicing_rate=(state.get("displacement") or {}).get("dicing_rate"),
         unrouted=list(state.get("unrouted", [])),
@@ -199,6 +204,10 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
         new = groups.tagged(new, height)
     if new is not None and new != node_groups.spec_of(node.node_tree):
         _swap_group(node, new)
+        if new.shading_normal and not state.get("normal"):
+            state["normal"] = normals.wire(tree, node, state["links"])
+        elif not new.shading_normal and state.get("normal"):
+            normals.unwire(tree, state)
     if uv_map is not None and uv_map != state.get("uv_map", ""):
         _set_uv_source(tree, node, state, uv_map)
     if scale is not None:
@@ -223,7 +232,16 @@ def merged_spec(node, state, changes):
     old = node_groups.spec_of(node.node_tree)
     kwargs = {
         k: getattr(old, k)
-        for k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "units")
+        for k in (
+            "method",
+            "layers",
+            "adaptive",
+            "min_layers",
+            "max_layers",
+            "refine_steps",
+            "units",
+            "shading_normal",
+        )
     }
     h = old.height
     kwargs.update(

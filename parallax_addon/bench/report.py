@@ -190,6 +190,8 @@ README_CONFIGS = (
     "relief 8+6",
     "secant 4+2",
     "secant 8+3",
+    "pom 16 N",
+    "secant 8+3 N",
 )
 EEVEE_FLOOR = 0.3  # s: EEVEE compile times below this are within its render-time spread here
 

@@ -7,7 +7,8 @@ api.use_true_displacement, and measures:
   covers counted apart; p95 again over pixels where 0.5 px dicing resolves the map, 4 texels or less
   per micro-polygon; and p95 against the exact ray/height-field hit on the flat scenes, which no
   dicing limits),
-- shaded error (RMSE, PSNR) of the lit material, noise-free at one sample (see setups.py),
+- shaded error (RMSE, PSNR) of the lit material, noise-free at one sample (see setups.py); the
+  configs labelled "N" light it with the group's Normal output instead of the matching normal map,
 - render time (median of repeats, at `samples` samples), Cycles' peak memory (render stats),
 - nodes after flattening, height reads per shading point, group build time, EEVEE compile time.
 Writes bench.csv, bench.json, bench.md (the README's table), pareto.png and per-scene comparison
@@ -36,7 +37,9 @@ FULL_CONFIGS = (
     + [("secant", 4, 2), ("secant", 6, 2)]
     + [("secant", n, 3) for n in (4, 8, 12, 16, 32)]
 )
-QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3)]
+# The same configs lit by the group's Normal output instead of the matching normal map (label "... N").
+NORMAL_CONFIGS = [("pom", 16, 0, True), ("relief", 8, 6, True), ("secant", 8, 3, True)]
+QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3), ("pom", 16, 0, True)]
 DICING = (1.0, 0.5)  # true-displacement rows, pixels; the last is the reference
 RESOLVED_TEXELS = 4.0  # micro-polygon size (texels) up to which displacement resolves a map
 COLUMNS = [
@@ -46,6 +49,7 @@ COLUMNS = [
     "method",
     "layers",
     "refine_steps",
+    "normal",
     "dicing_px",
     "uv_mean",
     "uv_p95",
@@ -208,7 +212,15 @@ def _material_nodes(material):
     return total
 
 
-def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
+def config_label(method, layers, refine, normal=False):
+    """The config's name in the tables: 'pom 16', 'secant 8+3', 'pom 16 N' (lit by the Normal output)."""
+    label = (
+        method if method in ("parallax", "offset_limited") else f"{method} {layers}" + (f"+{refine}" if refine else "")
+    )
+    return label + " N" if normal else label
+
+
+def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, configs=None):
     resolution = tuple(max(32, r // 4) for r in scene_def.resolution) if quick else scene_def.resolution
     scene, obj = setups.build(scene_def, resolution)
     height = setups.load_height(height_name)
@@ -227,7 +239,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
         ok = (uv[..., 3] > 0.5) & np.isfinite(exact[..., 0])
         return npx.error_summary(npx.texel_error(uv[..., :2][ok], exact[ok], size))["p95"]
 
-    def measure(label, method, layers, refine, dicing, build_s, eevee_s):
+    def measure(label, method, layers, refine, dicing, build_s, eevee_s, normal="map"):
         shaded = _render_exact(scene, mat, obj)
         probe = scenes.uv_probe(mat)
         uv = _render_exact(scene, probe, obj)
@@ -242,6 +254,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
                 method=method,
                 layers=layers,
                 refine_steps=refine,
+                normal=normal,
                 dicing_px=dicing,
                 render_s=t,
                 render_s_all=";".join(f"{x:.3f}" for x in times),
@@ -281,22 +294,47 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log):
             resolved = np.nan_to_num(footprint, nan=np.inf) * min(DICING) <= RESOLVED_TEXELS
         finish(row, shaded, uv)
 
-    for method, layers, refine in QUICK_CONFIGS if quick else FULL_CONFIGS:
-        label = (
-            method
-            if method in ("parallax", "offset_limited")
-            else f"{method} {layers}" + (f"+{refine}" if refine else "")
-        )
+    for method, layers, refine, *flag in configs or (QUICK_CONFIGS if quick else FULL_CONFIGS + NORMAL_CONFIGS):
+        normal = bool(flag and flag[0])
+        label = config_label(method, layers, refine, normal)
+        setups.use_group_normal(mat, normal)
         t0 = time.perf_counter()
         api.update(mat, method=method, layers=layers, refine_steps=refine if method in ("relief", "secant") else None)
         build_s = time.perf_counter() - t0
         eevee_s = _eevee_compile(scene, mat, obj) if eevee(label) else float("nan")
-        finish(*measure(label, method, layers, refine, 0.0, build_s, eevee_s))
+        finish(*measure(label, method, layers, refine, 0.0, build_s, eevee_s, "group" if normal else "map"))
+        setups.use_group_normal(mat, False)
     return rows, images, reference, size
 
 
-def run(out="out/bench", quick=False, heights=None, scene_names=None, samples=None, repeats=None, eevee="auto"):
-    """Run the benchmark; returns the rows. See the module docstring."""
+def select_configs(labels):
+    """The configs (FULL_CONFIGS + NORMAL_CONFIGS) with these table labels; ValueError names the unknown."""
+    if not labels:
+        return None
+    known = {config_label(*c): c for c in FULL_CONFIGS + NORMAL_CONFIGS}
+    unknown = [label for label in labels if label not in known]
+    if unknown:
+        raise ValueError(
+            "unknown bench config {}; use labels such as {}".format(
+                ", ".join(map(repr, unknown)), ", ".join(repr(k) for k in list(known)[:4] + ["pom 16 N"])
+            )
+        )
+    return [known[label] for label in labels]
+
+
+def run(
+    out="out/bench",
+    quick=False,
+    heights=None,
+    scene_names=None,
+    samples=None,
+    repeats=None,
+    eevee="auto",
+    configs=None,
+):
+    """Run the benchmark; returns the rows. See the module docstring. `configs`: table labels of the
+    parallax configs to run (default: all); the displacement rows always run."""
+    configs = select_configs(configs)
     os.makedirs(out, exist_ok=True)
     # Driver shader caches on disk (Mesa here, NVIDIA's too) would hide EEVEE compile times on every
     # run after the first; the GL context is made at the first EEVEE render, after this.
@@ -335,7 +373,7 @@ def run(out="out/bench", quick=False, heights=None, scene_names=None, samples=No
     for scene_name in scene_names:
         for height in heights:
             scene_rows, images, reference, size = run_scene(
-                setups.SCENES[scene_name], height, quick, samples, repeats, want_eevee, log
+                setups.SCENES[scene_name], height, quick, samples, repeats, want_eevee, log, configs
             )
             rows += scene_rows
             bench_report.images(out, scene_rows, images, reference, size)

@@ -155,3 +155,20 @@ def lit_material(name, albedo, normal, height, scene_def):
 def set_normal_map(material, enabled):
     """Normal map on for parallax, off (strength 0) for true displacement."""
     material.node_tree.nodes["Bench Normal Map"].inputs["Strength"].default_value = 1.0 if enabled else 0.0
+
+
+def use_group_normal(material, enabled):
+    """Light the material with the parallax group's Normal output (a height-only material) or with the
+    matching normal map: api.update(shading_normal=...) wires the Normal into the BSDF once its Normal
+    input is free, and frees it again."""
+    nt = material.node_tree
+    bsdf = nt.nodes["Principled BSDF"]
+    nmap = nt.nodes["Bench Normal Map"]
+    if enabled:
+        for link in list(bsdf.inputs["Normal"].links):
+            nt.links.remove(link)
+        api.update(material, shading_normal=True)
+    else:
+        api.update(material, shading_normal=False)
+        if not bsdf.inputs["Normal"].is_linked:
+            nt.links.new(nmap.outputs["Normal"], bsdf.inputs["Normal"])

@@ -130,7 +130,8 @@ class PARALLAX_OT_from_displacement(bpy.types.Operator):
         keep = {
             k: v
             for k, v in properties.spec_kwargs(material).items()
-            if k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "uv_map")
+            if k
+            in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "uv_map", "shading_normal")
         }
 
         def apply():

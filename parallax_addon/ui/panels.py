@@ -17,12 +17,14 @@ def node_counts(tree):
 
 
 def reads_per_point(s):
-    """Texture reads per shading point for the settings (numpy_parallax.reads_per_point)."""
+    """Texture reads per shading point for the settings (numpy_parallax.reads_per_point), the Normal
+    output's included."""
+    extra = node_groups.spec.NORMAL_READS if s.shading_normal else 0
     if s.adaptive and s.method in LAYERED:
-        return numpy_parallax.reads_per_point(
+        return extra + numpy_parallax.reads_per_point(
             s.method, min_layers=s.min_layers, max_layers=s.max_layers, refine_steps=s.refine_steps
         )
-    return numpy_parallax.reads_per_point(s.method, layers=s.layers, refine_steps=s.refine_steps)
+    return extra + numpy_parallax.reads_per_point(s.method, layers=s.layers, refine_steps=s.refine_steps)
 
 
 def draw_settings(layout, context, material):
@@ -69,6 +71,7 @@ def draw_settings(layout, context, material):
     else:
         col.prop(s, "uv_map")
     col.prop(s, "clip_edges")
+    col.prop(s, "shading_normal")
 
     applied = properties.applied_settings(material)
     _draw_true_displacement(layout.box(), s, applied)

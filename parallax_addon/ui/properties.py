@@ -131,6 +131,11 @@ class ParallaxMaterialSettings(bpy.types.PropertyGroup):
     clip_edges: BoolProperty(
         name="Clip Edges", description="Make the surface transparent where the displaced UV leaves [0, 1]"
     )
+    shading_normal: BoolProperty(
+        name="Shading Normal",
+        description="Light the relief without a normal map: the group's Normal output (the relief's normal at the "
+        "traced UV, 4 more height reads) feeds every shader whose Normal input is free",
+    )
     dicing_rate: FloatProperty(
         name="Dicing Rate",
         description="True Displacement gives the objects using the material an adaptive subdivision of this many "
@@ -208,6 +213,7 @@ def spec_kwargs(material):
         "invert": s.invert,
         "interpolation": s.interpolation,
         "extension": s.extension,
+        "shading_normal": s.shading_normal,
     }
 
 
@@ -252,6 +258,7 @@ def pending_changes(material):
     applied.pop("dicing_rate")  # belongs to that switch too
     applied.pop("unrouted")  # a report about the material, not a setting
     wanted.pop("uv_map")  # settings() reports the map the material reads, whatever the units
+    wanted.setdefault("shading_normal", False)  # canonical() leaves it out when off
     same = (
         applied == wanted
         and abs(values["scale"] - s.scale) < 1e-6

@@ -1,0 +1,174 @@
+"""The Normal output (GroupSpec.shading_normal): the relief's world normal at the traced UV, rendered
+through Cycles against numpy_parallax.relief_normal per pixel; off, groups are what they were; the API
+wires it into the free BSDF Normal inputs and remove() takes it out again."""
+
+import bpy
+import numpy as np
+import pytest
+from harness import Rig, smooth_field, steep_field
+
+from node_groups import spec as spec_module
+from parallax_addon import api, render, scenes
+from parallax_addon import numpy_parallax as npx
+from parallax_addon.bench import geometry, setups
+
+FIELDS = {"smooth": smooth_field, "steep": steep_field}
+
+
+def _render_outputs(rig, group, scale, parallax=1.0):
+    """The group's traced UV and its Normal output, fed with the plane's UV."""
+
+    def feed(tree, output):
+        node = tree.nodes.new("ShaderNodeGroup")
+        node.node_tree = group
+        node.inputs["Scale"].default_value = scale
+        node.inputs["Parallax"].default_value = parallax
+        tree.links.new(tree.nodes.new("ShaderNodeTexCoord").outputs["UV"], node.inputs["UV"])
+        return node.outputs[output]
+
+    uv, cover = rig.show(lambda tree: feed(tree, "UV"))
+    normal, _ = rig.show(lambda tree: feed(tree, "Normal"))
+    return uv[:, :2], normal, cover
+
+
+def _frame(rig, units):
+    """(a, b, c) of the plane from its geometry alone, and its unit normal."""
+    _, _, jac, grad, normal = geometry.plane_frame(rig.plane)
+    if units == "UV":
+        unit = lambda v: v / np.linalg.norm(v)
+        return npx.tangent_frame(unit(jac[:, 0]), unit(jac[:, 1]), normal), normal
+    m = np.array(rig.plane.matrix_world)[:3, :3]
+    n_obj = m.T @ normal
+    w = normal if units == "WORLD" else m @ (n_obj / np.linalg.norm(n_obj))
+    return npx.surface_frame(grad[0], grad[1], normal, w), normal
+
+
+CASES = [
+    ("UV", "pom", 32, "steep", {"rotation": (0.3, 0.2, 0.5)}),
+    ("UV", "secant", 8, "smooth", {"rotation": (0.0, 0.4, 1.0), "uv_corners": [(1, 0), (0, 0), (0, 1), (1, 1)]}),
+    ("OBJECT", "pom", 32, "steep", {"rotation": (0.3, 0.2, 0.5), "scale": (1.0, 1.6, 0.7)}),
+    ("WORLD", "relief", 8, "smooth", {"rotation": (0.2, 0.0, 0.3), "scale": (1.3, 0.8, 1.0)}),
+]
+
+
+@pytest.mark.parametrize("units,method,layers,field,plane", CASES, ids=[f"{c[0]}-{c[1]}-{c[3]}" for c in CASES])
+def test_normal_output_matches_numpy(units, method, layers, field, plane):
+    rig = Rig(elevation=35, **plane)
+    image, values = rig.image(field, FIELDS[field]())
+    scale = 0.06 if units == "UV" else 0.08
+    group = api.build_group(method=method, layers=layers, height=image, units=units, shading_normal=True)
+    uv, normal, cover = _render_outputs(rig, group, scale)
+    (a, b, c), flat = _frame(rig, units)
+    expected = npx.relief_normal(uv[cover], npx.HeightField(values), scale, a, b, c)
+    err = np.linalg.norm(normal[cover] - expected, axis=1)
+    assert np.percentile(err, 99) <= 1e-3, np.percentile(err, 99)  # measured: about 1e-6
+    tilt = np.degrees(np.arccos(np.clip(expected @ flat, -1.0, 1.0)))
+    assert (tilt > 2.0).mean() > 0.2, "the relief should tilt the normal on much of the plane"
+
+
+def test_normal_step_is_one_texel_and_matches_a_central_difference_normal_map():
+    """On a plane the UV-units normal at texel centres is the normal a central-difference normal map
+    of the same relief stores (setups.normal_image's formula)."""
+    values = steep_field(32).astype(np.float32)
+    field = npx.HeightField(values)
+    assert npx.normal_step(field) == (1.0 / 32, 1.0 / 32)
+    y, x = (np.mgrid[0:32, 0:32] + 0.5) / 32
+    uv = np.stack([x.ravel(), y.ravel()], axis=1)
+    scale = 0.05
+    got = npx.relief_normal(uv, field, scale, (1, 0, 0), (0, 1, 0), (0, 0, 1))
+    h = values.astype(np.float64)
+    dx = (np.roll(h, -1, axis=1) - np.roll(h, 1, axis=1)) * 0.5 * 32 * scale
+    dy = (np.roll(h, -1, axis=0) - np.roll(h, 1, axis=0)) * 0.5 * 32 * scale
+    n = np.stack([-dx, -dy, np.ones_like(h)], axis=-1).reshape(-1, 3)  # height: 1 is the top, depth = 1 - h
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    assert np.abs(got - n).max() < 1e-5
+
+
+def test_parallax_zero_passes_the_shading_normal_through():
+    """At Parallax 0 (true displacement mode) the Normal output is the surface's own shading normal."""
+    rig = Rig(elevation=35, rotation=(0.3, 0.2, 0.5))
+    image, _ = rig.image("steep", steep_field())
+    group = api.build_group(method="pom", layers=16, height=image, units="OBJECT", shading_normal=True)
+    _, normal, cover = _render_outputs(rig, group, 0.08, parallax=0.0)
+    _, flat = _frame(rig, "OBJECT")
+    assert np.abs(normal[cover] - flat).max() < 1e-5
+
+
+def test_option_off_leaves_groups_as_they_were(fresh):
+    """Off (the default) the settings, their key and the outputs are those of groups built before the
+    option existed, so stored groups are found and nothing is rebuilt."""
+    image = scenes.float_image("h", smooth_field(16))
+    plain = api.build_group(method="pom", layers=16, height=image)
+    assert "shading_normal" not in plain["px_settings"]
+    assert [s.name for s in plain.interface.items_tree if s.in_out == "OUTPUT"] == ["UV", "Depth", "Mask"]
+    spec = api.group_spec(plain)
+    assert spec.shading_normal is False and spec.reads == 17
+    with_normal = api.build_group(method="pom", layers=16, height=image, shading_normal=True)
+    assert with_normal != plain and api.group_spec(with_normal).reads == 17 + spec_module.NORMAL_READS
+    assert [s.name for s in with_normal.interface.items_tree if s.in_out == "OUTPUT"][-1] == "Normal"
+    assert with_normal.name.endswith("Normal (h)")
+    with pytest.raises(api.ParallaxError, match="shading_normal must be True or False"):
+        api.build_group(method="pom", layers=16, height=image, shading_normal=1)
+
+
+def _principled(name):
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nt = mat.node_tree
+    albedo = nt.nodes.new("ShaderNodeTexImage")
+    albedo.image = scenes.float_image("albedo", np.random.default_rng(1).random((16, 16)))
+    nt.links.new(albedo.outputs[0], nt.nodes["Principled BSDF"].inputs["Base Color"])
+    return mat
+
+
+def test_api_wires_free_normal_inputs_and_remove_restores(fresh):
+    plane = scenes.plane()
+    mat = _principled("Height only")
+    nt = mat.node_tree
+    diffuse = nt.nodes.new("ShaderNodeBsdfDiffuse")  # a shader with its own normal map: left alone
+    nmap = nt.nodes.new("ShaderNodeNormalMap")
+    nt.links.new(nmap.outputs[0], diffuse.inputs["Normal"])
+    bump = nt.nodes.new("ShaderNodeBump")  # not a shader: left alone
+    plane.data.materials.append(mat)
+    image = scenes.float_image("height", smooth_field(16))
+    before = api.snapshot(mat)
+    node = api.apply(mat, height=image, method="pom", layers=8, shading_normal=True)
+    principled = nt.nodes["Principled BSDF"].inputs["Normal"]
+    assert principled.is_linked and principled.links[0].from_socket == node.outputs["Normal"]
+    assert diffuse.inputs["Normal"].links[0].from_node == nmap and not bump.inputs["Normal"].is_linked
+    assert api.settings(mat)["shading_normal"] is True
+    api.update(mat, shading_normal=False)
+    assert not principled.is_linked and "Normal" not in node.outputs
+    assert api.settings(mat)["shading_normal"] is False
+    api.update(mat, shading_normal=True, layers=12)
+    assert principled.links[0].from_socket == node.outputs["Normal"]
+    api.remove(mat)
+    assert api.snapshot(mat) == before
+
+
+def test_normal_output_lights_like_the_matching_normal_map(fresh):
+    """The bench's lit close-up (64 px): the height-only material lit by the Normal output renders as
+    the same material with the matching normal map does (PSNR between the two)."""
+    scene_def = setups.SCENES["closeup"]
+    scene, obj = setups.build(scene_def, (64, 64))
+    height = setups.load_height("bricks")
+    mat = setups.lit_material(
+        "Bench",
+        setups.albedo_for(height, "bricks"),
+        setups.normal_image(height, scene_def, "bricks"),
+        height,
+        scene_def,
+    )
+    obj.data.materials.append(mat)
+    with_map, _ = render.render_array(scene)
+    setups.use_group_normal(mat, True)
+    with_group, _ = render.render_array(scene)
+    setups.use_group_normal(mat, False)
+    flat_mat = mat.node_tree.nodes["Bench Normal Map"].inputs["Strength"]
+    flat_mat.default_value = 0.0
+    flat, _ = render.render_array(scene)
+    cover = with_map[..., 3] > 0.5
+    psnr = lambda a, b: 20 * np.log10(1.0 / np.sqrt(np.mean((a[..., :3] - b[..., :3])[cover] ** 2)))
+    assert psnr(with_group, with_map) > 60.0, psnr(with_group, with_map)  # measured 81 dB
+    assert psnr(flat, with_map) < 40.0, "the normal map should matter here"  # measured 35 dB
