@@ -4,13 +4,14 @@ outputs UV/Depth/Mask. Each stage mirrors a function of parallax_addon/numpy_par
 Parallax = 0 passes the UV through (true-displacement mode). It is an unlinked constant, so Cycles'
 constant folding drops the whole trace from the compiled shader rather than evaluating and discarding it."""
 
-from . import parts, trees
+from . import curved, parts, trees
 from .spec import LAYERED, REFINED, GroupSpec
 
 KIND = "parallax"
 INPUTS = [("UV", "VECTOR", None), ("Scale", "FLOAT", 0.05), ("Reference", "FLOAT", 0.0), ("Parallax", "FLOAT", 1.0)]
 OUTPUTS = [("UV", "VECTOR", None), ("Depth", "FLOAT", None), ("Mask", "FLOAT", None)]
 NORMAL_OUTPUT = ("Normal", "VECTOR", None)  # with GroupSpec.shading_normal only
+SHELL_OUTPUT = ("Shell", "FLOAT", None)  # with GroupSpec.curvature only: 0 where the ray left the relief
 
 
 def build(spec: GroupSpec, group=None):
@@ -18,7 +19,7 @@ def build(spec: GroupSpec, group=None):
     spec.validate()
     sampler = parts.height_sampler(spec.height)
     view = parts.tangent_view(spec.uv_map) if spec.units == "UV" else parts.surface_view(spec.units)
-    step = parts.layer_step(sampler) if spec.method in LAYERED else None
+    step = parts.layer_step(sampler) if spec.method in LAYERED and not spec.curvature else None
     chunks = {}
     if step is not None:
         full, rest = divmod(spec.steps, parts.CHUNK)
@@ -26,11 +27,12 @@ def build(spec: GroupSpec, group=None):
             chunks[count] = parts.layer_chunk(step, count)
     refiner = parts.refine_step(sampler, spec.method) if spec.method in REFINED and spec.refine_steps else None
     normal = _normal_parts(spec, sampler) if spec.shading_normal else None
+    bent = curved.parts_for(spec, sampler) if spec.curvature else None
 
     def fill(t):
-        _build_top(t, spec, sampler, view, chunks, refiner, normal)
+        _build_top(t, spec, sampler, view, chunks, refiner, normal, bent)
 
-    outputs = OUTPUTS + [NORMAL_OUTPUT] if normal else OUTPUTS
+    outputs = OUTPUTS + ([NORMAL_OUTPUT] if normal else []) + ([SHELL_OUTPUT] if bent else [])
     result = trees.ensure_group(KIND, spec.canonical(), spec.label(), INPUTS, outputs, fill, group=group)
     result.description = _describe(spec)
     return result
@@ -46,12 +48,12 @@ def _normal_parts(spec, sampler):
     return frame, parts.relief_normal(sampler, parts.normal_step(spec.height))
 
 
-def _build_top(t, spec, sampler, view, chunks, refiner, normal=None):
+def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None):
     uv0, scale, ref = t.i("UV"), t.i("Scale"), t.i("Reference")
 
-    def end(col, uv, depth):  # every branch ends here: edge mask, Normal output, Parallax switch
+    def end(col, uv, depth, inside=None):  # every branch ends here: edge mask, Normal output, Parallax switch
         shading = _relief_normal(t, col, spec, normal, uv, scale) if normal else None
-        _finish(t, col, uv0, uv, depth, normal=shading)
+        _finish(t, col, uv0, uv, depth, normal=shading, inside=inside)
 
     t.begin_frame("Tangent-space view")
     t.at(0, 0)
@@ -96,6 +98,10 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None):
         )
     else:
         n = float(spec.layers)
+    if bent is not None:  # the trace below the curved surface (GroupSpec.curvature)
+        t.end_frame()
+        curved.trace(t, spec, sampler, bent, 4, start, p, n, ref, scale, end)
+        return
     t.at(4, 0)
     ld = t.math("DIVIDE", 1.0, n)
     neg_delta = t.vmath("SCALE", t.vmath("DIVIDE", p, n), scale=-1.0)
@@ -175,8 +181,10 @@ def _relief_normal(t, col, spec, normal, uv, scale):
     return node.outputs["Normal"]
 
 
-def _finish(t, col, uv0, uv, depth, normal=None):
-    """Mask = 1 inside the [0, 1] UV square (inclusive), as numpy_parallax.Result.mask; then the
+def _finish(t, col, uv0, uv, depth, normal=None, inside=None):
+    """Mask = 1 inside the [0, 1] UV square (inclusive), as numpy_parallax.Result.mask, times
+    `inside` (if given: 0 where the ray left the relief's shell without a hit, also output as Shell,
+    for tiled UVs, where the square does not apply); then the
     Parallax switch (1: these results; 0: UV passed through, depth 0, mask 1, and the Normal output,
     if any, the shading normal: with true displacement on, the displaced surface's own)."""
     t.begin_frame("Edge mask")
@@ -189,6 +197,8 @@ def _finish(t, col, uv0, uv, depth, normal=None):
         t.math("MINIMUM", y, t.math("SUBTRACT", 1.0, y)),
     )
     mask = t.math("SUBTRACT", 1.0, t.math("LESS_THAN", m, 0.0))
+    if inside is not None:
+        mask = t.math("MULTIPLY", mask, inside)
     t.end_frame()
     t.begin_frame("Parallax switch")
     t.at(col + 3, 0)
@@ -202,6 +212,8 @@ def _finish(t, col, uv0, uv, depth, normal=None):
     out_depth = t.math("MULTIPLY", depth, on)
     out_mask = t.math("MULTIPLY_ADD", t.math("SUBTRACT", mask, 1.0), on, 1.0)
     extra = {}
+    if inside is not None:
+        extra["Shell"] = t.math("MULTIPLY_ADD", t.math("SUBTRACT", inside, 1.0), on, 1.0)
     if normal is not None:
         node = t.add("ShaderNodeMix", data_type="VECTOR", clamp_factor=True)
         ins = {s.identifier: s for s in node.inputs}

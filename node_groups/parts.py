@@ -71,7 +71,7 @@ def surface_view(units):
         incoming, ng = geo.outputs["Incoming"], geo.outputs["True Normal"]
         grads = _uv_gradients(t, uv, ng)
         t.at(4, 0)
-        w = _displacement_direction(t, geo, units)
+        w = displacement_direction(t, geo, units)
         t.at(5, 0)
         v_n = t.vmath("DOT_PRODUCT", incoming, ng)
         vz = t.math("DIVIDE", v_n, t.vmath("DOT_PRODUCT", ng, w))
@@ -103,8 +103,14 @@ def surface_view(units):
 def _uv_gradients(t, uv, ng):
     """World surface gradients of the u and v components of `uv`, from two Bump nodes (columns 1-3)."""
     u, v, _ = t.separate(uv)
+    return surface_gradients(t, (u, v), ng)
+
+
+def surface_gradients(t, components, ng):
+    """World surface gradients of scalar sockets, one Bump node each: Bump returns
+    normalize(N - Distance * gradient), so gradient = N - Bump / (Bump.N) at Distance 1 (columns 1-3)."""
     grads = []
-    for k, comp in enumerate((u, v)):
+    for k, comp in enumerate(components):
         t.at(1, 2 * k)
         bump = t.add("ShaderNodeBump")
         t.set(bump.inputs["Height"], comp)
@@ -119,7 +125,7 @@ def _uv_gradients(t, uv, ng):
     return grads
 
 
-def _displacement_direction(t, geo, units):
+def displacement_direction(t, geo, units):
     """W: the Displacement node's direction per unit of Scale, in world space."""
     if units == "WORLD":
         return geo.outputs["Normal"]
@@ -166,7 +172,7 @@ def surface_frame(units):
         ns = geo.outputs["Normal"]
         grads = _uv_gradients(t, t.i("UV"), geo.outputs["True Normal"])
         t.at(4, 0)
-        w = _displacement_direction(t, geo, units)
+        w = displacement_direction(t, geo, units)
         t.at(5, 0)
         c = t.vmath("SCALE", ns, scale=t.math("DIVIDE", 1.0, t.vmath("DOT_PRODUCT", ns, w)))
         t.at(6, 0)

@@ -113,11 +113,17 @@ class GroupSpec:
     uv_map: str = ""  # "" is the active render UV map; only the UV units' tangent frame uses it
     height: HeightSource = field(default_factory=HeightSource)
     shading_normal: bool = False  # a Normal output: the relief's world normal at the traced UV
+    curvature: bool = False  # trace below the curved surface (curvature along the view, per point)
 
     def validate(self):
         _one_of("method", self.method, METHODS)
-        if not isinstance(self.shading_normal, bool):
-            raise SpecError(f"shading_normal must be True or False, got {self.shading_normal!r}")
+        for name in ("shading_normal", "curvature"):
+            if not isinstance(getattr(self, name), bool):
+                raise SpecError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if self.curvature and self.units not in PHYSICAL:
+            raise SpecError("curvature needs physical units (OBJECT or WORLD): it is measured in scene units")
+        if self.curvature and self.method not in LAYERED:
+            raise SpecError(f"curvature needs a layered method ({', '.join(LAYERED)}); {self.method!r} reads only once")
         _one_of("units", self.units, UNITS)
         self.height.validate()
         if self.method in LAYERED:
@@ -147,6 +153,8 @@ class GroupSpec:
     def reads(self):
         """Height reads per shading point (reads_per_point), the Normal output's included."""
         extra = NORMAL_READS if self.shading_normal else 0
+        if self.curvature and self.method == "steep":
+            extra += 1  # the last plane's read feeds the shell mask
         return reads_per_point(self.method, self.steps, self.refine_steps) + extra
 
     def canonical(self):
@@ -162,8 +170,9 @@ class GroupSpec:
             d["refine_steps"] = 0
         if self.units != "UV":
             d["uv_map"] = ""  # the frame comes from whatever UV is plugged in
-        if not self.shading_normal:
-            del d["shading_normal"]  # so groups built before the option keep their keys
+        for name in ("shading_normal", "curvature"):
+            if not d[name]:
+                del d[name]  # off: so groups built before the option keep their keys
         return d
 
     def label(self):
@@ -176,6 +185,8 @@ class GroupSpec:
             name += f" +{self.refine_steps}"
         if self.units != "UV":
             name += f" {self.units.title()}"
+        if self.curvature:
+            name += " Curved"
         if self.shading_normal:
             name += " Normal"
         return "Parallax {} ({})".format(name, self.height.image or self.height.group)

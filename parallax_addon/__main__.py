@@ -26,7 +26,7 @@ def main(argv=None):
     bench.add_argument("--quick", action="store_true", help="2 scenes, 2 configs, small renders (CI)")
     bench.add_argument("--numpy", action="store_true", help="numpy sweep: error against reads, exact hit")
     bench.add_argument("--height", action="append", help="bundled asset name or image path (repeatable)")
-    bench.add_argument("--scene", action="append", choices=("closeup", "floor", "cylinder"))
+    bench.add_argument("--scene", action="append", choices=("closeup", "floor", "cylinder", "sphere"))
     bench.add_argument("--samples", type=int, help="samples of the timed renders (full 8, quick 1)")
     bench.add_argument("--repeats", type=int, help="timed renders per config (full 3, quick 1)")
     bench.add_argument("--no-eevee", action="store_true", help="skip EEVEE compile times")

@@ -170,14 +170,18 @@ def unroll_count(layers=None, min_layers=None, max_layers=None):
 
 
 class Result:
-    """Displaced UV (N, 2), depth at the hit (N,), edge mask (N,) and texture reads per point."""
+    """Displaced UV (N, 2), depth at the hit (N,), mask (N,: inside the UV square, and for curved
+    traces inside the relief's shell) and texture reads per point."""
 
-    def __init__(self, uv, depth, reads):
+    def __init__(self, uv, depth, reads, inside=None):
         self.uv = uv.astype(F32)
         self.depth = depth.astype(F32)
         self.reads = int(reads)
-        inside = (self.uv >= 0.0) & (self.uv <= 1.0)
-        self.mask = (inside[:, 0] & inside[:, 1]).astype(F32)
+        square = (self.uv >= 0.0) & (self.uv <= 1.0)
+        self.mask = (square[:, 0] & square[:, 1]).astype(F32)
+        self.inside = None if inside is None else np.asarray(inside, F32)  # curved: 0 where the ray left the shell
+        if inside is not None:
+            self.mask = (self.mask * self.inside).astype(F32)
 
 
 def _march(depth_at, uv_start, p, n_layers, steps, read_last=True):
@@ -241,14 +245,23 @@ def trace(
     refine_steps=0,
     reference=0.0,
     cos=None,
+    bend=None,
 ):
-    """Run one parallax method; `depth_at(uv) -> depth` is a HeightField or any vectorised callable."""
+    """Run one parallax method; `depth_at(uv) -> depth` is a HeightField or any vectorised callable.
+    bend=(K, M), per point and per unit of scale (surface_bend), traces below the curved surface
+    (node_groups.curved); K = M = 0 gives exactly the flat trace."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; use one of {METHODS}")
     uv, view = _as_inputs(uv, view)
     limited = method == "offset_limited"
     p = offset_vector(view, scale, limited=limited)
     ref = F32(reference)
+    if bend is not None:
+        if method not in node_groups.LAYERED:
+            raise ValueError(f"bend needs a layered method ({node_groups.LAYERED}), got {method!r}")
+        n = layer_count(view, layers, min_layers, max_layers, cos)
+        steps = unroll_count(layers, min_layers, max_layers)
+        return _trace_curved(method, depth_at, uv, p, scale, ref, n, steps, int(refine_steps), bend)
     if method in ("parallax", "offset_limited"):
         d = depth_at(uv)
         return Result((uv - p * (d - ref)[:, None]).astype(F32), d, 1)
@@ -275,6 +288,88 @@ def trace(
     g_b = (t - d).astype(F32)
     out, depth = _refine(depth_at, uv_start, p, t_a, g_a, t, g_b, int(refine_steps), method)
     return Result(out, depth, reads + int(refine_steps))
+
+
+def _trace_curved(method, depth_at, uv, p, scale, ref, n_layers, steps, refine_steps, bend):
+    """trace() below the curved surface, op for op as node_groups.curved (see its docstring)."""
+    k, m = (np.asarray(x, F32).reshape(-1) for x in bend)
+    k = (k * F32(scale)).astype(F32)
+    neg_k = (k * F32(-1.0)).astype(F32)
+    neg_pm = (p * ((m * F32(scale)) * F32(-1.0))[:, None]).astype(F32)
+    sq = lambda x: ((x - ref) * (x - ref)).astype(F32)
+    bent = lambda uv_, q_: (neg_pm * q_[:, None] + uv_).astype(F32)
+    start = (p * ref + uv).astype(F32)
+    length = curved_ray_length(k)
+    ld = (length / n_layers).astype(F32)
+    neg_delta = ((p / n_layers[:, None]) * (length * F32(-1.0))[:, None]).astype(F32)
+    uv_s, t = start.copy(), np.zeros_like(ld)
+    prev = np.zeros_like(ld)
+    q = np.full_like(ld, ref * ref)
+    d = depth_at(bent(start, q))
+    reads = 1
+    for _ in range(steps):
+        below = (q * neg_k + t).astype(F32)
+        active = (below < d).astype(F32)
+        prev = np.where(active > 0, d, prev).astype(F32)
+        uv_s = (neg_delta * active[:, None] + uv_s).astype(F32)
+        t = (ld * active + t).astype(F32)
+        q = sq(t)
+        d = depth_at(bent(uv_s, q))
+        reads += 1
+    inside = F32(1.0) - ((q * neg_k + t).astype(F32) < d).astype(F32)  # 0: the ray left the shell
+    if method == "steep":
+        return Result(bent(uv_s, q), t, reads, inside)  # the last read feeds the mask
+    if method == "pom":
+        prev_uv = (uv_s - neg_delta).astype(F32)
+        below = (q * neg_k + t).astype(F32)
+        after = (d - below).astype(F32)
+        before = (neg_k * (q - sq((t - ld).astype(F32))) + ((prev - below) + ld)).astype(F32)
+        weight = np.clip(_safe_div(after, after - before), 0.0, 1.0).astype(F32)
+        one_minus = (F32(1.0) - weight).astype(F32)
+        out = (prev_uv * weight[:, None] + uv_s * one_minus[:, None]).astype(F32)
+        depth = ((t - ld) * weight + t * one_minus).astype(F32)
+        return Result(bent(out, sq(depth)), depth, reads, inside)
+    t_a = (t - ld).astype(F32)
+    g_a = ((sq(t_a) * neg_k + t_a) - prev).astype(F32)
+    t_b = t
+    g_b = ((q * neg_k + t) - d).astype(F32)
+    neg_p = (-p).astype(F32)
+    for _ in range(refine_steps):
+        if method == "relief":
+            t_m = ((t_a + t_b) * F32(0.5)).astype(F32)
+        else:
+            w = np.clip(_safe_div(g_a, g_a - g_b), 0.0, 1.0).astype(F32)
+            t_m = ((t_b - t_a) * w + t_a).astype(F32)
+        q_m = sq(t_m)
+        d_m = depth_at(bent((neg_p * t_m[:, None] + start).astype(F32), q_m))
+        g_m = ((q_m * neg_k + t_m) - d_m).astype(F32)
+        above = g_m < 0
+        t_a, g_a = np.where(above, t_m, t_a), np.where(above, g_m, g_a)
+        t_b, g_b = np.where(above, t_b, t_m), np.where(above, g_b, g_m)
+    w = np.clip(_safe_div(g_a, g_a - g_b), 0.0, 1.0).astype(F32)
+    t_f = ((t_b - t_a) * w + t_a).astype(F32)
+    return Result(bent((neg_p * t_f[:, None] + start).astype(F32), sq(t_f)), t_f, reads + refine_steps, inside)
+
+
+def curved_ray_length(k):
+    """node_groups.curved.ray_length: min(2 / (1 + sqrt(max(1 - 4k, 0))), 0.5 / max(k, 1/4))."""
+    k = np.asarray(k, F32)
+    root = np.sqrt(np.maximum((k * F32(-4.0) + F32(1.0)).astype(F32), F32(0.0))).astype(F32)
+    return np.minimum(F32(2.0) / (F32(1.0) + root), F32(0.5) / np.maximum(k, F32(0.25))).astype(F32)
+
+
+def surface_bend(incoming, true_normal, w, jacobian):
+    """(K, M, kappa) per point, as node_groups.curved.surface_bend: jacobian (N, 3, 3) holds the
+    surface gradients of the smooth world normal's components as rows."""
+    f = lambda x: np.asarray(x, np.float64)
+    dot = lambda a, b: np.einsum("ij,ij->i", a, b)
+    incoming, ng, w = (np.broadcast_to(f(x), np.shape(f(incoming))) for x in (incoming, true_normal, w))
+    n_w = dot(ng, w)
+    vz = dot(incoming, ng) / n_w
+    vt = incoming - vz[:, None] * w
+    kk = dot(vt, np.einsum("nij,nj->ni", f(jacobian), vt))
+    kappa = kk / dot(vt, vt)
+    return kk / (vz * vz * n_w * 2.0), kappa * n_w, kappa
 
 
 def reads_per_point(method, layers=None, min_layers=None, max_layers=None, refine_steps=0):

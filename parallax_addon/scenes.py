@@ -69,6 +69,44 @@ def cylinder(name="Cylinder", radius=0.5, height=2.0, segments=48, u_tiles=3.0, 
     return obj
 
 
+def sphere_band(name="Sphere", radius=0.5, latitude=60.0, segments=128, rings=48, u_tiles=3.0, v_tiles=1.0):
+    """A smooth-shaded UV sphere between -latitude and +latitude degrees (no poles, where UVs
+    degenerate), radial vertex normals; u runs 0..u_tiles around it, v 0..v_tiles from bottom to top
+    (u_tiles 3, v_tiles 1 at 60 degrees gives square texels on the equator)."""
+    lat = math.radians(latitude)
+    verts, normals, faces, uvs = [], [], [], []
+    for j in range(rings + 1):
+        b = -lat + 2 * lat * j / rings
+        for k in range(segments + 1):  # the seam column is duplicated so u can run to u_tiles
+            a = 2 * math.pi * k / segments
+            n = (math.cos(b) * math.cos(a), math.cos(b) * math.sin(a), math.sin(b))
+            normals.append(n)
+            verts.append(tuple(radius * c for c in n))
+    row = segments + 1
+    for j in range(rings):
+        for k in range(segments):
+            i = j * row + k
+            faces.append((i, i + 1, i + row + 1, i + row))
+            uvs += [
+                (k / segments * u_tiles, j / rings * v_tiles),
+                ((k + 1) / segments * u_tiles, j / rings * v_tiles),
+                ((k + 1) / segments * u_tiles, (j + 1) / rings * v_tiles),
+                (k / segments * u_tiles, (j + 1) / rings * v_tiles),
+            ]
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(verts, [], faces)
+    uv = mesh.uv_layers.new(name="UVMap")
+    for i, loop in enumerate(mesh.loops):
+        uv.data[loop.index].uv = uvs[i]
+    mesh.shade_smooth()
+    mesh.normals_split_custom_set_from_vertices(normals)  # radial at the band's edges too
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.update()
+    return obj
+
+
 def sun(elevation=40.0, azimuth=60.0, energy=3.0):
     """A hard-edged sun (angle 0): with no bounces its lighting is noise-free at one sample."""
     light = bpy.data.lights.new("Sun", "SUN")

@@ -29,6 +29,7 @@ def make_spec(
     interpolation=None,
     extension=None,
     shading_normal=False,
+    curvature=False,
 ):
     """Validated GroupSpec from keyword settings (see build_group). Counts may be any integral number
     (17, 17.0, numpy.int64(17)); they are stored as int."""
@@ -52,6 +53,7 @@ def make_spec(
         uv_map=uv_map or "",
         height=source,
         shading_normal=shading_normal,
+        curvature=curvature,
     )
     try:
         return spec.validate()
@@ -78,6 +80,9 @@ def build_group(method="pom", layers=32, height=None, scale=None, **options):
     shading_normal: True adds a Normal output, the relief's world normal at the traced UV (4 more
         height reads, central differences one texel apart): wire it to a BSDF's Normal for the
         lighting of the relief without a normal map.
+    curvature: True traces the ray's depth below the curved surface (the surface's curvature along
+        the view per shading point, from the smooth normal's gradient), for curved meshes; physical
+        units and a layered method only. On a flat surface it computes what the flat trace does.
     scale: if given, the default of the group's Scale input (relief depth in `units`).
     Identical settings return the same group.
     """

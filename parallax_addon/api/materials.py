@@ -158,6 +158,7 @@ def settings(material):
         uv_map=state.get("uv_map", ""),
         clip_edges=bool(state.get("clip")),
         shading_normal=spec.shading_normal,
+        curvature=spec.curvature,
         true_displacement=bool(state.get("displacement")),
         dicing_rate=(state.get("displacement") or {}).get("dicing_rate"),
         unrouted=list(state.get("unrouted", [])),
@@ -241,6 +242,7 @@ def merged_spec(node, state, changes):
             "refine_steps",
             "units",
             "shading_normal",
+            "curvature",
         )
     }
     h = old.height

@@ -86,7 +86,9 @@ def _target(key, group, ref, coarse, column):
         t["bar"] = "no slower than 1 px displacement"
         t["met"] = bool(best) and t["time_vs_1px"] <= 1.0
     else:
-        t["bar"] = "none (curved surfaces: where parallax stops matching)"
+        t["bar"] = (
+            "none (curved surfaces; the issue's goal, p95 0.5 on bricks and 1.0 on toybox, is read off the table)"
+        )
         t["met"] = None
     return t
 
@@ -192,6 +194,10 @@ README_CONFIGS = (
     "secant 8+3",
     "pom 16 N",
     "secant 8+3 N",
+    "pom 16 C",
+    "pom 32 C",
+    "secant 8+3 C",
+    "relief 8+6 C",
 )
 EEVEE_FLOOR = 0.3  # s: EEVEE compile times below this are within its render-time spread here
 
@@ -211,16 +217,17 @@ def markdown(out, rows, found, machine, configs=README_CONFIGS):
     lines = [
         f"Machine: {machine}.",
         "",
-        "| scene | height | config | UV p95 vs 0.5 px (tx) | UV p95 vs exact (tx) | PSNR (dB) | render (s) "
-        "| Cycles mem (MB) | nodes | reads | EEVEE compile (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scene | height | config | UV p95 vs 0.5 px (tx) | UV p95 vs exact (tx) | silhouette agree | PSNR (dB) "
+        "| render (s) | Cycles mem (MB) | nodes | reads | EEVEE compile (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         if r["config"] not in configs:
             continue
         lines.append(
             f"| {r['scene']} | {r['height']} | {r['config']} | {f(r['uv_p95'], '.3f')} | {f(r['uv_p95_exact'], '.3f')} "
-            f"| {f(r['shaded_psnr_db'], '.1f')} | {f(r['render_s'], '.3f')} | {f(r['cycles_mem_mb'], '.0f')} "
+            f"| {f(r['silhouette_agree'], '.3f')} | {f(r['shaded_psnr_db'], '.1f')} | {f(r['render_s'], '.3f')} "
+            f"| {f(r['cycles_mem_mb'], '.0f')} "
             f"| {r['nodes']} | {r['reads']} | {_compile(r['eevee_compile_s'])} |"
         )
     lines += [

@@ -37,9 +37,16 @@ FULL_CONFIGS = (
     + [("secant", 4, 2), ("secant", 6, 2)]
     + [("secant", n, 3) for n in (4, 8, 12, 16, 32)]
 )
-# The same configs lit by the group's Normal output instead of the matching normal map (label "... N").
-NORMAL_CONFIGS = [("pom", 16, 0, True), ("relief", 8, 6, True), ("secant", 8, 3, True)]
-QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3), ("pom", 16, 0, True)]
+# Options as label suffixes: N lights the material with the group's Normal output instead of the
+# matching normal map (GroupSpec.shading_normal); C traces below the curved surface (curvature).
+NORMAL_CONFIGS = [("pom", 16, 0, "N"), ("relief", 8, 6, "N"), ("secant", 8, 3, "N")]
+CURVED_CONFIGS = [("pom", n, 0, "C") for n in (8, 16, 32, 64)] + [
+    ("relief", 8, 6, "C"),
+    ("secant", 8, 3, "C"),
+    ("secant", 16, 3, "C"),
+]
+QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3), ("pom", 16, 0, "N")]
+ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS
 DICING = (1.0, 0.5)  # true-displacement rows, pixels; the last is the reference
 RESOLVED_TEXELS = 4.0  # micro-polygon size (texels) up to which displacement resolves a map
 COLUMNS = [
@@ -50,6 +57,7 @@ COLUMNS = [
     "layers",
     "refine_steps",
     "normal",
+    "curvature",
     "dicing_px",
     "uv_mean",
     "uv_p95",
@@ -60,6 +68,8 @@ COLUMNS = [
     "px_both",
     "px_only_test",
     "px_only_reference",
+    "silhouette_px",
+    "silhouette_agree",
     "shaded_rmse",
     "shaded_psnr_db",
     "render_s",
@@ -165,6 +175,22 @@ def _shaded_error(a, b):
     return rmse, psnr
 
 
+def _silhouette(shaded, ref, band=2):
+    """Silhouette agreement: of the pixels within `band` pixels of the reference's coverage edge
+    (inside or out), the fraction the test covers exactly where the reference does."""
+    a, b = shaded[..., 3] > 0.5, ref[..., 3] > 0.5
+    grown, shrunk = b.copy(), b.copy()
+    for axis in (0, 1):
+        for shift in range(1, band + 1):
+            for sign in (1, -1):
+                moved = np.roll(b, sign * shift, axis=axis)
+                grown |= moved
+                shrunk &= moved
+    edge = grown & ~shrunk
+    n = int(edge.sum())
+    return {"silhouette_px": n, "silhouette_agree": float((a == b)[edge].mean()) if n else float("nan")}
+
+
 def _uv_errors(uv, ref, size, resolved):
     a, b = uv[..., 3] > 0.5, ref[..., 3] > 0.5
     both = a & b
@@ -186,7 +212,7 @@ def _uv_errors(uv, ref, size, resolved):
 def _exact_hits(scene, mat, obj, height, scene_def):
     """The exact first hit per pixel on a flat surface (numpy, float64, from the geometry alone), or
     None for curved ones. Independent of dicing, so it says whether parallax or displacement is off."""
-    if scene_def.name not in ("closeup", "floor"):
+    if scene_def.name in setups.CURVED_SCENES:
         return None
     probe = scenes.uv_probe(mat)
     probe.node_tree.nodes[api.NODE_NAME].inputs["Parallax"].default_value = 0.0
@@ -212,12 +238,13 @@ def _material_nodes(material):
     return total
 
 
-def config_label(method, layers, refine, normal=False):
-    """The config's name in the tables: 'pom 16', 'secant 8+3', 'pom 16 N' (lit by the Normal output)."""
+def config_label(method, layers, refine, flags=""):
+    """The config's name in the tables: 'pom 16', 'secant 8+3', 'pom 16 N' (lit by the Normal output),
+    'pom 16 C' (curvature)."""
     label = (
         method if method in ("parallax", "offset_limited") else f"{method} {layers}" + (f"+{refine}" if refine else "")
     )
-    return label + " N" if normal else label
+    return f"{label} {flags}" if flags else label
 
 
 def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, configs=None):
@@ -255,6 +282,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
                 layers=layers,
                 refine_steps=refine,
                 normal=normal,
+                curvature=False,
                 dicing_px=dicing,
                 render_s=t,
                 render_s_all=";".join(f"{x:.3f}" for x in times),
@@ -272,7 +300,9 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
 
     def finish(row, shaded, uv):
         """Errors against the reference (and the exact hit), then record and report the row."""
+        uv[..., 3] = np.minimum(uv[..., 3], shaded[..., 3])  # pixels a clip made transparent are not covered
         row.update(_uv_errors(uv, reference[1], size, resolved), uv_p95_exact=exact_p95(uv))
+        row.update(_silhouette(shaded, reference[0]))
         row["shaded_rmse"], row["shaded_psnr_db"] = _shaded_error(shaded, reference[0])
         rows.append(row)
         images[row["config"]] = (shaded, uv)
@@ -294,29 +324,40 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
             resolved = np.nan_to_num(footprint, nan=np.inf) * min(DICING) <= RESOLVED_TEXELS
         finish(row, shaded, uv)
 
-    for method, layers, refine, *flag in configs or (QUICK_CONFIGS if quick else FULL_CONFIGS + NORMAL_CONFIGS):
-        normal = bool(flag and flag[0])
-        label = config_label(method, layers, refine, normal)
+    for method, layers, refine, *flags in configs or (QUICK_CONFIGS if quick else ALL_CONFIGS):
+        flags = flags[0] if flags else ""
+        normal = "N" in flags
+        label = config_label(method, layers, refine, flags)
         setups.use_group_normal(mat, normal)
         t0 = time.perf_counter()
-        api.update(mat, method=method, layers=layers, refine_steps=refine if method in ("relief", "secant") else None)
+        api.update(
+            mat,
+            method=method,
+            layers=layers,
+            refine_steps=refine if method in ("relief", "secant") else None,
+            curvature="C" in flags,
+        )
         build_s = time.perf_counter() - t0
+        setups.use_shell_clip(mat, "C" in flags)
         eevee_s = _eevee_compile(scene, mat, obj) if eevee(label) else float("nan")
-        finish(*measure(label, method, layers, refine, 0.0, build_s, eevee_s, "group" if normal else "map"))
+        row, shaded, uv = measure(label, method, layers, refine, 0.0, build_s, eevee_s, "group" if normal else "map")
+        row["curvature"] = "C" in flags
+        finish(row, shaded, uv)
+        setups.use_shell_clip(mat, False)
         setups.use_group_normal(mat, False)
     return rows, images, reference, size
 
 
 def select_configs(labels):
-    """The configs (FULL_CONFIGS + NORMAL_CONFIGS) with these table labels; ValueError names the unknown."""
+    """The configs (ALL_CONFIGS) with these table labels; ValueError names the unknown."""
     if not labels:
         return None
-    known = {config_label(*c): c for c in FULL_CONFIGS + NORMAL_CONFIGS}
+    known = {config_label(*c): c for c in ALL_CONFIGS}
     unknown = [label for label in labels if label not in known]
     if unknown:
         raise ValueError(
             "unknown bench config {}; use labels such as {}".format(
-                ", ".join(map(repr, unknown)), ", ".join(repr(k) for k in list(known)[:4] + ["pom 16 N"])
+                ", ".join(map(repr, unknown)), ", ".join(repr(k) for k in list(known)[:4] + ["pom 16 N", "pom 16 C"])
             )
         )
     return [known[label] for label in labels]

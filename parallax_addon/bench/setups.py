@@ -41,12 +41,20 @@ SCENES = {
     "floor": Scene("floor", "40 m floor tiled 20x, camera 1.7 m up, near grazing", (384, 216), 0.04, (0.5, 0.5)),
     "cylinder": Scene(
         "cylinder",
-        "cylinder r 0.5 m, 3x2 tiles, camera at 20 degrees",
+        "cylinder r 0.5 m (192 segments), 3x2 tiles, camera at 20 degrees",
         (256, 256),
         0.03,
         (3.0 / (2 * math.pi * 0.5), 1.0),
     ),
+    "sphere": Scene(
+        "sphere",
+        "sphere r 0.5 m between -60 and 60 degrees latitude, 3x1 tiles, camera on the equator",
+        (256, 256),
+        0.03,
+        (3.0 / (2 * math.pi * 0.5), 3.0 / (2 * math.pi * 0.5)),
+    ),
 }
+CURVED_SCENES = ("cylinder", "sphere")
 
 
 def build(scene_def, resolution):
@@ -67,8 +75,13 @@ def build(scene_def, resolution):
         # 1.7 m eye height, looking at a point 12 m ahead: about 8 degrees above the floor.
         scenes.camera(elevation=8.0, azimuth=15, distance=12.0, lens=35)
     elif scene_def.name == "cylinder":
-        obj = scenes.cylinder(radius=0.5, height=2.0, segments=48, u_tiles=3.0, v_tiles=2.0)
+        # 192 segments: with 48, SIMPLE dicing displaces a prism whose flat facets (1 mm sagitta) the
+        # curvature of the smooth normals does not describe (p95 0.8 texel where 192 gives 0.4).
+        obj = scenes.cylinder(radius=0.5, height=2.0, segments=192, u_tiles=3.0, v_tiles=2.0)
         scenes.camera(elevation=20, azimuth=0, distance=3.6, lens=50)
+    elif scene_def.name == "sphere":
+        obj = scenes.sphere_band(radius=0.5, latitude=60.0, segments=192, rings=64, u_tiles=3.0, v_tiles=1.0)
+        scenes.camera(elevation=0, azimuth=0, distance=3.6, lens=50)
     else:
         raise ValueError(f"unknown scene {scene_def.name!r}; use one of {', '.join(SCENES)}")
     return scene, obj
@@ -172,3 +185,26 @@ def use_group_normal(material, enabled):
         api.update(material, shading_normal=False)
         if not bsdf.inputs["Normal"].is_linked:
             nt.links.new(nmap.outputs["Normal"], bsdf.inputs["Normal"])
+
+
+def use_shell_clip(material, enabled):
+    """With curvature: mix the surface with a Transparent BSDF where the group's Shell output is 0 (the
+    ray left the relief: a silhouette). The bench's surfaces are tiled, so clip_edges (which also
+    clips outside the [0, 1] UV square) would not do."""
+    nt = material.node_tree
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.is_active_output)
+    mix = nt.nodes.get("Bench Shell Clip")
+    if enabled and mix is None:
+        shader = out.inputs["Surface"].links[0].from_socket
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        mix.name = "Bench Shell Clip"
+        transparent = nt.nodes.new("ShaderNodeBsdfTransparent")
+        transparent.name = "Bench Shell Transparent"
+        nt.links.new(nt.nodes[api.NODE_NAME].outputs["Shell"], mix.inputs["Fac"])
+        nt.links.new(transparent.outputs[0], mix.inputs[1])
+        nt.links.new(shader, mix.inputs[2])
+        nt.links.new(mix.outputs[0], out.inputs["Surface"])
+    elif not enabled and mix is not None:
+        nt.links.new(mix.inputs[2].links[0].from_socket, out.inputs["Surface"])
+        nt.nodes.remove(nt.nodes["Bench Shell Transparent"])
+        nt.nodes.remove(mix)

@@ -131,7 +131,17 @@ class PARALLAX_OT_from_displacement(bpy.types.Operator):
             k: v
             for k, v in properties.spec_kwargs(material).items()
             if k
-            in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "uv_map", "shading_normal")
+            in (
+                "method",
+                "layers",
+                "adaptive",
+                "min_layers",
+                "max_layers",
+                "refine_steps",
+                "uv_map",
+                "shading_normal",
+                "curvature",
+            )
         }
 
         def apply():

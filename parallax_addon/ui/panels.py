@@ -20,6 +20,8 @@ def reads_per_point(s):
     """Texture reads per shading point for the settings (numpy_parallax.reads_per_point), the Normal
     output's included."""
     extra = node_groups.spec.NORMAL_READS if s.shading_normal else 0
+    if s.curvature and s.method == "steep" and s.units in PHYSICAL:
+        extra += 1  # GroupSpec.reads: the last plane's read feeds the shell mask
     if s.adaptive and s.method in LAYERED:
         return extra + numpy_parallax.reads_per_point(
             s.method, min_layers=s.min_layers, max_layers=s.max_layers, refine_steps=s.refine_steps
@@ -45,6 +47,8 @@ def draw_settings(layout, context, material):
     if s.method in REFINED:
         col.prop(s, "refine_steps")
     col.prop(s, "units")
+    if s.units in PHYSICAL and s.method in LAYERED:
+        col.prop(s, "curvature")
     col.prop(s, "scale", text=SCALE_LABELS[s.units])
     # One stored value: the reference plane, shown as the Displacement node's Midlevel in physical units.
     col.prop(s, "midlevel" if s.units in PHYSICAL else "reference")

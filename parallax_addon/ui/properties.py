@@ -136,6 +136,12 @@ class ParallaxMaterialSettings(bpy.types.PropertyGroup):
         description="Light the relief without a normal map: the group's Normal output (the relief's normal at the "
         "traced UV, 4 more height reads) feeds every shader whose Normal input is free",
     )
+    curvature: BoolProperty(
+        name="Curved Surface",
+        description="Trace below the curved surface (the mesh's curvature along the view, from its smooth "
+        "normals) instead of its tangent plane, and report in the Shell output where the ray leaves the relief "
+        "(a silhouette); Object or World units and a layered method",
+    )
     dicing_rate: FloatProperty(
         name="Dicing Rate",
         description="True Displacement gives the objects using the material an adaptive subdivision of this many "
@@ -214,6 +220,8 @@ def spec_kwargs(material):
         "interpolation": s.interpolation,
         "extension": s.extension,
         "shading_normal": s.shading_normal,
+        # only where it applies, so a tick left on does not block UV units or a single-tap method
+        "curvature": s.curvature and s.units in node_groups.spec.PHYSICAL and s.method in node_groups.LAYERED,
     }
 
 
@@ -258,7 +266,8 @@ def pending_changes(material):
     applied.pop("dicing_rate")  # belongs to that switch too
     applied.pop("unrouted")  # a report about the material, not a setting
     wanted.pop("uv_map")  # settings() reports the map the material reads, whatever the units
-    wanted.setdefault("shading_normal", False)  # canonical() leaves it out when off
+    wanted.setdefault("shading_normal", False)  # canonical() leaves these out when off
+    wanted.setdefault("curvature", False)
     same = (
         applied == wanted
         and abs(values["scale"] - s.scale) < 1e-6
