@@ -190,14 +190,16 @@ def surface_frame(units):
 
 
 def normal_step(height):
-    """The Normal output's difference step (du, dv) in UV: one texel of the height image (so it equals
-    a normal map baked with central differences), PROCEDURAL_NORMAL_STEP for a node group."""
+    """The Normal output's difference step (du, dv) in UV: half a texel of the height image, so the
+    difference spans one texel: at texel centres it is a normal map's central difference, between
+    them the exact slope of the bilinear relief (one texel each side smooths the steep walls and lit
+    the toybox close-up 1 dB worse than its normal map). PROCEDURAL_NORMAL_STEP for a node group."""
     if height.image:
         image = bpy.data.images.get(height.image)
         if image is None:
             raise SpecError(f"height image {height.image!r} is not in this file; load it or pick another")
         w, h = image.size
-        return (1.0 / max(w, 1), 1.0 / max(h, 1))
+        return (0.5 / max(w, 1), 0.5 / max(h, 1))
     return (PROCEDURAL_NORMAL_STEP, PROCEDURAL_NORMAL_STEP)
 
 

@@ -62,7 +62,7 @@ UNITS = tuple(UNIT_INFO)
 PHYSICAL = ("OBJECT", "WORLD")
 MAX_LAYERS = 256
 MAX_REFINE = 32
-# The Normal output's reads: central differences along u and v at the traced UV, one texel each side.
+# The Normal output's reads: central differences along u and v at the traced UV, half a texel each side.
 NORMAL_READS = 4
 # The difference step of a procedural height (no texel size to take it from), in UV units.
 PROCEDURAL_NORMAL_STEP = 1.0 / 1024.0

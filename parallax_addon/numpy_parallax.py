@@ -383,9 +383,9 @@ def reads_per_point(method, layers=None, min_layers=None, max_layers=None, refin
 
 
 def normal_step(depth_at, procedural=node_groups.spec.PROCEDURAL_NORMAL_STEP):
-    """The difference step (du, dv) the Normal output uses: one texel of a HeightField."""
+    """The difference step (du, dv) the Normal output uses: half a texel of a HeightField."""
     size = getattr(depth_at, "size", None)
-    return (procedural, procedural) if size is None else (1.0 / size[0], 1.0 / size[1])
+    return (procedural, procedural) if size is None else (0.5 / size[0], 0.5 / size[1])
 
 
 def relief_normal(uv, depth_at, scale, a, b, c, step=None):

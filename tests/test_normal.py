@@ -66,12 +66,13 @@ def test_normal_output_matches_numpy(units, method, layers, field, plane):
     assert (tilt > 2.0).mean() > 0.2, "the relief should tilt the normal on much of the plane"
 
 
-def test_normal_step_is_one_texel_and_matches_a_central_difference_normal_map():
+def test_normal_step_spans_one_texel_and_matches_a_central_difference_normal_map():
     """On a plane the UV-units normal at texel centres is the normal a central-difference normal map
-    of the same relief stores (setups.normal_image's formula)."""
+    of the same relief stores (setups.normal_image's formula); between texel centres, the exact slope
+    of the bilinear relief."""
     values = steep_field(32).astype(np.float32)
     field = npx.HeightField(values)
-    assert npx.normal_step(field) == (1.0 / 32, 1.0 / 32)
+    assert npx.normal_step(field) == (0.5 / 32, 0.5 / 32)
     y, x = (np.mgrid[0:32, 0:32] + 0.5) / 32
     uv = np.stack([x.ravel(), y.ravel()], axis=1)
     scale = 0.05
@@ -82,6 +83,10 @@ def test_normal_step_is_one_texel_and_matches_a_central_difference_normal_map():
     n = np.stack([-dx, -dy, np.ones_like(h)], axis=-1).reshape(-1, 3)  # height: 1 is the top, depth = 1 - h
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     assert np.abs(got - n).max() < 1e-5
+    mid = np.array([[3.0, 5.5]]) / 32  # halfway between texel centres 2 and 3 along u
+    slope = npx.relief_normal(mid, field, scale, (1, 0, 0), (0, 1, 0), (0, 0, 1))
+    exact = -(h[5, 3] - h[5, 2]) * 32 * scale  # the bilinear relief's slope in that cell (depth = 1 - h)
+    assert abs(slope[0, 0] / slope[0, 2] - exact) < 1e-3 * max(1.0, abs(exact))
 
 
 def test_parallax_zero_passes_the_shading_normal_through():
@@ -147,28 +152,32 @@ def test_api_wires_free_normal_inputs_and_remove_restores(fresh):
     assert api.snapshot(mat) == before
 
 
-def test_normal_output_lights_like_the_matching_normal_map(fresh):
-    """The bench's lit close-up (64 px): the height-only material lit by the Normal output renders as
-    the same material with the matching normal map does (PSNR between the two)."""
+@pytest.mark.parametrize("asset", ["bricks", "toybox"])
+def test_normal_output_lights_like_the_matching_normal_map(fresh, asset):
+    """The issue's goal on the bench's lit close-up (96 px, secant 8+3): lit by the Normal output, the
+    height-only material is within 1 dB of PSNR against true displacement of the same material with
+    the matching normal map; without either it is far off (bricks)."""
     scene_def = setups.SCENES["closeup"]
-    scene, obj = setups.build(scene_def, (64, 64))
-    height = setups.load_height("bricks")
-    mat = setups.lit_material(
-        "Bench",
-        setups.albedo_for(height, "bricks"),
-        setups.normal_image(height, scene_def, "bricks"),
-        height,
-        scene_def,
-    )
+    scene, obj = setups.build(scene_def, (96, 96))
+    height = setups.load_height(asset)
+    normal_map = setups.normal_image(height, scene_def, asset)
+    mat = setups.lit_material("Bench", setups.albedo_for(height, asset), normal_map, height, scene_def)
     obj.data.materials.append(mat)
+    api.update(mat, method="secant", layers=8, refine_steps=3)
+    api.use_true_displacement(mat, True, dicing_rate=0.5)
+    setups.set_normal_map(mat, False)
+    reference, _ = render.render_array(scene)
+    api.use_true_displacement(mat, False)
+    setups.set_normal_map(mat, True)
     with_map, _ = render.render_array(scene)
     setups.use_group_normal(mat, True)
     with_group, _ = render.render_array(scene)
     setups.use_group_normal(mat, False)
-    flat_mat = mat.node_tree.nodes["Bench Normal Map"].inputs["Strength"]
-    flat_mat.default_value = 0.0
+    setups.set_normal_map(mat, False)
     flat, _ = render.render_array(scene)
-    cover = with_map[..., 3] > 0.5
-    psnr = lambda a, b: 20 * np.log10(1.0 / np.sqrt(np.mean((a[..., :3] - b[..., :3])[cover] ** 2)))
-    assert psnr(with_group, with_map) > 60.0, psnr(with_group, with_map)  # measured 81 dB
-    assert psnr(flat, with_map) < 40.0, "the normal map should matter here"  # measured 35 dB
+    cover = (with_map[..., 3] > 0.5) & (reference[..., 3] > 0.5)
+    psnr = lambda a: 20 * np.log10(1.0 / np.sqrt(np.mean((a[..., :3] - reference[..., :3])[cover] ** 2)))
+    # measured: bricks 45.2 against 45.3 dB (no normal 34.5), toybox 37.2 against 38.0
+    assert psnr(with_group) >= psnr(with_map) - 1.0, (psnr(with_group), psnr(with_map))
+    if asset == "bricks":
+        assert psnr(flat) < psnr(with_map) - 6.0, "the normal map should matter here"

@@ -78,7 +78,7 @@ def build_group(method="pom", layers=32, height=None, scale=None, **options):
     1 is the top; DEPTH: 0 is the top), invert,
     interpolation, extension (default: the image node's, else Linear/REPEAT), uv_map ("" = active).
     shading_normal: True adds a Normal output, the relief's world normal at the traced UV (4 more
-        height reads, central differences one texel apart): wire it to a BSDF's Normal for the
+        height reads, central differences half a texel each side): wire it to a BSDF's Normal for the
         lighting of the relief without a normal map.
     curvature: True traces the ray's depth below the curved surface (the surface's curvature along
         the view per shading point, from the smooth normal's gradient), for curved meshes; physical
