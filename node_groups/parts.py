@@ -197,7 +197,7 @@ def normal_step(height):
     if height.image:
         image = bpy.data.images.get(height.image)
         if image is None:
-            raise SpecError(f"height image {height.image!r} is not in this file; load it or pick another")
+            raise SpecError("height image {!r} is not in this file; load it or pick another".format(height.image))
         w, h = image.size
         return (0.5 / max(w, 1), 0.5 / max(h, 1))
     return (PROCEDURAL_NORMAL_STEP, PROCEDURAL_NORMAL_STEP)

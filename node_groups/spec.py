@@ -119,11 +119,13 @@ class GroupSpec:
         _one_of("method", self.method, METHODS)
         for name in ("shading_normal", "curvature"):
             if not isinstance(getattr(self, name), bool):
-                raise SpecError(f"{name} must be True or False, got {getattr(self, name)!r}")
+                raise SpecError("{} must be True or False, got {!r}".format(name, getattr(self, name)))
         if self.curvature and self.units not in PHYSICAL:
             raise SpecError("curvature needs physical units (OBJECT or WORLD): it is measured in scene units")
         if self.curvature and self.method not in LAYERED:
-            raise SpecError(f"curvature needs a layered method ({', '.join(LAYERED)}); {self.method!r} reads only once")
+            raise SpecError(
+                "curvature needs a layered method ({}); {!r} reads only once".format(", ".join(LAYERED), self.method)
+            )
         _one_of("units", self.units, UNITS)
         self.height.validate()
         if self.method in LAYERED:

@@ -258,7 +258,7 @@ def trace(
     ref = F32(reference)
     if bend is not None:
         if method not in node_groups.LAYERED:
-            raise ValueError(f"bend needs a layered method ({node_groups.LAYERED}), got {method!r}")
+            raise ValueError("bend needs a layered method {}, got {!r}".format(node_groups.LAYERED, method))
         n = layer_count(view, layers, min_layers, max_layers, cos)
         steps = unroll_count(layers, min_layers, max_layers)
         return _trace_curved(method, depth_at, uv, p, scale, ref, n, steps, int(refine_steps), bend)
