@@ -29,7 +29,7 @@ _STEP_CONST = [("LD", "FLOAT", 0.0), ("NegDelta", "VECTOR", None)] + _BEND
 def surface_bend(units):
     """K and M per unit of Scale (see the module docstring) and the curvature kappa (1/m) along the
     view, from the gradient of the smooth world normal (three Bump nodes fed with its components,
-    as surface_view derives the UV gradients):
+    as surface_view derives the UV gradients; Cycles and EEVEE alike):
     kappa |Vt|^2 = Vt . (J Vt), J the normal's surface Jacobian, Vt = V - vz W the view's part in
     the tangent plane, vz = V.Ng / (Ng.W); K = kappa |Vt|^2 / (2 vz^2 (Ng.W)), M = kappa (Ng.W)."""
 
@@ -39,8 +39,12 @@ def surface_bend(units):
         incoming, ng = geo.outputs["Incoming"], geo.outputs["True Normal"]
         coords = t.add("ShaderNodeTexCoord")
         to_world = t.add("ShaderNodeVectorTransform", vector_type="NORMAL", convert_from="OBJECT", convert_to="WORLD")
-        t.set(to_world.inputs[0], coords.outputs["Normal"])  # the smooth normal, with bump derivatives
-        grads = parts.surface_gradients(t, tuple(t.separate(to_world.outputs[0]))[:3], ng)
+        t.set(to_world.inputs[0], coords.outputs["Normal"])
+        # The smooth normal twice over: Cycles' Bump differentiates Texture Coordinate > Normal (it
+        # re-evaluates it at the offsets) and holds Geometry > Normal constant, EEVEE's Bump the other
+        # way round (measured, Blender 5.0), so the gradient of the sum is the normal's in both.
+        both = t.vmath("ADD", to_world.outputs[0], geo.outputs["Normal"])
+        grads = parts.surface_gradients(t, tuple(t.separate(both))[:3], ng)
         t.at(4, 0)
         w = parts.displacement_direction(t, geo, units)
         t.at(5, 0)

@@ -210,3 +210,38 @@ def test_option_off_and_bad_combinations(fresh):
         api.build_group(method="pom", layers=16, height=image, curvature=True)
     with pytest.raises(api.ParallaxError, match="curvature needs a layered method"):
         api.build_group(method="parallax", height=image, units="WORLD", curvature=True)
+
+
+@pytest.mark.eevee
+def test_curvature_in_eevee():
+    """EEVEE measures the curvature too (its Bump differentiates Geometry > Normal, Cycles' Texture
+    Coordinate > Normal; surface_bend feeds it both), from screen-space differences, so less exactly:
+    on the cylinder at 64 px, within 0.1 per metre of the geometry's 2 at the median."""
+    rig = CurvedRig("cylinder", resolution=64)
+    uv, cover = rig.show(lambda tree: tree.nodes.new("ShaderNodeTexCoord").outputs["UV"])
+    pts, normals = rig.points(uv[:, :2])
+    render.configure(rig.scene, engine="EEVEE", resolution=(64, 64))
+    rig.scene.render.film_transparent = True
+
+    def encoded(tree):
+        node = tree.nodes.new("ShaderNodeGroup")
+        node.node_tree = curved.surface_bend("OBJECT")
+        scaled = tree.nodes.new("ShaderNodeMath")
+        scaled.operation = "MULTIPLY_ADD"
+        tree.links.new(node.outputs["Curvature"], scaled.inputs[0])
+        scaled.inputs[1].default_value, scaled.inputs[2].default_value = 0.1, 0.5
+        return scaled.outputs[0]
+
+    values, cover_e = rig.show(encoded)
+    kappa = (values[:, 0] - 0.5) / 0.1
+    cam = np.array(rig.camera.matrix_world.translation)
+    inc = cam - pts
+    inc /= np.linalg.norm(inc, axis=1, keepdims=True)
+    front = cover & cover_e & (np.einsum("ij,ij->i", inc, normals) > 0.05)
+    n, inc = normals[front], inc[front]
+    vt = inc - np.einsum("ij,ij->i", inc, n)[:, None] * n
+    e = vt / np.linalg.norm(vt, axis=1, keepdims=True)
+    around = np.stack([-n[:, 1], n[:, 0], np.zeros(len(n))], axis=1)
+    err = np.abs(kappa[front] - np.einsum("ij,ij->i", e, around) ** 2 / 0.5)
+    # measured: median 0.045, p90 0.21 (Cycles: median 0.0004)
+    assert np.median(err) < 0.1 and np.percentile(err, 90) < 0.5, (np.median(err), np.percentile(err, 90))

@@ -181,3 +181,35 @@ def test_normal_output_lights_like_the_matching_normal_map(fresh, asset):
     assert psnr(with_group) >= psnr(with_map) - 1.0, (psnr(with_group), psnr(with_map))
     if asset == "bricks":
         assert psnr(flat) < psnr(with_map) - 6.0, "the normal map should matter here"
+
+
+@pytest.mark.eevee
+def test_normal_output_in_eevee():
+    """EEVEE computes the same Normal output (encoded as n / 2 + 1/2: its Combined pass clamps
+    negatives), within half-float readback. Closest, as in test_nodes_eevee: the GPU's 8-bit bilinear
+    weights flip layer decisions between the UV and the Normal render on a few pixels."""
+    rig = Rig(elevation=35, rotation=(0.3, 0.2, 0.5))
+    image, values = rig.image("smooth", smooth_field())
+    group = api.build_group(method="pom", layers=32, height=image, shading_normal=True, interpolation="Closest")
+    render.configure(rig.scene, engine="EEVEE", resolution=(64, 64))
+    rig.scene.render.film_transparent = True
+
+    def feed(tree, output, encode):
+        node = tree.nodes.new("ShaderNodeGroup")
+        node.node_tree = group
+        node.inputs["Scale"].default_value = 0.06
+        tree.links.new(tree.nodes.new("ShaderNodeTexCoord").outputs["UV"], node.inputs["UV"])
+        if not encode:
+            return node.outputs[output]
+        half = tree.nodes.new("ShaderNodeVectorMath")
+        half.operation = "MULTIPLY_ADD"
+        tree.links.new(node.outputs[output], half.inputs[0])
+        half.inputs[1].default_value = half.inputs[2].default_value = (0.5, 0.5, 0.5)
+        return half.outputs[0]
+
+    uv, cover = rig.show(lambda tree: feed(tree, "UV", False))
+    encoded, _ = rig.show(lambda tree: feed(tree, "Normal", True))
+    (a, b, c), _ = _frame(rig, "UV")
+    expected = npx.relief_normal(uv[cover, :2], npx.HeightField(values, interpolation="Closest"), 0.06, a, b, c)
+    err = np.linalg.norm(encoded[cover] * 2.0 - 1.0 - expected, axis=1)
+    assert cover.mean() > 0.5 and np.percentile(err, 99) < 0.01, np.percentile(err, 99)  # measured 0.004
