@@ -195,7 +195,9 @@ def normal_step(height):
     them the exact slope of the bilinear relief (one texel each side smooths the steep walls and lit
     the toybox close-up 1 dB worse than its normal map). PROCEDURAL_NORMAL_STEP for a node group."""
     if height.image:
-        image = bpy.data.images.get(height.image)
+        from . import image_of
+
+        image = image_of(height)
         if image is None:
             raise SpecError("height image {!r} is not in this file; load it or pick another".format(height.image))
         w, h = image.size
