@@ -213,3 +213,45 @@ def test_normal_output_in_eevee():
     expected = npx.relief_normal(uv[cover, :2], npx.HeightField(values, interpolation="Closest"), 0.06, a, b, c)
     err = np.linalg.norm(encoded[cover] * 2.0 - 1.0 - expected, axis=1)
     assert cover.mean() > 0.5 and np.percentile(err, 99) < 0.01, np.percentile(err, 99)  # measured 0.004
+
+
+def test_normal_output_of_a_procedural_height():
+    """A node-group height has no texels: the difference step is PROCEDURAL_NORMAL_STEP, and the
+    Normal output matches numpy's with that step."""
+    rig = Rig(elevation=35, rotation=(0.2, 0.1, 0.4))
+    waves = bpy.data.node_groups.new("Waves", "ShaderNodeTree")
+    waves.interface.new_socket("UV", in_out="INPUT", socket_type="NodeSocketVector")
+    waves.interface.new_socket("Height", in_out="OUTPUT", socket_type="NodeSocketFloat")
+    nodes, links = waves.nodes, waves.links
+    sep = nodes.new("ShaderNodeSeparateXYZ")
+    links.new(nodes.new("NodeGroupInput").outputs[0], sep.inputs[0])
+    arg = nodes.new("ShaderNodeMath")
+    arg.operation = "MULTIPLY_ADD"  # u * 6 pi + v * 4 pi
+    links.new(sep.outputs[0], arg.inputs[0])
+    arg.inputs[1].default_value = 6 * np.pi
+    vpart = nodes.new("ShaderNodeMath")
+    vpart.operation = "MULTIPLY"
+    links.new(sep.outputs[1], vpart.inputs[0])
+    vpart.inputs[1].default_value = 4 * np.pi
+    links.new(vpart.outputs[0], arg.inputs[2])
+    sine = nodes.new("ShaderNodeMath")
+    sine.operation = "SINE"
+    links.new(arg.outputs[0], sine.inputs[0])
+    out = nodes.new("ShaderNodeMath")
+    out.operation = "MULTIPLY_ADD"
+    links.new(sine.outputs[0], out.inputs[0])
+    out.inputs[1].default_value, out.inputs[2].default_value = 0.3, 0.5
+    links.new(out.outputs[0], nodes.new("NodeGroupOutput").inputs[0])
+
+    def depth_at(uv):  # 1 - height, as the sampler reads a HEIGHT map
+        uv = np.asarray(uv, np.float64)
+        return (0.5 - 0.3 * np.sin(uv[:, 0] * 6 * np.pi + uv[:, 1] * 4 * np.pi)).astype(np.float32)
+
+    group = api.build_group(method="pom", layers=16, height=waves, shading_normal=True)
+    uv, normal, cover = _render_outputs(rig, group, 0.06)
+    (a, b, c), flat = _frame(rig, "UV")
+    assert npx.normal_step(depth_at) == (spec_module.PROCEDURAL_NORMAL_STEP,) * 2
+    expected = npx.relief_normal(uv[cover], depth_at, 0.06, a, b, c)
+    err = np.linalg.norm(normal[cover] - expected, axis=1)
+    assert np.percentile(err, 99) < 2e-3, np.percentile(err, 99)  # measured 1.3e-5
+    assert (np.degrees(np.arccos(np.clip(expected @ flat, -1, 1))) > 5).mean() > 0.3
