@@ -382,6 +382,7 @@ CASES = [
          channel="L", clip_edges=True),
     dict(method="pom", layers=12, units="OBJECT", scale=0.05, midlevel=0.6, convention="DEPTH", invert=True),
     dict(method="parallax", scale=0.03, interpolation="Closest", extension="EXTEND"),
+    dict(method="relief", layers=8, units="WORLD", scale=0.05, shading_normal=True, curvature=True),
 ]  # fmt: skip
 
 

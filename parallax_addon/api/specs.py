@@ -9,6 +9,7 @@ from .errors import ParallaxError
 # settings() keys apply() takes as they are; the height source's fields are passed one by one.
 _GROUP_KEYS = ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "units")
 _HEIGHT_KEYS = ("channel", "convention", "invert", "interpolation", "extension")
+_OPTIONAL_KEYS = ("shading_normal", "curvature")  # absent from specs written before the options
 
 
 def apply_spec(material, spec, height=None):
@@ -36,6 +37,7 @@ def apply_spec(material, spec, height=None):
         raise ParallaxError("the spec turns true displacement on with UV units; that needs units OBJECT or WORLD")
     options = {k: spec[k] for k in _GROUP_KEYS}
     options.update({k: source[k] for k in _HEIGHT_KEYS if k in source})
+    options.update({k: bool(spec[k]) for k in _OPTIONAL_KEYS if k in spec})
     node = materials.apply(
         material,
         height=height,
