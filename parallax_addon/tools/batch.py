@@ -390,8 +390,9 @@ def _cameras():
 def _reads(applied):
     from .._deps import node_groups
 
-    steps = applied["max_layers"] if applied["adaptive"] else applied["layers"]
-    return node_groups.reads_per_point(applied["method"], steps, applied["refine_steps"])
+    keys = ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps")
+    options = {k: bool(applied.get(k)) for k in ("shading_normal", "curvature")}  # their reads too
+    return node_groups.GroupSpec(**{k: applied[k] for k in keys}, **options).reads
 
 
 def _prediction(p):
