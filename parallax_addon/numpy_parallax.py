@@ -133,12 +133,24 @@ def _as_inputs(uv, view):
     return uv, view
 
 
+def _per_point(value, n):
+    """A setting given once or per point (N,), as float32 shaped to broadcast over (N, k) arrays."""
+    value = np.asarray(value, dtype=F32)
+    if value.ndim == 0:
+        return value
+    if value.shape != (n,):
+        raise ValueError(f"a per-point setting must have shape ({n},), got {value.shape}")
+    return value[:, None]
+
+
 def offset_vector(view, scale, limited=False):
-    """P: the UV shift from the top of the relief to its bottom along the view ray."""
+    """P: the UV shift from the top of the relief to its bottom along the view ray. The divide by V.z
+    is Blender's Vector Math Divide, 0 per component where the divisor is 0 (edge-on: V.z = 0)."""
     vxy = view[:, :2]
+    scale = _per_point(scale, view.shape[0])
     if limited:
-        return (vxy * F32(scale)).astype(F32)
-    return (vxy / view[:, 2:3] * F32(scale)).astype(F32)
+        return (vxy * scale).astype(F32)
+    return (_safe_div(vxy, view[:, 2:3]) * scale).astype(F32)
 
 
 def surface_view(incoming, grad_u, grad_v, normal, w):
@@ -148,7 +160,7 @@ def surface_view(incoming, grad_u, grad_v, normal, w):
     (UV units per metre); normal: the geometric normal; w: the displacement per unit of Scale
     (the normal for World space, M @ normalize(M.T @ N) for Object space)."""
     dot = lambda a, b: np.einsum("ij,ij->i", np.asarray(a, np.float64), np.asarray(b, np.float64))
-    vz = dot(incoming, normal) / dot(normal, w)
+    vz = _safe_div(dot(incoming, normal), dot(normal, w), dtype=np.float64)  # Math Divide: x / 0 = 0
     vx = dot(incoming, grad_u) - dot(grad_u, w) * vz
     vy = dot(incoming, grad_v) - dot(grad_v, w) * vz
     return np.stack([vx, vy, vz], axis=1).astype(F32)
@@ -227,10 +239,10 @@ def _refine(depth_at, uv_start, p, t_a, g_a, t_b, g_b, steps, kind):
     return (neg_p * t_f[:, None] + uv_start).astype(F32), t_f
 
 
-def _safe_div(a, b):
-    """Blender's Math Divide: 0 where the divisor is 0."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(b != 0, a / np.where(b != 0, b, 1), F32(0.0)).astype(F32)
+def _safe_div(a, b, dtype=F32):
+    """Blender's Math Divide (and Vector Math Divide, per component): 0 where the divisor is 0."""
+    a, b = np.broadcast_arrays(np.asarray(a, dtype), np.asarray(b, dtype))
+    return np.divide(a, b, out=np.zeros(a.shape, dtype), where=b != 0)
 
 
 def trace(
@@ -249,22 +261,25 @@ def trace(
 ):
     """Run one parallax method; `depth_at(uv) -> depth` is a HeightField or any vectorised callable.
     bend=(K, M), per point and per unit of scale (surface_bend), traces below the curved surface
-    (node_groups.curved); K = M = 0 gives exactly the flat trace."""
+    (node_groups.curved); K = M = 0 gives exactly the flat trace.
+    `scale` and `reference` are one value or one per point (N,), as a group's linked inputs are (one
+    value only with bend)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; use one of {METHODS}")
     uv, view = _as_inputs(uv, view)
     limited = method == "offset_limited"
     p = offset_vector(view, scale, limited=limited)
-    ref = F32(reference)
     if bend is not None:
+        ref = F32(reference)  # the curved trace takes one reference plane for every point
         if method not in node_groups.LAYERED:
             raise ValueError("bend needs a layered method {}, got {!r}".format(node_groups.LAYERED, method))
         n = layer_count(view, layers, min_layers, max_layers, cos)
         steps = unroll_count(layers, min_layers, max_layers)
         return _trace_curved(method, depth_at, uv, p, scale, ref, n, steps, int(refine_steps), bend)
+    ref = _per_point(reference, uv.shape[0])
     if method in ("parallax", "offset_limited"):
         d = depth_at(uv)
-        return Result((uv - p * (d - ref)[:, None]).astype(F32), d, 1)
+        return Result((uv - p * (d[:, None] - ref)).astype(F32), d, 1)
 
     uv_start = (p * ref + uv).astype(F32)
     n = layer_count(view, layers, min_layers, max_layers, cos)

@@ -100,3 +100,32 @@ def test_numpy_module_imports_no_bpy():
 
     code = "import sys; sys.modules['bpy'] = None; import parallax_addon.numpy_parallax, node_groups.spec"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=__file__.rsplit("/tests/", 1)[0])
+
+
+@pytest.mark.parametrize("method", npx.METHODS)
+def test_edge_on_and_below_the_plane_are_finite(field, method):
+    """V.z = 0 (edge-on) and V.z < 0 (a silhouette's smooth normal turned away): the groups divide as
+    Blender's Math and Vector Math Divide do (x / 0 = 0 per component), so numpy must too."""
+    view = np.array([[1.0, 0.0, 0.0], [0.6, -0.8, 0.0], [0.6, 0.0, -0.8], [0.0, 0.0, -1.0]], F)
+    uv = np.full((4, 2), 0.3, F)
+    with np.errstate(all="raise"):  # no division by zero, no invalid operation anywhere
+        r = npx.trace(method, uv, view, field, 0.1, layers=8, refine_steps=3, reference=0.5)
+    assert np.isfinite(r.uv).all() and np.isfinite(r.depth).all()
+    p = npx.offset_vector(view, 0.1, limited=method == "offset_limited")
+    if method != "offset_limited":
+        assert (p[:2] == 0).all(), "edge-on: Vector Math Divide gives 0 per component, so no shift"
+        np.testing.assert_allclose(p[2], [0.6 / -0.8 * 0.1, 0.0], rtol=1e-6)
+
+
+def test_per_point_scale_and_reference_equal_one_call_each(field):
+    rng = np.random.default_rng(5)
+    uv = rng.random((6, 2)).astype(F)
+    view = np.array([[0.3, 0.2, 0.93]] * 6, F)
+    scale = np.array([0.0, 0.01, 0.05, 0.1, 0.5, 1.0], F)
+    ref = np.array([0.0, 0.2, 0.5, 0.7, 1.0, 0.5], F)
+    both = npx.trace("secant", uv, view, field, scale, layers=8, refine_steps=3, reference=ref)
+    for i in range(6):
+        one = npx.trace(
+            "secant", uv[i : i + 1], view[i : i + 1], field, scale[i], layers=8, refine_steps=3, reference=ref[i]
+        )
+        assert (both.uv[i] == one.uv[0]).all() and both.depth[i] == one.depth[0]
