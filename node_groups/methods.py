@@ -5,7 +5,7 @@ Parallax = 0 passes the UV through (true-displacement mode). It is an unlinked c
 constant folding drops the whole trace from the compiled shader rather than evaluating and discarding it."""
 
 from . import curved, parts, trees
-from .spec import LAYERED, REFINED, GroupSpec
+from .spec import LAYERED, MIN_VIEW_Z, REFINED, GroupSpec
 
 KIND = "parallax"
 INPUTS = [("UV", "VECTOR", None), ("Scale", "FLOAT", 0.05), ("Reference", "FLOAT", 0.0), ("Parallax", "FLOAT", 1.0)]
@@ -72,7 +72,8 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None):
     if spec.method == "offset_limited":
         p = t.vmath("SCALE", vxy, scale=scale)
     else:
-        p = t.vmath("SCALE", t.vmath("DIVIDE", vxy, vz), scale=scale)
+        # V.z floored (spec.MIN_VIEW_Z): the shift stays bounded at grazing and silhouette views
+        p = t.vmath("SCALE", t.vmath("DIVIDE", vxy, t.math("MAXIMUM", vz, MIN_VIEW_Z)), scale=scale)
     t.end_frame()
 
     if spec.method not in LAYERED:

@@ -67,8 +67,15 @@ NORMAL_READS = 4
 # The difference step of a procedural height (no texel size to take it from), in UV units.
 PROCEDURAL_NORMAL_STEP = 1.0 / 1024.0
 
+# P = V.xy / V.z * scale takes V.z floored at sin(1 degree): at grazing views, and on the silhouettes of
+# smooth-shaded meshes where V.z reaches 0 and turns negative, the UV shift stays finite and continuous,
+# at most MAX_SHIFT_RATIO * scale (V.xy is at most 1 in UV units); exact for views 1 degree or more above
+# the surface. The cost: one Math node per group, and below 1 degree the relief shifts as at 1 degree.
+MIN_VIEW_Z = math.sin(math.radians(1.0))
+MAX_SHIFT_RATIO = 1.0 / MIN_VIEW_Z
+
 # Bump when the generated trees change shape, so stored groups are rebuilt in place.
-GROUP_VERSION = 3
+GROUP_VERSION = 4
 
 
 class SpecError(ValueError):

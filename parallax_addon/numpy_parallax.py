@@ -11,7 +11,8 @@ Conventions (shared with the node groups):
   units (the tutorial's heightScale). `reference` is the depth of the polygon's plane inside the relief:
   0 means the polygon is the top (the tutorial), 0.5 that half the relief sinks and half rises.
 - The ray is parametrised by its depth t below the top plane: uv(t) = uv_start - P * t, with
-  P = V.xy / V.z * scale and uv_start = uv + P * reference.
+  P = V.xy / max(V.z, MIN_VIEW_Z) * scale and uv_start = uv + P * reference (the floor bounds the shift at
+  grazing and silhouette views; node_groups.spec.MIN_VIEW_Z says why).
 - Physical units: `view` is instead `surface_view(...)`, the view vector in the dual basis of
   (dP/du, dP/dv, W) with W the displacement per unit of Scale; `scale` is then the Displacement node's
   Scale and `reference` is 1 - Midlevel. Adaptive layer counts take the cosine to the normal as `cos`.
@@ -25,6 +26,8 @@ METHODS = node_groups.METHODS
 INTERPOLATIONS = node_groups.spec.INTERPOLATIONS
 EXTENSIONS = node_groups.spec.EXTENSIONS
 F32 = np.float32
+MIN_VIEW_Z = F32(node_groups.spec.MIN_VIEW_Z)  # V.z is floored here before P's divide, as in the groups
+MAX_SHIFT_RATIO = node_groups.spec.MAX_SHIFT_RATIO
 
 
 # --------------------------------------------------------------------------------------------------
@@ -144,13 +147,14 @@ def _per_point(value, n):
 
 
 def offset_vector(view, scale, limited=False):
-    """P: the UV shift from the top of the relief to its bottom along the view ray. The divide by V.z
-    is Blender's Vector Math Divide, 0 per component where the divisor is 0 (edge-on: V.z = 0)."""
+    """P: the UV shift from the top of the relief to its bottom along the view ray. V.z is floored at
+    MIN_VIEW_Z (Math Maximum, which like fmax ignores a NaN), then divides as Vector Math Divide does
+    (0 per component where the divisor is 0), so |P| <= |V.xy| * MAX_SHIFT_RATIO * scale."""
     vxy = view[:, :2]
     scale = _per_point(scale, view.shape[0])
     if limited:
         return (vxy * scale).astype(F32)
-    return (_safe_div(vxy, view[:, 2:3]) * scale).astype(F32)
+    return (_safe_div(vxy, np.fmax(view[:, 2:3], MIN_VIEW_Z)) * scale).astype(F32)
 
 
 def surface_view(incoming, grad_u, grad_v, normal, w):

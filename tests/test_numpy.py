@@ -104,8 +104,8 @@ def test_numpy_module_imports_no_bpy():
 
 @pytest.mark.parametrize("method", npx.METHODS)
 def test_edge_on_and_below_the_plane_are_finite(field, method):
-    """V.z = 0 (edge-on) and V.z < 0 (a silhouette's smooth normal turned away): the groups divide as
-    Blender's Math and Vector Math Divide do (x / 0 = 0 per component), so numpy must too."""
+    """V.z = 0 (edge-on) and V.z < 0 (a silhouette's smooth normal turned away): finite, and the shift
+    is that of a view MIN_VIEW_Z above the surface (the groups floor V.z the same way)."""
     view = np.array([[1.0, 0.0, 0.0], [0.6, -0.8, 0.0], [0.6, 0.0, -0.8], [0.0, 0.0, -1.0]], F)
     uv = np.full((4, 2), 0.3, F)
     with np.errstate(all="raise"):  # no division by zero, no invalid operation anywhere
@@ -113,8 +113,10 @@ def test_edge_on_and_below_the_plane_are_finite(field, method):
     assert np.isfinite(r.uv).all() and np.isfinite(r.depth).all()
     p = npx.offset_vector(view, 0.1, limited=method == "offset_limited")
     if method != "offset_limited":
-        assert (p[:2] == 0).all(), "edge-on: Vector Math Divide gives 0 per component, so no shift"
-        np.testing.assert_allclose(p[2], [0.6 / -0.8 * 0.1, 0.0], rtol=1e-6)
+        np.testing.assert_allclose(p, view[:, :2] / npx.MIN_VIEW_Z * F(0.1), rtol=1e-6)
+        assert np.hypot(*p.T).max() <= npx.MAX_SHIFT_RATIO * 0.1 * (1 + 1e-6)
+        shift = np.hypot(*(r.uv - uv).T)
+        assert (shift <= np.hypot(*p.T) * (0.5 + 1 / 8) * (1 + 1e-5)).all(), "at most |P| (ref 0.5 + a layer)"
 
 
 def test_per_point_scale_and_reference_equal_one_call_each(field):
