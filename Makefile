@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast test-lts lint bench bench-quick bench-numpy bench-build package test-matrix assets clean
+.PHONY: demo test test-fast test-lts lint stress bench bench-quick bench-numpy bench-build package test-matrix assets clean
 
 $(STAMP): requirements.txt
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,10 @@ lint: $(STAMP)
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not eevee and not slow"
+
+# numerical stress: every method at extreme views, scales and maps (numpy, Cycles, EEVEE)
+stress: $(STAMP)
+	$(PY) -m parallax_addon stress --json out/stress/stress-$$(date +%Y%m%d-%H%M%S).json
 
 bench: $(STAMP)
 	$(PY) -m parallax_addon bench --out out/bench
