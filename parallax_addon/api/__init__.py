@@ -19,7 +19,8 @@ remove, settings), record (the change record remove() undoes), consumers (who re
 (clip edges), displacement (true displacement and dicing), reading (an existing Output/Displacement),
 detection (find_height: which texture is the height map), ensure (apply_or_update: idempotent set-up),
 specs (apply_spec: parallax again from a stored settings() dict),
-prediction (the camera-view error prediction the panel and the batch command show).
+prediction (the camera-view error prediction the panel and the batch command show),
+rays (which rays trace: the flat copy behind a Light Path switch).
 """
 
 from ..snapshot import snapshot
@@ -40,6 +41,7 @@ from .materials import (
 )
 from .prediction import Prediction, predict_error
 from .prediction import smallest_layers_applied as smallest_layers
+from .rays import MODES as RAY_MODES
 from .record import STATE_PROP, has_record
 from .specs import apply_spec
 
@@ -51,6 +53,7 @@ __all__ = [
     "ParallaxError",
     "Prediction",
     "HeightFound",
+    "RAY_MODES",
     "adaptive_subdivision",
     "apply",
     "apply_or_update",

@@ -5,6 +5,7 @@ change nothing; stale groups are upgraded by the first write (and on file load, 
 
 from .._deps import node_groups
 from . import clip, consumers, displacement, groups, normals, reading, record
+from . import rays as switch  # the parameter is called rays
 from .errors import ParallaxError, depth_scale, reference_plane
 
 NODE_NAME = "Parallax"
@@ -23,6 +24,7 @@ def apply(
     units="UV",
     midlevel=None,
     from_displacement=False,
+    rays="ALL",
     **options,
 ):
     """Insert a parallax group into `material` and route every texture that read its UV through it.
@@ -42,6 +44,11 @@ def apply(
     that feeds the Material Output (its Height read from an Image Texture, directly or through a
     Separate Color), and unlinks it from the output (remove() links it back): the material then shows
     with parallax the relief it showed with displacement. use_true_displacement() switches back.
+
+    rays: which rays trace the relief. "ALL"; "CAMERA" (every other ray sees the surface flat);
+    "CAMERA_GLOSSY" (camera, glossy and transmission rays trace; diffuse bounces and shadow rays see it
+    flat). The add-on keeps a flat copy of the nodes that read the traced UV behind a Mix Shader driven
+    by Light Path (api/rays.py); what the camera sees is the same in every mode.
     """
     tree = record.editable_tree(material)
     if record.has_record(material):
@@ -71,6 +78,7 @@ def apply(
         found = [(n, sock) for n, sock in found if n != height]
     output = clip.surface_output(tree) if clip_edges else None
     unrouted = consumers.inside_groups(tree)
+    switch.check_can_twin(tree, [n for n, _ in found], switch.check_mode(rays))
     groups.upgrade_groups()
     group = groups.build(groups.tagged(spec, height))
 
@@ -111,6 +119,7 @@ def apply(
         state["clip_link"] = rewired[-1]  # the Surface link clip.add recorded last
     if spec.shading_normal:
         state["normal"] = normals.wire(tree, node, rewired)
+    switch.add(tree, node, state, rays)
     record.save(material, state)
     return node
 
@@ -122,6 +131,7 @@ def remove(material):
     node = record.find_node(tree, state)
     record.sync_node_name(state, node)
     dropped = groups.used_groups([node.node_tree] if node is not None and node.bl_idname == "ShaderNodeGroup" else [])
+    switch.take_out(tree, state)
     if state.get("displacement"):
         displacement.switch_off(material, tree, state)
     record.remove_nodes(tree, state["nodes"])
@@ -159,6 +169,7 @@ def settings(material):
         clip_edges=bool(state.get("clip")),
         shading_normal=spec.shading_normal,
         curvature=spec.curvature,
+        rays=switch.mode(state),
         true_displacement=bool(state.get("displacement")),
         dicing_rate=(state.get("displacement") or {}).get("dicing_rate"),
         unrouted=list(state.get("unrouted", [])),
@@ -166,11 +177,12 @@ def settings(material):
     return out
 
 
-def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=None, uv_map=None, **changes):
+def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=None, uv_map=None, rays=None, **changes):
     """Change settings in place. Scale, reference/midlevel and clip_edges only set values or add and
     remove the clip nodes; anything else (method, layers, units, uv_map, height...) rebuilds the group
     in place (or switches to an existing group with those settings), keeping every link.
-    With true displacement on, its Displacement node follows."""
+    With true displacement on, its Displacement node follows; with rays other than ALL the flat copy
+    is rebuilt from the network as it is now (rays=... switches the mode)."""
     record.editable_tree(material)
     node = _require_node(material)
     tree = material.node_tree
@@ -182,6 +194,9 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
     if uv_map is not None:
         consumers.check_uv_map(material, uv_map)
         changes["uv_map"] = uv_map
+    rays = switch.mode(state) if rays is None else switch.check_mode(rays)
+    readers = [link.to_node for sock in node.outputs for link in sock.links]
+    switch.check_can_twin(tree, readers, rays)
     output = clip.surface_output(tree) if clip_edges and not state.get("clip") else None
     # A group recorded by image name only is re-keyed by the image's tag on this write (as a changed
     # setting would be), so that true displacement and later calls read the image it samples.
@@ -196,7 +211,9 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
     if state.get("displacement") and new is None:  # the path is rebuilt from the current source
         displacement.check_height_exists(material, node.node_tree)
 
-    # Validated; now change things.
+    # Validated; now change things. The flat copy comes out first and is rebuilt last, from the
+    # network as the other changes leave it.
+    switch.take_out(tree, state)
     groups.upgrade_groups()
     displaced = state.get("displacement")
     if displaced:
@@ -223,6 +240,7 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
         clip.remove(tree, state)
     if displaced:
         displacement.switch_on(material, tree, node, state, displaced.get("dicing_rate"))
+    switch.add(tree, node, state, rays)
     record.save(material, state)
     return node
 

@@ -45,6 +45,7 @@ def apply_spec(material, spec, height=None):
         uv_map=spec.get("uv_map") or None,
         reference=spec["reference"],
         clip_edges=bool(spec.get("clip_edges")),
+        rays=spec.get("rays", "ALL"),  # specs written before rays= existed traced every ray
         **options,
     )
     if spec.get("true_displacement"):

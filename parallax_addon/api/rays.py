@@ -1,0 +1,181 @@
+"""Which rays trace the relief: `rays="ALL"`, `"CAMERA"` or `"CAMERA_GLOSSY"`.
+
+Cycles runs only one side of a Mix Shader whose factor is exactly 0 or 1 for a shading point, with the
+nodes that feed only that side. So the part of the material that reads the traced UV (every node
+between the parallax node and the Material Output's Surface) gets a flat twin that reads the UV of a
+second instance of the same group with Parallax 0 (which Cycles compiles down to a pass-through: UV
+unchanged, Depth 0, Mask 1), and a Mix Shader picks the traced side for the rays that should see the
+relief (Light Path: camera rays; with CAMERA_GLOSSY also glossy and transmission rays) and the flat
+side for the others (diffuse bounces, shadow rays...). Nodes that do not depend on the traced UV stay
+shared. Everything added is recorded in the change record under state["rays"], and taken out again
+before any other change to the material (update, remove), so the twin never goes stale.
+"""
+
+import bpy
+
+from . import record
+from .errors import ParallaxError
+from .reading import output_node
+
+MODES = ("ALL", "CAMERA", "CAMERA_GLOSSY")
+PREFIX = "Parallax Flat"
+_RAY_OUTPUTS = {
+    "CAMERA": ("Is Camera Ray",),
+    "CAMERA_GLOSSY": ("Is Camera Ray", "Is Glossy Ray", "Is Transmission Ray"),
+}
+# Node settings the twin must not copy: identity, layout and what Blender derives itself.
+_SKIP = {"rna_type", "name", "label", "location", "width", "height", "dimensions", "parent", "select", "type"}
+_UNCOPYABLE = ("ShaderNodeRGBCurve", "ShaderNodeVectorCurve", "ShaderNodeFloatCurve", "ShaderNodeScript")
+
+
+def check_mode(rays):
+    if rays not in MODES:
+        raise ParallaxError("rays={!r} is not supported; use one of {}".format(rays, ", ".join(map(repr, MODES))))
+    return rays
+
+
+def mode(state):
+    return (state.get("rays") or {}).get("mode", "ALL")
+
+
+def check_can_twin(tree, readers, rays):
+    """Everything that would be twinned (`readers`, the nodes that read the traced UV, and what they
+    feed on the way to the Surface) can be copied, and there is a surface to switch."""
+    if rays == "ALL":
+        return
+    out = output_node(tree)
+    if not out.inputs["Surface"].is_linked:
+        raise ParallaxError("rays={!r} needs a shader on the Material Output's Surface; connect one first".format(rays))
+    stuck = sorted(n.name for n in _traced_part(tree, readers, out) if n.bl_idname in _UNCOPYABLE)
+    if stuck:
+        raise ParallaxError(
+            "rays={!r} cannot make a flat copy of {} (curve or script nodes read the traced UV); "
+            "use rays='ALL' or take them off the UV path".format(rays, ", ".join(map(repr, stuck)))
+        )
+
+
+def add(tree, node, state, rays):
+    """Build the flat twin and the ray switch for `rays` (nothing for ALL); record it in state."""
+    state.pop("rays", None)
+    if rays == "ALL":
+        return
+    out = output_node(tree)
+    surface = out.inputs["Surface"]
+    shader = surface.links[0].from_socket
+    part = _traced_part(tree, [node], out, with_sources=False)
+    added = []
+
+    def new(bl_idname, name, location):
+        made = tree.nodes.new(bl_idname)
+        made.name = made.label = "{} {}".format(PREFIX, name) if name else PREFIX
+        made.location = location
+        added.append(made.name)
+        return made
+
+    flat = new("ShaderNodeGroup", "", (node.location.x, node.location.y - 260))
+    flat.node_tree = node.node_tree
+    flat.width = node.width
+    for sock in node.inputs:
+        if sock.is_linked:
+            tree.links.new(sock.links[0].from_socket, flat.inputs[sock.identifier])
+        else:
+            flat.inputs[sock.identifier].default_value = sock.default_value
+    flat.inputs["Parallax"].default_value = 0.0  # Cycles folds the trace away: UV through, Depth 0, Mask 1
+    twins = {node.name: flat}
+    for original in part:
+        twin = new(original.bl_idname, original.name, (original.location.x, original.location.y - 600))
+        _copy_settings(original, twin)
+        twins[original.name] = twin
+    for original in part:
+        twin = twins[original.name]
+        for sock in original.inputs:
+            for link in sock.links:
+                src = twins.get(link.from_node.name)
+                from_socket = link.from_socket if src is None else _by_id(src.outputs, link.from_socket.identifier)
+                tree.links.new(from_socket, _by_id(twin.inputs, sock.identifier))
+
+    switch = new("ShaderNodeMixShader", "Switch", (out.location.x - 200, out.location.y + 200))
+    path = new("ShaderNodeLightPath", "Light Path", (out.location.x - 600, out.location.y + 400))
+    factor = path.outputs[_RAY_OUTPUTS[rays][0]]
+    for k, name in enumerate(_RAY_OUTPUTS[rays][1:]):  # the flags are 0 or 1: their maximum is their "or"
+        either = new("ShaderNodeMath", "Rays {}".format(k + 1), (out.location.x - 400, out.location.y + 400 - 80 * k))
+        either.operation = "MAXIMUM"
+        tree.links.new(factor, either.inputs[0])
+        tree.links.new(path.outputs[name], either.inputs[1])
+        factor = either.outputs[0]
+    tree.links.new(factor, switch.inputs["Fac"])
+    flat_shader = twins[shader.node.name].outputs[shader.identifier] if shader.node.name in twins else shader
+    tree.links.new(flat_shader, switch.inputs[1])  # factor 0: the flat twin
+    tree.links.new(shader, switch.inputs[2])  # factor 1: the traced network
+    link = record.link_record(surface, shader)
+    tree.links.new(switch.outputs[0], surface)
+    state["rays"] = {"mode": rays, "nodes": added, "link": link}
+
+
+def take_out(tree, state):
+    """Remove the twin and the switch and give the Material Output its shader back; returns the mode
+    it had (add() puts it back)."""
+    wired = state.pop("rays", None)
+    if not wired:
+        return "ALL"
+    record.restore_link(tree, wired["link"])
+    record.remove_nodes(tree, wired["nodes"])
+    return wired["mode"]
+
+
+def _traced_part(tree, sources, out, with_sources=True):
+    """The nodes downstream of `sources` that the Surface shader depends on, in tree order; the
+    sources count too unless with_sources is False (the parallax node itself is not twinned)."""
+    downstream = {n.name for n in sources} if with_sources else set()
+    todo = list(sources)
+    while todo:
+        for sock in todo.pop().outputs:
+            for link in sock.links:
+                if link.to_node.name not in downstream and link.to_node != out:
+                    downstream.add(link.to_node.name)
+                    todo.append(link.to_node)
+    upstream, todo = set(), [out.inputs["Surface"].links[0].from_node]
+    while todo:
+        n = todo.pop()
+        if n.name in upstream:
+            continue
+        upstream.add(n.name)
+        todo += [link.from_node for sock in n.inputs for link in sock.links]
+    return [n for n in tree.nodes if n.name in downstream and n.name in upstream]
+
+
+def _copy_settings(src, dst):
+    """Copy a node's settings (enums, flags, ID pointers such as image or node tree, a colour ramp,
+    an image user) and its unlinked input values onto a new node of the same type."""
+    for prop in src.bl_rna.properties:
+        key = prop.identifier
+        if key in _SKIP or key.startswith("bl_") or prop.type == "COLLECTION":
+            continue
+        value = getattr(src, key)
+        if prop.type == "POINTER" and prop.is_readonly:
+            if value is not None and not isinstance(value, bpy.types.ID):
+                _copy_struct(value, getattr(dst, key))
+        elif not prop.is_readonly:
+            setattr(dst, key, value)
+    for sockets, targets in ((src.inputs, dst.inputs), (src.outputs, dst.outputs)):
+        for sock in sockets:
+            twin = _by_id(targets, sock.identifier)
+            if hasattr(sock, "default_value") and not sock.is_output:
+                twin.default_value = sock.default_value
+            twin.hide = sock.hide
+
+
+def _copy_struct(src, dst):
+    """Writable values of a nested struct (ImageUser, ColorRamp and its elements)."""
+    if isinstance(src, bpy.types.ColorRamp):
+        while len(dst.elements) < len(src.elements):
+            dst.elements.new(0.0)
+        for a, b in zip(src.elements, dst.elements):
+            b.position, b.color, b.alpha = a.position, a.color[:], a.alpha
+    for prop in src.bl_rna.properties:
+        if not prop.is_readonly and prop.type != "COLLECTION" and prop.identifier != "rna_type":
+            setattr(dst, prop.identifier, getattr(src, prop.identifier))
+
+
+def _by_id(sockets, identifier):
+    return next(s for s in sockets if s.identifier == identifier)
