@@ -25,6 +25,7 @@ def main(argv=None):
     bench.add_argument("--out", default="out/bench")
     bench.add_argument("--quick", action="store_true", help="2 scenes, 2 configs, small renders (CI)")
     bench.add_argument("--numpy", action="store_true", help="numpy sweep: error against reads, exact hit")
+    bench.add_argument("--rays", action="store_true", help="room corner: render time per rays= mode")
     bench.add_argument("--height", action="append", help="bundled asset name or image path (repeatable)")
     bench.add_argument("--scene", action="append", choices=("closeup", "floor", "cylinder", "sphere"))
     bench.add_argument("--samples", type=int, help="samples of the timed renders (full 8, quick 1)")
@@ -55,6 +56,10 @@ def main(argv=None):
             layers=args.layers,
             scale=args.scale,
         )
+    elif args.command == "bench" and args.rays:
+        from .bench import rays
+
+        rays.run(out=args.out, samples=args.samples or 16, repeats=args.repeats or 3)
     elif args.command == "bench" and args.numpy:
         from .bench import numpy_sweep
 
