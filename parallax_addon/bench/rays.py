@@ -3,7 +3,7 @@
 A 4 m floor (the bench's lit bricks material, POM 32 from api.apply, Object units, 4 cm) meets two
 white walls; a sun lights it, Cycles traces 4 bounces at 16 samples, 192 x 192 px. For each mode the
 median of `repeats` renders, against the same material with Parallax 0 (the trace compiled away):
-the parallax's share is (mode - off) / (ALL - off).
+the parallax's share is (mode - off) / (ALL - off). The modes take turns, round after round.
 """
 
 import json
@@ -54,28 +54,28 @@ def build(resolution=192):
     return scene, mat
 
 
-def _median(scene, samples, repeats):
-    scene.cycles.samples = samples
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        bpy.ops.render.render(write_still=False, scene=scene.name)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), times
+def _set(mat, mode):
+    """Parallax off (the trace compiled away) or on with a rays mode."""
+    api.parallax_node(mat).inputs["Parallax"].default_value = 0.0 if mode == "off" else 1.0
+    api.update(mat, rays="ALL" if mode == "off" else mode)
 
 
 def run(out="out/bench", resolution=192, samples=16, repeats=3):
+    """Renders the modes in turn, `repeats` rounds, so that a change in the machine's load shifts every
+    mode alike; returns mode -> (median seconds, all seconds)."""
     scene, mat = build(resolution)
-    node = api.parallax_node(mat)
-    rows = {}
-    _median(scene, 1, 1)  # warm-up: image loads and kernel setup
-    node.inputs["Parallax"].default_value = 0.0
-    rows["off"] = _median(scene, samples, repeats)
-    node.inputs["Parallax"].default_value = 1.0
-    for mode in MODES:
-        api.update(mat, rays=mode)
-        rows[mode] = _median(scene, samples, repeats)
-        print(f"rays {mode}: {rows[mode][0]:.2f} s", file=sys.stderr, flush=True)
+    scene.cycles.samples = samples
+    times = {mode: [] for mode in ("off",) + MODES}
+    bpy.ops.render.render(write_still=False, scene=scene.name)  # warm-up: image loads, kernel setup
+    for _ in range(repeats):
+        for mode in times:
+            _set(mat, mode)
+            t0 = time.perf_counter()
+            bpy.ops.render.render(write_still=False, scene=scene.name)
+            times[mode].append(time.perf_counter() - t0)
+    rows = {mode: (statistics.median(ts), ts) for mode, ts in times.items()}
+    for mode, (median, _) in rows.items():
+        print(f"rays {mode}: {median:.2f} s", file=sys.stderr, flush=True)
     off, full = rows["off"][0], rows["ALL"][0]
     table = [
         "| rays | render (s) | vs ALL | parallax's share of the time, vs ALL |",

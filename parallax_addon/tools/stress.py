@@ -266,16 +266,14 @@ def render_configs(quick, engine):
     return configs
 
 
-def render_points(n, rng, half):
-    """n pixels' inputs drawn from the extremes (exact in half floats for EEVEE)."""
+def render_points(n, rng):
+    """n pixels' inputs drawn from the extremes."""
     e = rng.choice(RENDER_ELEVATIONS, n)
     v = views(e, rng.uniform(0.0, 360.0, n))
     uv = rng.random((n, 2)).astype(F32)
     uv[: n // 4] = (0.5 + rng.uniform(-2, 2, (n // 4, 2)) / RES).astype(F32)  # around the spike
     scale = rng.choice(RENDER_SCALES, n).astype(F32)
     ref = rng.choice(RENDER_REFERENCES, n).astype(F32)
-    if half:
-        v, uv, scale = (np.asarray(x, np.float16).astype(F32) for x in (v, uv, scale))
     return uv, v, scale, ref
 
 
@@ -296,6 +294,7 @@ def render_sweep(quick, engines, log):
         rng = np.random.default_rng(1)
         for name in map_names:
             image = scenes.float_image(f"stress_{name}", maps[name])
+            image.use_half_precision = False  # else EEVEE reads the map as half floats (its default)
             values = scenes.image_channel(image)
             field = npx.HeightField(values, interpolation=interp)
             for config in render_configs(quick, engine):
@@ -309,7 +308,7 @@ def render_sweep(quick, engines, log):
                     refine_steps=refine,
                     **options,
                 )
-                uv, view, scale, ref = render_points(probe.res * probe.res, rng, half=engine != "CYCLES")
+                uv, view, scale, ref = render_points(probe.res * probe.res, rng)
                 t0 = time.perf_counter()
                 got_uv, got_depth = probe.run(group, uv, view, scale, ref)
                 seconds = time.perf_counter() - t0

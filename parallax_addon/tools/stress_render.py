@@ -5,11 +5,12 @@ centre of texel (j, i) of the input images. Each pixel reads its inputs from flo
 the start UV, Scale and Reference, and the view vector, which replaces the group's tangent-space view
 (in a copy of the group). So views no camera can produce on a plane (exactly edge-on, below the
 surface, 0.1 degree) go through the very nodes that follow the view, and come back with exact EXR
-readback in Cycles. EEVEE's Combined pass is half float and clamps negatives, and its textures are half
-float too: there the shift is encoded per pixel as 0.5 + 0.25 shift / bound (bound = 2 MAX_SHIFT_RATIO
-Scale, twice the largest shift the group can make), so the readback keeps 11 bits relative to each
-pixel's own bound; pass inputs that half floats hold exactly. EEVEE mip-maps Linear reads, and a UV that
-jumps from pixel to pixel (as the probe's do) reads a coarse level: probe EEVEE with Closest maps.
+readback in Cycles. EEVEE's Combined pass is half float and clamps negatives: there the shift is encoded
+per pixel as 0.5 + 0.25 shift / bound (bound = 2 MAX_SHIFT_RATIO Scale, twice the largest shift the
+group can make), so the readback keeps 11 bits relative to each pixel's own bound. EEVEE uploads float
+images as half floats unless `use_half_precision` is off (it is on by default): the probe's images
+have it off, and so must the height map under test. EEVEE mip-maps Linear reads, and a UV that jumps
+from pixel to pixel (as the probe's do) reads a coarse level: probe EEVEE with Closest maps.
 """
 
 import bpy
@@ -63,6 +64,7 @@ class Probe:
             rgba[: len(values), c] = values
         image = bpy.data.images.new(name, self.res, self.res, alpha=True, float_buffer=True, is_data=True)
         image.colorspace_settings.name = "Non-Color"
+        image.use_half_precision = False  # EEVEE would read the inputs as half floats
         image.pixels.foreach_set(rgba.ravel())
         image.pack()
         return image
