@@ -62,12 +62,30 @@ def test_remove_restores_exactly_and_update_rebuilds_the_copy(fresh, rays):
     _apply(mat, rays, clip_edges=True)
     assert api.settings(mat)["rays"] == rays
     api.update(mat, layers=16, clip_edges=False)
+    flat = mat.node_tree.nodes[switch.PREFIX]
+    assert flat.node_tree == api.parallax_node(mat).node_tree, "the flat copy follows the rebuilt group"
+    assert not [n for n in mat.node_tree.nodes if n.name.startswith(switch.PREFIX + " Parallax Clip")]
     api.update(mat, rays="ALL")
     assert not [n for n in mat.node_tree.nodes if n.name.startswith(switch.PREFIX)]
     api.update(mat, rays=rays, clip_edges=True)
     api.remove(mat)
     assert api.snapshot(mat) == before
     assert not [g for g in bpy.data.node_groups if g.get("px_kind")], "unused groups are purged"
+
+
+def test_true_displacement_with_rays_and_back(fresh):
+    plane = scenes.plane()
+    mat = _material()
+    plane.data.materials.append(mat)
+    before = api.snapshot(mat)
+    api.apply(
+        mat, height=bpy.data.images[mat["height"]], method="pom", layers=8, units="OBJECT", scale=0.05, rays="CAMERA"
+    )
+    api.use_true_displacement(mat, True)
+    api.update(mat, scale=0.08)
+    assert api.settings(mat)["true_displacement"] and api.settings(mat)["rays"] == "CAMERA"
+    api.remove(mat)
+    assert api.snapshot(mat) == before
 
 
 def test_the_copy_is_the_traced_network_read_flat(fresh):
