@@ -17,7 +17,15 @@ from . import record
 from .errors import ParallaxError
 from .reading import output_node
 
-MODES = ("ALL", "CAMERA", "CAMERA_GLOSSY")
+MODE_INFO = {
+    "ALL": ("All Rays", "Every ray traces the relief"),
+    "CAMERA": ("Camera", "Only camera rays trace (Cycles); bounces, shadows and reflections see the surface flat"),
+    "CAMERA_GLOSSY": (
+        "Camera and Glossy",
+        "Camera, glossy and transmission rays trace (Cycles); diffuse bounces and shadows see the surface flat",
+    ),
+}
+MODES = tuple(MODE_INFO)
 PREFIX = "Parallax Flat"
 _RAY_OUTPUTS = {
     "CAMERA": ("Is Camera Ray",),

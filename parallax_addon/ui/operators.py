@@ -145,7 +145,7 @@ class PARALLAX_OT_from_displacement(bpy.types.Operator):
         }
 
         def apply():
-            api.apply(material, from_displacement=True, clip_edges=s.clip_edges, **keep)
+            api.apply(material, from_displacement=True, clip_edges=s.clip_edges, rays=s.rays, **keep)
             properties.adopt_applied(material)  # the panel now shows what was read from the node
 
         return _run(self, apply)

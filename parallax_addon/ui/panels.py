@@ -76,6 +76,7 @@ def draw_settings(layout, context, material):
         col.prop(s, "uv_map")
     col.prop(s, "clip_edges")
     col.prop(s, "shading_normal")
+    col.prop(s, "rays")
 
     applied = properties.applied_settings(material)
     _draw_true_displacement(layout.box(), s, applied)

@@ -14,7 +14,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, Po
 from .. import api
 from .._deps import node_groups
 from . import preferences
-from .vocabulary import CHANNEL_ITEMS, CONVENTION_ITEMS, EXTENSION_ITEMS, INTERPOLATION_ITEMS
+from .vocabulary import CHANNEL_ITEMS, CONVENTION_ITEMS, EXTENSION_ITEMS, INTERPOLATION_ITEMS, RAYS_ITEMS
 
 _HEIGHT_WORDS = re.compile(r"height|disp|depth|bump|parallax", re.IGNORECASE)
 
@@ -142,6 +142,7 @@ class ParallaxMaterialSettings(bpy.types.PropertyGroup):
         "normals) instead of its tangent plane, and report in the Shell output where the ray leaves the relief "
         "(a silhouette); Object or World units and a layered method",
     )
+    rays: EnumProperty(name="Rays", description="Which rays trace the relief", items=RAYS_ITEMS, default="ALL")
     dicing_rate: FloatProperty(
         name="Dicing Rate",
         description="True Displacement gives the objects using the material an adaptive subdivision of this many "
@@ -228,7 +229,7 @@ def spec_kwargs(material):
 def api_kwargs(material):
     """Everything api.apply and api.update take, from the material's settings."""
     s = material.parallax
-    return dict(spec_kwargs(material), scale=s.scale, reference=s.reference, clip_edges=s.clip_edges)
+    return dict(spec_kwargs(material), scale=s.scale, reference=s.reference, clip_edges=s.clip_edges, rays=s.rays)
 
 
 def adopt_applied(material):
@@ -240,7 +241,7 @@ def adopt_applied(material):
         s.height_source, s.height_image = "IMAGE", bpy.data.images[h["image"]]
     for key in ("channel", "convention", "invert", "interpolation", "extension"):
         setattr(s, key, h[key])
-    s.units, s.scale, s.reference = a["units"], a["scale"], a["reference"]
+    s.units, s.scale, s.reference, s.rays = a["units"], a["scale"], a["reference"], a["rays"]
 
 
 def applied_settings(material):
@@ -261,11 +262,10 @@ def pending_changes(material):
     except api.ParallaxError as err:
         return str(err)
     s = material.parallax
-    values = {k: applied.pop(k) for k in ("scale", "reference", "midlevel", "clip_edges", "uv_map")}
+    values = {k: applied.pop(k) for k in ("scale", "reference", "midlevel", "clip_edges", "uv_map", "rays")}
     applied.pop("true_displacement")  # a switch of its own (the True Displacement button), not a setting
     applied.pop("dicing_rate")  # belongs to that switch too
     applied.pop("unrouted")  # a report about the material, not a setting
-    applied.pop("rays")  # set through the API (rays=), not from the panel
     wanted.pop("uv_map")  # settings() reports the map the material reads, whatever the units
     wanted.setdefault("shading_normal", False)  # canonical() leaves these out when off
     wanted.setdefault("curvature", False)
@@ -274,6 +274,7 @@ def pending_changes(material):
         and abs(values["scale"] - s.scale) < 1e-6
         and abs(values["reference"] - s.reference) < 1e-6
         and values["clip_edges"] == s.clip_edges
+        and values["rays"] == s.rays
         and values["uv_map"] == s.uv_map
     )
     return not same

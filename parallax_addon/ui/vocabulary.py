@@ -1,6 +1,8 @@
-"""The UI's enum items and method groups, derived from node_groups.spec (the one vocabulary)."""
+"""The UI's enum items and method groups, derived from node_groups.spec (the one vocabulary) and, for
+the rays modes, api.rays."""
 
 from .._deps import node_groups
+from ..api import rays
 
 _spec = node_groups.spec
 
@@ -17,6 +19,7 @@ CHANNEL_ITEMS = enum_items(_spec.CHANNEL_INFO)
 CONVENTION_ITEMS = enum_items(_spec.CONVENTION_INFO)
 INTERPOLATION_ITEMS = enum_items(_spec.INTERPOLATION_INFO)
 EXTENSION_ITEMS = enum_items(_spec.EXTENSION_INFO)
+RAYS_ITEMS = enum_items(rays.MODE_INFO)
 LAYERED = _spec.LAYERED
 REFINED = _spec.REFINED
 PHYSICAL = _spec.PHYSICAL

@@ -166,6 +166,24 @@ def test_update_changes_clip_edges_and_uv_map_in_place(scene):
     assert api.snapshot(mat) == original
 
 
+def test_rays_setting_applies_updates_and_removes(scene):
+    mat = scene["mat"]
+    original = api.snapshot(mat)
+    with override(scene):
+        mat.parallax.rays = "CAMERA_GLOSSY"
+        assert bpy.ops.parallax.apply() == {"FINISHED"}
+        assert api.settings(mat)["rays"] == "CAMERA_GLOSSY" and not properties.pending_changes(mat)
+        assert "Parallax Flat Switch" in mat.node_tree.nodes
+        mat.parallax.rays = "ALL"
+        assert properties.pending_changes(mat) is True
+        assert bpy.ops.parallax.update() == {"FINISHED"}
+        assert "Parallax Flat Switch" not in mat.node_tree.nodes and not properties.pending_changes(mat)
+        mat.parallax.rays = "CAMERA"
+        bpy.ops.parallax.update()
+        assert bpy.ops.parallax.remove() == {"FINISHED"}
+    assert api.snapshot(mat) == original
+
+
 def test_update_reports_api_errors_and_changes_nothing(scene):
     mat = scene["mat"]
     mat.parallax.units = "OBJECT"

@@ -24,6 +24,7 @@ CONTROLS = {
     "invert",
     "uv_map",
     "clip_edges",
+    "rays",
     "error_budget",
 }
 
