@@ -20,7 +20,8 @@ remove, settings), record (the change record remove() undoes), consumers (who re
 detection (find_height: which texture is the height map), ensure (apply_or_update: idempotent set-up),
 specs (apply_spec: parallax again from a stored settings() dict),
 prediction (the camera-view error prediction the panel and the batch command show),
-rays (which rays trace: the flat copy behind a Light Path switch).
+rays (which rays trace, and how far: the flat copy behind a Light Path / distance switch), lod (the
+distance beyond which the relief is under a pixel budget).
 """
 
 from ..snapshot import snapshot
@@ -29,6 +30,7 @@ from .displacement import DICING_MODIFIER, adaptive_subdivision
 from .ensure import apply_or_update
 from .errors import ParallaxError
 from .groups import DEFAULT_REFINE, build_group, group_spec, make_spec, upgrade_groups
+from .lod import lod_distance
 from .materials import (
     NODE_NAME,
     apply,
@@ -63,6 +65,7 @@ __all__ = [
     "group_spec",
     "has_displacement_node",
     "has_record",
+    "lod_distance",
     "make_spec",
     "parallax_node",
     "predict_error",

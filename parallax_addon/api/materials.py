@@ -25,6 +25,7 @@ def apply(
     midlevel=None,
     from_displacement=False,
     rays="ALL",
+    lod_distance=None,
     **options,
 ):
     """Insert a parallax group into `material` and route every texture that read its UV through it.
@@ -49,6 +50,8 @@ def apply(
     "CAMERA_GLOSSY" (camera, glossy and transmission rays trace; diffuse bounces and shadow rays see it
     flat). The add-on keeps a flat copy of the nodes that read the traced UV behind a Mix Shader driven
     by Light Path (api/rays.py); what the camera sees is the same in every mode.
+    lod_distance: beyond this distance from the camera (scene units) the surface is flat for every ray;
+    api.lod_distance() computes where the relief's shift falls under a pixel budget. None: no switch.
     """
     tree = record.editable_tree(material)
     if record.has_record(material):
@@ -78,7 +81,8 @@ def apply(
         found = [(n, sock) for n, sock in found if n != height]
     output = clip.surface_output(tree) if clip_edges else None
     unrouted = consumers.inside_groups(tree)
-    switch.check_can_twin(tree, [n for n, _ in found], switch.check_mode(rays))
+    lod_distance = switch.check_lod(lod_distance)
+    switch.check_can_twin(tree, [n for n, _ in found], switch.check_mode(rays), lod_distance)
     groups.upgrade_groups()
     group = groups.build(groups.tagged(spec, height))
 
@@ -119,7 +123,7 @@ def apply(
         state["clip_link"] = rewired[-1]  # the Surface link clip.add recorded last
     if spec.shading_normal:
         state["normal"] = normals.wire(tree, node, rewired)
-    switch.add(tree, node, state, rays)
+        switch.add(tree, node, state, rays, lod_distance)
     record.save(material, state)
     return node
 
@@ -170,6 +174,7 @@ def settings(material):
         shading_normal=spec.shading_normal,
         curvature=spec.curvature,
         rays=switch.mode(state),
+        lod_distance=switch.lod(state),
         true_displacement=bool(state.get("displacement")),
         dicing_rate=(state.get("displacement") or {}).get("dicing_rate"),
         unrouted=list(state.get("unrouted", [])),
@@ -177,12 +182,24 @@ def settings(material):
     return out
 
 
-def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=None, uv_map=None, rays=None, **changes):
+def update(
+    material,
+    scale=None,
+    reference=None,
+    *,
+    midlevel=None,
+    clip_edges=None,
+    uv_map=None,
+    rays=None,
+    lod_distance=...,
+    **changes,
+):
     """Change settings in place. Scale, reference/midlevel and clip_edges only set values or add and
     remove the clip nodes; anything else (method, layers, units, uv_map, height...) rebuilds the group
     in place (or switches to an existing group with those settings), keeping every link.
     With true displacement on, its Displacement node follows; with rays other than ALL the flat copy
-    is rebuilt from the network as it is now (rays=... switches the mode)."""
+    is rebuilt from the network as it is now (rays=... switches the mode; lod_distance=None or 0
+    turns the distance switch off, leaving it out keeps it)."""
     record.editable_tree(material)
     node = _require_node(material)
     tree = material.node_tree
@@ -196,7 +213,8 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
         changes["uv_map"] = uv_map
     rays = switch.mode(state) if rays is None else switch.check_mode(rays)
     readers = [link.to_node for sock in node.outputs for link in sock.links]
-    switch.check_can_twin(tree, readers, rays)
+    lod_distance = switch.lod(state) if lod_distance is ... else switch.check_lod(lod_distance)
+    switch.check_can_twin(tree, readers, rays, lod_distance)
     output = clip.surface_output(tree) if clip_edges and not state.get("clip") else None
     # A group recorded by image name only is re-keyed by the image's tag on this write (as a changed
     # setting would be), so that true displacement and later calls read the image it samples.
@@ -240,7 +258,7 @@ def update(material, scale=None, reference=None, *, midlevel=None, clip_edges=No
         clip.remove(tree, state)
     if displaced:
         displacement.switch_on(material, tree, node, state, displaced.get("dicing_rate"))
-    switch.add(tree, node, state, rays)
+    switch.add(tree, node, state, rays, lod_distance)
     record.save(material, state)
     return node
 

@@ -1,12 +1,15 @@
-"""Which rays trace the relief: `rays="ALL"`, `"CAMERA"` or `"CAMERA_GLOSSY"`.
+"""Which rays trace the relief: `rays="ALL"`, `"CAMERA"` or `"CAMERA_GLOSSY"`, and how far from the
+camera (`lod_distance`: beyond it every ray sees the surface flat).
 
 Cycles runs only one side of a Mix Shader whose factor is exactly 0 or 1 for a shading point, with the
 nodes that feed only that side. So the part of the material that reads the traced UV (every node
 between the parallax node and the Material Output's Surface) gets a flat twin that reads the UV of a
 second instance of the same group with Parallax 0 (which Cycles compiles down to a pass-through: UV
 unchanged, Depth 0, Mask 1), and a Mix Shader picks the traced side for the rays that should see the
-relief (Light Path: camera rays; with CAMERA_GLOSSY also glossy and transmission rays) and the flat
-side for the others (diffuse bounces, shadow rays...). Nodes that do not depend on the traced UV stay
+relief (Light Path: camera rays; with CAMERA_GLOSSY also glossy and transmission rays; and, with a
+lod_distance, only nearer than that: Camera Data > View Distance < lod_distance, which is 0 or 1 too,
+so each shading point still runs one side only) and the flat side for the others (diffuse bounces,
+shadow rays, the far surface). Nodes that do not depend on the traced UV stay
 shared. Everything added is recorded in the change record under state["rays"], and taken out again
 before any other change to the material (update, remove), so the twin never goes stale.
 """
@@ -14,7 +17,7 @@ before any other change to the material (update, remove), so the twin never goes
 import bpy
 
 from . import record
-from .errors import ParallaxError
+from .errors import ParallaxError, finite
 from .reading import output_node
 
 MODE_INFO = {
@@ -46,10 +49,25 @@ def mode(state):
     return (state.get("rays") or {}).get("mode", "ALL")
 
 
-def check_can_twin(tree, readers, rays):
+def lod(state):
+    """The distance beyond which the surface is flat, or None."""
+    return (state.get("rays") or {}).get("lod_distance")
+
+
+def check_lod(lod_distance):
+    """None or 0: no distance switch; else a finite distance above 0 (scene units)."""
+    if lod_distance is None or lod_distance == 0:
+        return None
+    value = finite("lod_distance", lod_distance)
+    if value < 0:
+        raise ParallaxError("lod_distance must be 0 (off) or a distance above 0, got {}".format(value))
+    return value
+
+
+def check_can_twin(tree, readers, rays, lod_distance=None):
     """Everything that would be twinned (`readers`, the nodes that read the traced UV, and what they
     feed on the way to the Surface) can be copied, and there is a surface to switch."""
-    if rays == "ALL":
+    if rays == "ALL" and lod_distance is None:
         return
     out = output_node(tree)
     if not out.inputs["Surface"].is_linked:
@@ -62,10 +80,11 @@ def check_can_twin(tree, readers, rays):
         )
 
 
-def add(tree, node, state, rays):
-    """Build the flat twin and the ray switch for `rays` (nothing for ALL); record it in state."""
+def add(tree, node, state, rays, lod_distance=None):
+    """Build the flat twin and the switch for `rays` and `lod_distance` (nothing for ALL and no
+    distance); record it in state."""
     state.pop("rays", None)
-    if rays == "ALL":
+    if rays == "ALL" and lod_distance is None:
         return
     out = output_node(tree)
     surface = out.inputs["Surface"]
@@ -103,21 +122,39 @@ def add(tree, node, state, rays):
                 tree.links.new(from_socket, _by_id(twin.inputs, sock.identifier))
 
     switch = new("ShaderNodeMixShader", "Switch", (out.location.x - 200, out.location.y + 200))
-    path = new("ShaderNodeLightPath", "Light Path", (out.location.x - 600, out.location.y + 400))
-    factor = path.outputs[_RAY_OUTPUTS[rays][0]]
-    for k, name in enumerate(_RAY_OUTPUTS[rays][1:]):  # the flags are 0 or 1: their maximum is their "or"
-        either = new("ShaderNodeMath", "Rays {}".format(k + 1), (out.location.x - 400, out.location.y + 400 - 80 * k))
-        either.operation = "MAXIMUM"
-        tree.links.new(factor, either.inputs[0])
-        tree.links.new(path.outputs[name], either.inputs[1])
-        factor = either.outputs[0]
+    factor = None
+    if rays != "ALL":
+        path = new("ShaderNodeLightPath", "Light Path", (out.location.x - 600, out.location.y + 400))
+        factor = path.outputs[_RAY_OUTPUTS[rays][0]]
+        for k, name in enumerate(_RAY_OUTPUTS[rays][1:]):  # flags are 0 or 1: their maximum is their "or"
+            either = new(
+                "ShaderNodeMath", "Rays {}".format(k + 1), (out.location.x - 400, out.location.y + 400 - 80 * k)
+            )
+            either.operation = "MAXIMUM"
+            tree.links.new(factor, either.inputs[0])
+            tree.links.new(path.outputs[name], either.inputs[1])
+            factor = either.outputs[0]
+    if lod_distance is not None:
+        camera = new("ShaderNodeCameraData", "Camera", (out.location.x - 600, out.location.y + 600))
+        near = new("ShaderNodeMath", "Near", (out.location.x - 400, out.location.y + 600))
+        near.operation = "LESS_THAN"
+        tree.links.new(camera.outputs["View Distance"], near.inputs[0])
+        near.inputs[1].default_value = lod_distance
+        if factor is None:
+            factor = near.outputs[0]
+        else:  # both 0 or 1: their minimum is their "and"
+            both = new("ShaderNodeMath", "Rays and Near", (out.location.x - 300, out.location.y + 500))
+            both.operation = "MINIMUM"
+            tree.links.new(factor, both.inputs[0])
+            tree.links.new(near.outputs[0], both.inputs[1])
+            factor = both.outputs[0]
     tree.links.new(factor, switch.inputs["Fac"])
     flat_shader = twins[shader.node.name].outputs[shader.identifier] if shader.node.name in twins else shader
     tree.links.new(flat_shader, switch.inputs[1])  # factor 0: the flat twin
     tree.links.new(shader, switch.inputs[2])  # factor 1: the traced network
     link = record.link_record(surface, shader)
     tree.links.new(switch.outputs[0], surface)
-    state["rays"] = {"mode": rays, "nodes": added, "link": link}
+    state["rays"] = {"mode": rays, "lod_distance": lod_distance, "nodes": added, "link": link}
 
 
 def take_out(tree, state):

@@ -46,6 +46,7 @@ def apply_spec(material, spec, height=None):
         reference=spec["reference"],
         clip_edges=bool(spec.get("clip_edges")),
         rays=spec.get("rays", "ALL"),  # specs written before rays= existed traced every ray
+        lod_distance=spec.get("lod_distance"),
         **options,
     )
     if spec.get("true_displacement"):
