@@ -50,9 +50,8 @@ FULL = {
     "adaptive": ADAPTIVE,
     "points": POINTS,
 }
-# One-ulp moves are binned in texels; a move above FLIP is a layer decision that flipped.
+# One-ulp moves are binned in texels (the table groups them: <= 0.001, 0.001-1, 1-100, > 100).
 MOVE_BINS = (0.0, 1e-4, 1e-3, 1e-2, 0.1, 1.0, 10.0, 100.0, math.inf)
-FLIP = 1e-3
 NODES_TOL = 0.01  # texels: the node tests' bar for Cycles against numpy
 # How far an engine may place a height read from where numpy does: Cycles, a float32 ulp of the UVs
 # grazing rays reach (8-16); EEVEE on llvmpipe, its texture unit's 8-bit sub-texel position.
@@ -251,9 +250,10 @@ RENDER_REFERENCES = (0.0, 0.5, 1.0)
 
 def render_configs(quick, engine):
     if engine == "EEVEE":  # each EEVEE compile takes seconds: a few configs, layered ones small
-        configs = [("parallax", 1, None, 0), ("pom", 8, None, 0)]
+        configs = [("pom", 8, None, 0)]
         if not quick:
-            configs += [("offset_limited", 1, None, 0), ("steep", 8, None, 0), ("relief", 8, None, 6)]
+            configs += [("parallax", 1, None, 0), ("offset_limited", 1, None, 0), ("steep", 8, None, 0)]
+            configs += [("relief", 8, None, 6)]
             configs += [("secant", 4, None, 3)]
         return configs
     configs = [("parallax", 1, None, 0), ("offset_limited", 1, None, 0)]
@@ -383,7 +383,7 @@ def table(by_method, render_rows):
         at = row["move_max_at"]
         lines.append(
             f"| {method} | {m['n']} | {m['non_finite']} | {m['over_bound']} | {m['ratio'][0]:.3f} | "
-            f"{h[:3].sum():.4%} | {h[3:6].sum():.4%} | {h[6:8].sum():.4%} | {h[8:].sum():.4%} | {move:.3g} | "
+            f"{h[:2].sum():.4%} | {h[2:5].sum():.4%} | {h[5:7].sum():.4%} | {h[7:].sum():.4%} | {move:.3g} | "
             f"{row['config']}, {row['map']} map, {at['elevation']:g} deg, scale {at['scale']:g} |"
         )
     if render_rows:
