@@ -21,7 +21,8 @@ detection (find_height: which texture is the height map), ensure (apply_or_updat
 specs (apply_spec: parallax again from a stored settings() dict),
 prediction (the camera-view error prediction the panel and the batch command show),
 rays (which rays trace, and how far: the flat copy behind a Light Path / distance switch), lod (the
-distance beyond which the relief is under a pixel budget).
+distance beyond which the relief is under a pixel budget), optimize (the cheapest settings that meet
+a budget for a scene's cameras).
 """
 
 from ..snapshot import snapshot
@@ -41,6 +42,7 @@ from .materials import (
     update,
     use_true_displacement,
 )
+from .optimize import optimize
 from .prediction import Prediction, predict_error
 from .prediction import smallest_layers_applied as smallest_layers
 from .rays import MODES as RAY_MODES
@@ -66,6 +68,7 @@ __all__ = [
     "has_displacement_node",
     "has_record",
     "lod_distance",
+    "optimize",
     "make_spec",
     "parallax_node",
     "predict_error",

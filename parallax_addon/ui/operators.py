@@ -372,6 +372,53 @@ class PARALLAX_OT_add_node(bpy.types.Operator):
         return _run(self, add)
 
 
+class PARALLAX_OT_optimize_scene(bpy.types.Operator):
+    """Cheapest method and layers within the error budget for every parallax material, camera and frame"""
+
+    bl_idname = "parallax.optimize_scene"
+    bl_label = "Optimize for Scene"
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
+
+    budget: FloatProperty(
+        name="Budget (texels)",
+        description="Largest predicted UV error (95th percentile, texels) a material may have",
+        default=0.5,
+        min=0.01,
+        soft_max=4.0,
+    )
+
+    @classmethod
+    def poll(cls, context):
+        if not [o for o in context.scene.objects if o.type == "CAMERA"]:
+            cls.poll_message_set("The scene has no camera: the error is predicted for the cameras' views")
+            return False
+        return True
+
+    def execute(self, context):
+        context.view_layer.update()  # current object matrices
+        predict.clear_cache()
+        reports = []
+
+        def call():
+            reports.extend(api.optimize(context.scene, budget_texels=self.budget))
+
+        if _run(self, call, where=lambda: "Optimize for Scene") == {"CANCELLED"}:
+            return {"CANCELLED"}
+        changed = [r for r in reports if r["changed"]]
+        for r in changed:  # the panel shows what is applied now
+            s = bpy.data.materials[r["material"]].parallax
+            s.method, s.adaptive, s.layers = r["after"]["method"], False, r["after"]["layers"]
+            s.refine_steps = r["after"]["refine_steps"]
+        saved = sum(r["reads_saved"] for r in changed)
+        self.report(
+            {"INFO"},
+            "Optimize for Scene: {} of {} materials changed, {} height reads per shading point saved".format(
+                len(changed), len(reports), saved
+            ),
+        )
+        return {"FINISHED"}
+
+
 CLASSES = (
     PARALLAX_OT_apply,
     PARALLAX_OT_from_displacement,
@@ -381,4 +428,5 @@ CLASSES = (
     PARALLAX_OT_auto_layers,
     PARALLAX_OT_predict_error,
     PARALLAX_OT_add_node,
+    PARALLAX_OT_optimize_scene,
 )

@@ -142,6 +142,7 @@ def _draw_buttons(layout, material, applied):
     row.operator("parallax.update", text="Update", icon="FILE_REFRESH")
     row.operator("parallax.remove", text="Remove", icon="X")
     layout.operator("parallax.export_library", text="Export Library", icon="ASSET_MANAGER")
+    layout.operator("parallax.optimize_scene", text="Optimize for Scene", icon="SCENE_DATA")
 
 
 class _ParallaxPanel:

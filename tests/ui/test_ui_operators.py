@@ -184,6 +184,22 @@ def test_rays_setting_applies_updates_and_removes(scene):
     assert api.snapshot(mat) == original
 
 
+def test_optimize_for_scene_operator(scene):
+    mat = scene["mat"]
+    mat.parallax.layers = 128
+    with override(scene):
+        bpy.ops.parallax.apply()
+        assert bpy.ops.parallax.optimize_scene(budget=0.5) == {"FINISHED"}
+    got = api.settings(mat)
+    assert got["layers"] < 128 or got["method"] != "pom"
+    assert not properties.pending_changes(mat), "the panel shows what Optimize applied"
+    cameras = [o for o in scene["scene"].objects if o.type == "CAMERA"]
+    assert api.predict_error(mat, cameras, scene["scene"]).p95 <= 0.5
+    bpy.data.objects.remove(scene["cam"])
+    with override(scene):
+        assert not bpy.ops.parallax.optimize_scene.poll()
+
+
 def test_update_reports_api_errors_and_changes_nothing(scene):
     mat = scene["mat"]
     mat.parallax.units = "OBJECT"

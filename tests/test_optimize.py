@@ -1,0 +1,73 @@
+"""api.optimize on a scene with two materials at different distances: the near one gets the cheapest
+settings that meet the budget (fewer reads than it had), the far one is switched flat (it never shows
+at a size that matters), apply=False changes nothing."""
+
+import bpy
+import numpy as np
+import pytest
+
+from parallax_addon import api, render, scenes
+
+BUDGET = 0.5
+
+
+def _scene():
+    scene = scenes.reset()
+    render.configure(scene, resolution=(128, 128))
+    scenes.camera(elevation=35, azimuth=0, distance=3.0, lens=50)
+    near = scenes.plane("Near", size=2.0)
+    far = scenes.plane("Far", size=20.0, location=(0.0, 55.0, -20.0))
+    y, x = (np.mgrid[0:256, 0:256] + 0.5) / 256  # 256 texels over the 2 m plane: the walls shift by several
+    walls = ((x * 4) % 1.0 > 0.2) & ((y * 4) % 1.0 > 0.2)  # raised squares: one read is not enough
+    height = scenes.float_image("height", np.where(walls, 0.9, 0.15))
+    mats = {}
+    for obj in (near, far):
+        mat = bpy.data.materials.new(obj.name)
+        if bpy.app.version < (5, 0, 0):
+            mat.use_nodes = True
+        tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+        tex.image = height
+        mat.node_tree.links.new(tex.outputs["Color"], mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
+        obj.data.materials.append(mat)
+        api.apply(mat, height=height, method="pom", layers=64, units="WORLD", scale=0.04)
+        mats[obj.name] = mat
+    return scene, mats
+
+
+def test_optimize_two_materials_at_two_distances(fresh):
+    scene, mats = _scene()
+    before = {name: api.snapshot(m) for name, m in mats.items()}
+    dry = api.optimize(scene, budget_texels=BUDGET, apply=False)
+    assert {name: api.snapshot(m) for name, m in mats.items()} == before, "apply=False changes nothing"
+    reports = {r["material"]: r for r in api.optimize(scene, budget_texels=BUDGET)}
+    assert reports == {r["material"]: r for r in dry}
+    near, far = reports["Near"], reports["Far"]
+    threshold = api.lod_distance(mats["Near"], 0.5, scene)
+    assert not near["parallax_off"] and near["lod_distance"] == pytest.approx(threshold)
+    assert near["p95"] <= BUDGET and near["reads_after"] < near["reads_before"] == 65
+    got = api.settings(mats["Near"])
+    assert near["after"]["method"] in ("pom", "secant")
+    assert (got["method"], got["layers"]) == (near["after"]["method"], near["after"]["layers"])
+    cameras = [o for o in scene.objects if o.type == "CAMERA"]
+    assert api.predict_error(mats["Near"], cameras, scene).p95 <= BUDGET
+    if near["after"]["layers"] > 1:  # the fewest: one layer fewer misses
+        api.update(mats["Near"], layers=near["after"]["layers"] - 1)
+        assert api.predict_error(mats["Near"], cameras, scene).p95 > BUDGET
+    assert far["parallax_off"] and far["reads_after"] == 0 and far["reads_saved"] == 65
+    assert api.settings(mats["Far"])["lod_distance"] < 1e-3
+    with pytest.raises(api.ParallaxError, match="budget_texels"):
+        api.optimize(scene, budget_texels=0)
+
+
+def test_the_far_material_renders_flat(fresh):
+    scene, mats = _scene()
+    bpy.data.objects["Near"].hide_render = True
+    node = api.parallax_node(mats["Far"])
+    traced = render.render_array(scene)[0]
+    node.inputs["Parallax"].default_value = 0.0
+    flat = render.render_array(scene)[0]
+    node.inputs["Parallax"].default_value = 1.0
+    assert (flat[..., 3] > 0).sum() > 100, "the far plane is in the frame"
+    api.optimize(scene, budget_texels=BUDGET)
+    np.testing.assert_array_equal(render.render_array(scene)[0], flat)
+    assert np.abs(traced - flat).max() < 0.05, "and flat was already within the budget there"
