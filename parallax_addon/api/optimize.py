@@ -130,6 +130,16 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
         "reads_before": _reads(s.method, before_layers, s.refine_steps),
         "changed": False,
     }
+    distance = off = None
+    if s.units != "UV":  # first: a material that never comes near enough needs no prediction
+        distance = lod.lod_distance(mat, budget_px, scene)
+        off = min(_near_at(mat, cameras, scene, f) for f in frames) > distance
+    if off:
+        report.update(after=None, reads_after=0, lod_distance=_FAR_OFF, parallax_off=True, changed=True)
+        report["reads_saved"] = report["reads_before"]
+        if apply:
+            materials.update(mat, lod_distance=_FAR_OFF)
+        return report
     reason = prediction.quick_reason(height, cameras)
     if reason:
         return dict(report, reason=reason)
@@ -145,21 +155,16 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
         reads = _reads(method, got[0], refine)
         if best is None or reads < best["reads"]:
             best = {"method": method, "layers": got[0], "refine_steps": refine, "p95": got[1], "reads": reads}
-    if unseen:
-        return dict(report, reason="no camera sees it at any sampled frame; left as it is")
+    if unseen:  # the prediction leaves out points within 3 degrees of grazing too
+        return dict(report, reason="no camera sees it, or only near grazing, at the sampled frames; left as it is")
     if best is None:
         return dict(report, reason="no candidate meets the budget; left as it is")
-    distance, off = None, False
-    if s.units != "UV":
-        distance = lod.lod_distance(mat, budget_px, scene)
-        nearest = min(_near_at(mat, cameras, scene, f) for f in frames)
-        off = nearest > distance
     report.update(
         after={k: best[k] for k in ("method", "layers", "refine_steps")},
         p95=best["p95"],
-        reads_after=0 if off else best["reads"],
-        lod_distance=_FAR_OFF if off else distance,
-        parallax_off=off,
+        reads_after=best["reads"],
+        lod_distance=distance,
+        parallax_off=False,
         changed=True,
     )
     report["reads_saved"] = report["reads_before"] - report["reads_after"]

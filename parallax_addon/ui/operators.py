@@ -405,7 +405,9 @@ class PARALLAX_OT_optimize_scene(bpy.types.Operator):
         if _run(self, call, where=lambda: "Optimize for Scene") == {"CANCELLED"}:
             return {"CANCELLED"}
         changed = [r for r in reports if r["changed"]]
-        for r in changed:  # the panel shows what is applied now
+        for r in changed:  # the panel shows what is applied now (a material switched flat keeps its group)
+            if r["after"] is None:
+                continue
             s = bpy.data.materials[r["material"]].parallax
             s.method, s.adaptive, s.layers = r["after"]["method"], False, r["after"]["layers"]
             s.refine_steps = r["after"]["refine_steps"]
