@@ -353,3 +353,17 @@ def test_appended_material_with_a_colliding_image_name(fresh, tmp_path):
 
     assert sampled("Mine") == {str(tmp_path / "h.exr")}
     assert sampled("Appended") == {str(tmp_path / "lib" / "h.exr")}
+
+
+def test_optimize_after_applying(files, tmp_path):
+    out = tmp_path / "out"
+    code, err = batch(files["a"], "--out", out, "--method", "pom", "--layers", "128", "--optimize", "0.5")
+    assert code == 0, err
+    report = json.loads((out / "report.json").read_text())
+    probe = next(r for r in report["files"][0]["optimize"] if r["material"] == "Probe")
+    assert probe["changed"] and probe["p95"] <= 0.5 and probe["reads_after"] < probe["reads_before"] == 129
+    bpy.ops.wm.open_mainfile(filepath=str(out / "a.blend"), load_ui=False, use_scripts=False)
+    got = api.settings(bpy.data.materials["Probe"])
+    assert (got["method"], got["layers"]) == (probe["after"]["method"], probe["after"]["layers"])
+    code, err = batch(files["a"], "--out", out, "--optimize", "0", "--force")
+    assert code == 2 and "--optimize" in err

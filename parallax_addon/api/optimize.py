@@ -16,7 +16,8 @@ from types import SimpleNamespace
 import bpy
 
 from .._deps import node_groups
-from . import consumers, lod, materials, prediction, record
+from . import consumers, lod, prediction, record
+from . import materials as materials_api  # the parameter is called materials
 from .errors import ParallaxError, finite
 
 CANDIDATES = ("parallax", "pom", "secant")
@@ -87,14 +88,15 @@ def _candidate(material, s, height, method, budget, cameras, scene, frames):
     return need, worst
 
 
-def optimize(scene=None, budget_texels=0.5, budget_px=0.5, frames=FRAMES, apply=True):
+def optimize(scene=None, budget_texels=0.5, budget_px=0.5, frames=FRAMES, apply=True, materials=None):
     """Choose, for every parallax material used in `scene`, the cheapest method and layers whose
     predicted p95 error is within `budget_texels` from every camera at `frames` frames over the frame
     range, set the distance switch (physical units: where the relief is under `budget_px` on screen)
     and switch parallax off where no point comes nearer than that. Returns one report dict per
     material (what it had, what it gets, the predicted error, reads saved per shading point); with
-    apply=False it only reports. Materials no camera sees, or whose height cannot be predicted (a node
-    group), are reported and left as they are."""
+    apply=False it only reports. `materials`: only these (default: every one the scene's objects use).
+    Materials no camera sees, or whose height cannot be predicted (a node group), are reported and left
+    as they are."""
     scene = scene or bpy.context.scene
     budget = finite("budget_texels", budget_texels)
     if budget <= 0:
@@ -108,8 +110,10 @@ def optimize(scene=None, budget_texels=0.5, budget_px=0.5, frames=FRAMES, apply=
     for obj in scene.objects:
         for slot in getattr(obj, "material_slots", []):
             m = slot.material
-            if m is not None and m not in found and record.has_record(m) and materials.parallax_node(m):
+            if m is not None and m not in found and record.has_record(m) and materials_api.parallax_node(m):
                 found.append(m)
+    if materials is not None:
+        found = [m for m in found if m in materials]
     sampled = _frames(scene, frames)
     current = scene.frame_current
     reports = []
@@ -138,7 +142,7 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
         report.update(after=None, reads_after=0, lod_distance=_FAR_OFF, parallax_off=True, changed=True)
         report["reads_saved"] = report["reads_before"]
         if apply:
-            materials.update(mat, lod_distance=_FAR_OFF)
+            materials_api.update(mat, lod_distance=_FAR_OFF)
         return report
     reason = prediction.quick_reason(height, cameras)
     if reason:
@@ -160,7 +164,12 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
     if best is None:
         return dict(report, reason="no candidate meets the budget; left as it is")
     report.update(
-        after={k: best[k] for k in ("method", "layers", "refine_steps")},
+        # as settings() gives them: 0 layers for the single-tap methods
+        after=dict(
+            method=best["method"],
+            layers=best["layers"] if best["method"] in node_groups.LAYERED else 0,
+            refine_steps=best["refine_steps"],
+        ),
         p95=best["p95"],
         reads_after=best["reads"],
         lod_distance=distance,
@@ -169,10 +178,10 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
     )
     report["reads_saved"] = report["reads_before"] - report["reads_after"]
     if apply:
-        materials.update(
+        materials_api.update(
             mat,
             method=best["method"],
-            layers=best["layers"],
+            layers=max(best["layers"], 1),
             refine_steps=best["refine_steps"],
             adaptive=False,
             lod_distance=report["lod_distance"],

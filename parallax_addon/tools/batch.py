@@ -26,6 +26,12 @@ def add_arguments(parser):
     parser.add_argument("--report", metavar="PATH", help="JSON report (default DIR/report.json)")
     parser.add_argument("--materials", metavar="GLOB", default="*", help="only materials whose name matches")
     options.add_parallax_arguments(parser)
+    parser.add_argument(
+        "--optimize",
+        type=float,
+        metavar="TEXELS",
+        help="then api.optimize each file's scene: the cheapest settings within TEXELS for its cameras and frames",
+    )
     parser.add_argument("--render", action="store_true", help="render the scene's frames to DIR/<stem>/")
     parser.add_argument("--frames", metavar="A..B", help="with --render: these frames, not the scene's range")
     parser.add_argument("--shard", metavar="K/N", help="do only the K-th of N parts of the (file, frame) work")
@@ -124,6 +130,10 @@ def _check_settings(settings, args):
         raise Usage(str(err)) from None
     if args.auto_layers is not None and not args.auto_layers > 0:
         raise Usage("--auto-layers takes an error budget in texels above 0, e.g. 0.5")
+    if args.optimize is not None and not args.optimize > 0:
+        raise Usage("--optimize takes an error budget in texels above 0, e.g. 0.5")
+    if args.optimize is not None and args.auto_layers is not None:
+        raise Usage("--optimize chooses the method and layers itself; drop --auto-layers")
 
 
 def _frames(text):
@@ -271,6 +281,14 @@ class Batch:
                     self.done + 1, self.total, stem, material.name, result["status"], result["reason"]
                 ),
             )
+        if self.args.optimize is not None:
+            ours = [m for m in chosen if api.has_record(m) and m.library is None]
+            try:
+                entry["optimize"] = api.optimize(
+                    bpy.context.scene, budget_texels=self.args.optimize, apply=not self.args.dry_run, materials=ours
+                )
+            except api.ParallaxError as err:  # e.g. no camera: the file fails, the others still run
+                entry["error"] = "optimize: {}".format(err)
         if output is not None and not self.args.dry_run:
             try:
                 os.makedirs(os.path.dirname(output), exist_ok=True)

@@ -409,7 +409,8 @@ class PARALLAX_OT_optimize_scene(bpy.types.Operator):
             if r["after"] is None:
                 continue
             s = bpy.data.materials[r["material"]].parallax
-            s.method, s.adaptive, s.layers = r["after"]["method"], False, r["after"]["layers"]
+            s.method, s.adaptive = r["after"]["method"], False
+            s.layers = r["after"]["layers"] or s.layers  # 0: a single-tap method has none
             s.refine_steps = r["after"]["refine_steps"]
         saved = sum(r["reads_saved"] for r in changed)
         self.report(
