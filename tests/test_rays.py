@@ -196,3 +196,21 @@ def test_bad_modes_and_uncopyable_nodes_are_refused_before_any_change(fresh):
     with pytest.raises(api.ParallaxError, match="'Curves'"):
         api.update(mat, rays="CAMERA")
     assert api.settings(mat)["rays"] == "ALL"
+
+
+def test_rays_with_the_normal_output(fresh):
+    """The copy of a shader lit by the group's Normal output reads the flat instance's (the shading
+    normal at Parallax 0); remove() restores the snapshot."""
+    mat = bpy.data.materials.new("Lit")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    scenes.plane().data.materials.append(mat)
+    height = scenes.float_image("height", np.random.default_rng(8).random((16, 16)))
+    before = api.snapshot(mat)
+    api.apply(mat, height=height, method="pom", layers=8, scale=0.05, shading_normal=True, rays="CAMERA")
+    nt = mat.node_tree
+    twin = nt.nodes[switch.PREFIX + " Principled BSDF"]
+    assert twin.inputs["Normal"].links[0].from_node.name == switch.PREFIX
+    assert nt.nodes["Principled BSDF"].inputs["Normal"].links[0].from_node.name == api.NODE_NAME
+    api.remove(mat)
+    assert api.snapshot(mat) == before

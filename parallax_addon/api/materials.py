@@ -123,7 +123,7 @@ def apply(
         state["clip_link"] = rewired[-1]  # the Surface link clip.add recorded last
     if spec.shading_normal:
         state["normal"] = normals.wire(tree, node, rewired)
-        switch.add(tree, node, state, rays, lod_distance)
+    switch.add(tree, node, state, rays, lod_distance)
     record.save(material, state)
     return node
 
