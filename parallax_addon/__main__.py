@@ -27,6 +27,7 @@ def main(argv=None):
     bench.add_argument("--numpy", action="store_true", help="numpy sweep: error against reads, exact hit")
     bench.add_argument("--rays", action="store_true", help="room corner: render time per rays= mode")
     bench.add_argument("--optimize", action="store_true", help="five materials at five distances: api.optimize")
+    bench.add_argument("--bump", action="store_true", help="a Bump node on the traced height against fix_bumps")
     bench.add_argument("--height", action="append", help="bundled asset name or image path (repeatable)")
     bench.add_argument("--scene", action="append", choices=("closeup", "floor", "cylinder", "sphere"))
     bench.add_argument("--samples", type=int, help="samples of the timed renders (full 8, quick 1)")
@@ -61,6 +62,10 @@ def main(argv=None):
         from .bench import rays
 
         rays.run(out=args.out, samples=args.samples or 16, repeats=args.repeats or 3)
+    elif args.command == "bench" and args.bump:
+        from .bench import bumps
+
+        bumps.run(out=args.out, samples=args.samples or 8, repeats=args.repeats or 3)
     elif args.command == "bench" and args.optimize:
         from .bench import optimize
 

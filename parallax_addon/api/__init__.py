@@ -35,6 +35,7 @@ from .lod import lod_distance
 from .materials import (
     NODE_NAME,
     apply,
+    fix_bumps,
     has_displacement_node,
     parallax_node,
     remove,
@@ -63,6 +64,7 @@ __all__ = [
     "apply_or_update",
     "apply_spec",
     "find_height",
+    "fix_bumps",
     "build_group",
     "group_spec",
     "has_displacement_node",

@@ -4,7 +4,7 @@ Every function validates all of its input before it changes anything. Reads (set
 change nothing; stale groups are upgraded by the first write (and on file load, by the add-on)."""
 
 from .._deps import node_groups
-from . import clip, consumers, displacement, groups, normals, reading, record
+from . import bumps, clip, consumers, displacement, groups, normals, reading, record
 from . import rays as switch  # the parameter is called rays
 from .errors import ParallaxError, depth_scale, reference_plane
 
@@ -175,6 +175,7 @@ def settings(material):
         curvature=spec.curvature,
         rays=switch.mode(state),
         lod_distance=switch.lod(state),
+        traced_bumps=bumps.traced(material.node_tree, node),
         true_displacement=bool(state.get("displacement")),
         dicing_rate=(state.get("displacement") or {}).get("dicing_rate"),
         unrouted=list(state.get("unrouted", [])),
@@ -331,6 +332,33 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
         displacement.switch_off(material, tree, state)
     record.save(material, state)
     return node
+
+
+def fix_bumps(material):
+    """Replace every Bump node whose Height depends on the traced UV (Cycles runs the whole trace three
+    times for it) by the group's Normal output: shading_normal is turned on and the shader Normal inputs
+    the Bumps fed read the relief's normal at the traced UV instead (4 more height reads in place of
+    two more traces). Only Bumps that read the parallax's own height map; remove() relinks them.
+    Returns the Bumps' names."""
+    node = _require_node(material)
+    tree = material.node_tree
+    names = bumps.check_fixable(material, tree, node)
+    state = record.load(material)
+    was_on = node_groups.spec_of(node.node_tree).shading_normal
+    freed_links = []
+    freed = bumps.unlink(tree, names, freed_links)
+    if was_on:  # update() wires only when it turns the output on
+        for socket in freed:
+            entry = record.link_record(socket, None)
+            state.setdefault("normal", []).append(entry)
+            state["links"].append(entry)
+            tree.links.new(node.outputs["Normal"], socket)
+    record.save(material, state)
+    update(material, shading_normal=True)  # also rebuilds a rays= copy from the rewired network
+    state = record.load(material)
+    state["links"] += freed_links  # after the Normal's records, so remove() ends on the Bumps' links
+    record.save(material, state)
+    return names
 
 
 def has_displacement_node(material):

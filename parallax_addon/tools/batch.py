@@ -341,6 +341,11 @@ class Batch:
             result["reason"] += "; {} texture(s) inside node groups keep the flat UV: {}".format(
                 len(applied["unrouted"]), ", ".join(applied["unrouted"])
             )
+        if applied["traced_bumps"]:  # each runs the whole trace three times (api.fix_bumps)
+            result["traced_bumps"] = applied["traced_bumps"]
+            result["reason"] += "; Bump {} read(s) the traced UV: the trace runs 3 times (api.fix_bumps)".format(
+                ", ".join(applied["traced_bumps"])
+            )
         if self.args.dry_run:
             predicted = api.predict_error(material, cameras=_cameras())
             result["predicted"] = _prediction(predicted)

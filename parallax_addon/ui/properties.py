@@ -266,6 +266,7 @@ def pending_changes(material):
     applied.pop("true_displacement")  # a switch of its own (the True Displacement button), not a setting
     applied.pop("dicing_rate")  # belongs to that switch too
     applied.pop("unrouted")  # a report about the material, not a setting
+    applied.pop("traced_bumps")  # a report too
     applied.pop("lod_distance")  # set through the API (lod_distance=), not from the panel
     wanted.pop("uv_map")  # settings() reports the map the material reads, whatever the units
     wanted.setdefault("shading_normal", False)  # canonical() leaves these out when off

@@ -1,0 +1,79 @@
+"""Bump triplication: Cycles evaluates a Bump node's Height input three times (at the point and at its
+two ray-differential offsets), and with it everything that feeds it. A Bump whose Height depends on the
+traced UV therefore runs the whole trace three times. apply() records such Bumps (settings() reports
+them as `traced_bumps`); fix_bumps() replaces them by the group's Normal output (shading_normal: the
+relief's normal at the traced UV from 4 more height reads), when the Bump reads the parallax's own
+height map."""
+
+from .._deps import node_groups
+from . import record
+from .errors import ParallaxError
+
+
+def _upstream(node):
+    seen, todo = set(), [node]
+    while todo:
+        n = todo.pop()
+        for sock in n.inputs:
+            for link in sock.links:
+                if link.from_node.name not in seen:
+                    seen.add(link.from_node.name)
+                    todo.append(link.from_node)
+    return seen
+
+
+def traced(tree, node):
+    """Names of the Bump nodes whose Height input depends on the parallax node `node` and whose output is
+    used (an unlinked one is dropped by Cycles, and its trace with it)."""
+    found = []
+    for bump in tree.nodes:
+        if bump.bl_idname != "ShaderNodeBump" or not bump.inputs["Height"].is_linked:
+            continue
+        if not bump.outputs["Normal"].is_linked:
+            continue
+        source = bump.inputs["Height"].links[0].from_node
+        if source == node or node.name in _upstream(source):
+            found.append(bump.name)
+    return found
+
+
+def _reads_the_height(bump, image_name):
+    """Whether the Bump's Height comes from an Image Texture of `image_name` (directly, or through a
+    Separate Color / Separate RGB node)."""
+    src = bump.inputs["Height"].links[0].from_node
+    if src.bl_idname in ("ShaderNodeSeparateColor", "ShaderNodeSeparateRGB", "ShaderNodeSeparateXYZ"):
+        if not src.inputs[0].is_linked:
+            return False
+        src = src.inputs[0].links[0].from_node
+    return src.bl_idname == "ShaderNodeTexImage" and src.image is not None and src.image.name == image_name
+
+
+def check_fixable(material, tree, node):
+    """The traced Bumps, each reading the parallax height map (else a ParallaxError naming it)."""
+    names = traced(tree, node)
+    if not names:
+        raise ParallaxError(
+            "material {!r} has no Bump node whose Height depends on the traced UV".format(material.name)
+        )
+    image = node_groups.spec_of(node.node_tree).height.image
+    other = [n for n in names if not image or not _reads_the_height(tree.nodes[n], image)]
+    if other:
+        raise ParallaxError(
+            "Bump {} of {!r} reads another height than the parallax map, so the relief's normal would change "
+            "the look; bake it into a normal map or feed it the untraced UV".format(
+                ", ".join(map(repr, other)), material.name
+            )
+        )
+    return names
+
+
+def unlink(tree, names, links):
+    """Unlink the Bumps' Normal outputs; the replaced links are appended to `links` (remove() relinks
+    them). Returns the inputs that are now free."""
+    freed = []
+    for name in names:
+        for link in list(tree.nodes[name].outputs["Normal"].links):
+            links.append(record.link_record(link.to_socket, link.from_socket))
+            freed.append(link.to_socket)
+            tree.links.remove(link)
+    return freed
