@@ -1,10 +1,11 @@
 """The user-facing parallax group: one per distinct GroupSpec, inputs UV/Scale/Reference/Parallax,
-outputs UV/Depth/Mask. Each stage mirrors a function of parallax_addon/numpy_parallax.py, op for op.
+outputs UV/Depth/Mask (and Normal, Shell, Shadow with their options). Each stage mirrors a function
+of parallax_addon/numpy_parallax.py, op for op.
 
 Parallax = 0 passes the UV through (true-displacement mode). It is an unlinked constant, so Cycles'
 constant folding drops the whole trace from the compiled shader rather than evaluating and discarding it."""
 
-from . import curved, parts, trees
+from . import curved, parts, shadow, trees
 from .spec import LAYERED, MIN_VIEW_Z, REFINED, GroupSpec
 
 KIND = "parallax"
@@ -28,12 +29,15 @@ def build(spec: GroupSpec, group=None):
     refiner = parts.refine_step(sampler, spec.method) if spec.method in REFINED and spec.refine_steps else None
     normal = _normal_parts(spec, sampler) if spec.shading_normal else None
     bent = curved.parts_for(spec, sampler) if spec.curvature else None
+    shade = shadow.shadow_step(sampler) if spec.shadow else None
 
     def fill(t):
-        _build_top(t, spec, sampler, view, chunks, refiner, normal, bent)
+        _build_top(t, spec, sampler, view, chunks, refiner, normal, bent, shade)
 
     outputs = OUTPUTS + ([NORMAL_OUTPUT] if normal else []) + ([SHELL_OUTPUT] if bent else [])
-    result = trees.ensure_group(KIND, spec.canonical(), spec.label(), INPUTS, outputs, fill, group=group)
+    inputs = INPUTS + ([shadow.LIGHT_INPUT, shadow.SOFTNESS_INPUT] if shade else [])
+    outputs += [shadow.SHADOW_OUTPUT] if shade else []
+    result = trees.ensure_group(KIND, spec.canonical(), spec.label(), inputs, outputs, fill, group=group)
     result.description = _describe(spec)
     return result
 
@@ -48,12 +52,13 @@ def _normal_parts(spec, sampler):
     return frame, parts.relief_normal(sampler, parts.normal_step(spec.height))
 
 
-def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None):
+def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, shade=None):
     uv0, scale, ref = t.i("UV"), t.i("Scale"), t.i("Reference")
 
-    def end(col, uv, depth, inside=None):  # every branch ends here: edge mask, Normal output, Parallax switch
+    def end(col, uv, depth, inside=None):  # every branch ends here: edge mask, Normal, Shadow, Parallax switch
         shading = _relief_normal(t, col, spec, normal, uv, scale) if normal else None
-        _finish(t, col, uv0, uv, depth, normal=shading, inside=inside)
+        lit = shadow.trace(t, col, spec, sampler, shade, uv, depth, scale) if shade else None
+        _finish(t, col, uv0, uv, depth, normal=shading, inside=inside, shadow=lit)
 
     t.begin_frame("Tangent-space view")
     t.at(0, 0)
@@ -182,12 +187,13 @@ def _relief_normal(t, col, spec, normal, uv, scale):
     return node.outputs["Normal"]
 
 
-def _finish(t, col, uv0, uv, depth, normal=None, inside=None):
+def _finish(t, col, uv0, uv, depth, normal=None, inside=None, shadow=None):
     """Mask = 1 inside the [0, 1] UV square (inclusive), as numpy_parallax.Result.mask, times
     `inside` (if given: 0 where the ray left the relief's shell without a hit, also output as Shell,
     for tiled UVs, where the square does not apply); then the
     Parallax switch (1: these results; 0: UV passed through, depth 0, mask 1, and the Normal output,
-    if any, the shading normal: with true displacement on, the displaced surface's own)."""
+    if any, the shading normal: with true displacement on, the displaced surface's own; the Shadow
+    output, if any, 1)."""
     t.begin_frame("Edge mask")
     t.at(col, 0)
     x, y, _ = t.separate(uv)
@@ -215,6 +221,8 @@ def _finish(t, col, uv0, uv, depth, normal=None, inside=None):
     extra = {}
     if inside is not None:
         extra["Shell"] = t.math("MULTIPLY_ADD", t.math("SUBTRACT", inside, 1.0), on, 1.0)
+    if shadow is not None:  # 1 at Parallax 0: true displacement shadows itself
+        extra["Shadow"] = t.math("MULTIPLY_ADD", t.math("SUBTRACT", shadow, 1.0), on, 1.0)
     if normal is not None:
         node = t.add("ShaderNodeMix", data_type="VECTOR", clamp_factor=True)
         ins = {s.identifier: s for s in node.inputs}

@@ -64,6 +64,21 @@ MAX_LAYERS = 256
 MAX_REFINE = 32
 # The Normal output's reads: central differences along u and v at the traced UV, half a texel each side.
 NORMAL_READS = 4
+# Self-shadowing (GroupSpec.shadow): HARD is 0 or 1, SOFT Tatarchuk's (2006) penumbra heuristic.
+SHADOW_INFO = {
+    "HARD": ("Hard", "Shadowed wherever the relief rises above the ray toward the light"),
+    "SOFT": (
+        "Soft",
+        "1 - Softness x the largest height above the ray toward the light, each sample weighted by a "
+        "falloff from 1 at the hit to 1/steps at the top (Tatarchuk 2006)",
+    ),
+}
+SHADOWS = tuple(SHADOW_INFO)
+MAX_SHADOW_STEPS = 64
+DEFAULT_SHADOW_STEPS = 8
+# The hard shadow's bias, in normalised depth: a sample shadows only where the relief rises more than
+# this above the ray, so the traced hit's own error does not shadow lit slopes (shadow acne).
+SHADOW_BIAS = 0.01
 # The difference step of a procedural height (no texel size to take it from), in UV units.
 PROCEDURAL_NORMAL_STEP = 1.0 / 1024.0
 
@@ -121,6 +136,8 @@ class GroupSpec:
     height: HeightSource = field(default_factory=HeightSource)
     shading_normal: bool = False  # a Normal output: the relief's world normal at the traced UV
     curvature: bool = False  # trace below the curved surface (curvature along the view, per point)
+    shadow: str = ""  # "" (off), HARD or SOFT: a Shadow output, the relief's shadow toward the Light input
+    shadow_steps: int = 0  # height reads along the shadow ray (with shadow only)
 
     def validate(self):
         _one_of("method", self.method, METHODS)
@@ -134,6 +151,13 @@ class GroupSpec:
                 "curvature needs a layered method ({}); {!r} reads only once".format(", ".join(LAYERED), self.method)
             )
         _one_of("units", self.units, UNITS)
+        if self.shadow:
+            _one_of("shadow", self.shadow, SHADOWS)
+            if self.curvature:
+                raise SpecError("shadow is traced in the tangent plane, not below a curved one; turn off curvature")
+            _count("shadow_steps", self.shadow_steps, 1, MAX_SHADOW_STEPS)
+        elif self.shadow_steps:
+            raise SpecError("shadow_steps needs shadow (HARD or SOFT); set shadow or leave shadow_steps at 0")
         self.height.validate()
         if self.method in LAYERED:
             if self.adaptive:
@@ -164,6 +188,8 @@ class GroupSpec:
         extra = NORMAL_READS if self.shading_normal else 0
         if self.curvature and self.method == "steep":
             extra += 1  # the last plane's read feeds the shell mask
+        if self.shadow:
+            extra += self.shadow_steps
         return reads_per_point(self.method, self.steps, self.refine_steps) + extra
 
     def canonical(self):
@@ -182,6 +208,8 @@ class GroupSpec:
         for name in ("shading_normal", "curvature"):
             if not d[name]:
                 del d[name]  # off: so groups built before the option keep their keys
+        if not self.shadow:
+            del d["shadow"], d["shadow_steps"]
         return d
 
     def label(self):
@@ -198,6 +226,8 @@ class GroupSpec:
             name += " Curved"
         if self.shading_normal:
             name += " Normal"
+        if self.shadow:
+            name += f" Shadow {self.shadow.title()} {self.shadow_steps}"
         return "Parallax {} ({})".format(name, self.height.image or self.height.group)
 
 

@@ -442,6 +442,68 @@ def surface_frame(grad_u, grad_v, normal, w):
 
 
 # --------------------------------------------------------------------------------------------------
+# Self-shadowing: the relief's shadow on the traced hit
+
+
+def light_view(light, a, b, c):
+    """The light vector (world, toward the light; (3,) or (N, 3)) in the trace's frame: (L.a, L.b, L.c)
+    with (a, b, c) the frame's dual basis ((N, 3) each: tangent_frame in UV units, surface_frame in
+    physical ones), as the Shadow output computes it."""
+    a, b, c = (np.atleast_2d(np.asarray(x, np.float64)) for x in (a, b, c))
+    light = np.broadcast_to(np.asarray(light, np.float64), a.shape)
+    return np.stack([np.einsum("ij,ij->i", light, x) for x in (a, b, c)], axis=1).astype(F32)
+
+
+def shadow(uv, depth, light, depth_at, scale, steps, mode="HARD", softness=20.0):
+    """The Shadow output (N,) of node_groups.shadow, op for op: from the hit (uv (N, 2), depth (N,):
+    the trace's UV and Depth) march `steps` equal steps up to the top of the relief toward `light`
+    ((N, 3) in the trace's frame, light_view), keeping the largest (ray depth - relief depth) x
+    falloff. HARD: 1 - (that > SHADOW_BIAS); SOFT: 1 - clamp(softness x that) with a falloff from 1 to
+    1/steps (Tatarchuk 2006). 0 where the light is below the surface. `steps` more reads."""
+    uv = np.asarray(uv, F32).reshape(-1, 2)
+    t = np.asarray(depth, F32).reshape(-1)
+    lv = np.asarray(light, F32).reshape(-1, 3)
+    p = offset_vector(lv, scale)  # L.z floored at MIN_VIEW_Z, as the view's V.z
+    ld = (t * F32(1.0 / steps)).astype(F32)
+    delta = (p * ld[:, None]).astype(F32)
+    fd = F32(1.0 / steps) if mode == "SOFT" else F32(0.0)
+    occ = np.zeros_like(t)
+    f = np.ones_like(t)
+    for _ in range(int(steps)):
+        uv = (uv + delta).astype(F32)
+        t = (t - ld).astype(F32)
+        above = ((t - depth_at(uv)).astype(F32) * f).astype(F32)
+        occ = np.maximum(occ, above)
+        f = (f - fd).astype(F32)
+    if mode == "HARD":
+        lit = (F32(1.0) - (occ > F32(node_groups.spec.SHADOW_BIAS)).astype(F32)).astype(F32)
+    else:
+        lit = (F32(1.0) - np.clip((occ * F32(softness)).astype(F32), F32(0.0), F32(1.0))).astype(F32)
+    return (lit * (lv[:, 2] > 0).astype(F32)).astype(F32)
+
+
+def exact_shadow(uv, depth, light, depth_at, scale, texel_size=None, substeps=4):
+    """Whether the straight ray from the hit toward `light` (trace frame) passes under the relief before
+    it leaves the top (1 lit, 0 shadowed), marched at a quarter texel in float64: what true
+    displacement's shadow ray sees of the relief (for the bench's reading of the step count)."""
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    t0 = np.asarray(depth, np.float64).reshape(-1)
+    lv = np.asarray(light, np.float64).reshape(-1, 3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.where(lv[:, 2:3] > 0, lv[:, :2] / lv[:, 2:3], 0.0) * scale
+    size = np.asarray(texel_size if texel_size is not None else getattr(depth_at, "size", (1024, 1024)))
+    span = np.max(np.abs(p) * size, axis=1) * t0
+    n = int(min(max(np.max(span, initial=0.0) * substeps, 16), 4000))
+    lit = np.ones(uv.shape[0])
+    for k in range(1, n + 1):
+        s = t0 * k / n
+        ray = t0 - s
+        surf = depth_at((uv + p * s[:, None]).astype(F32)).astype(np.float64)
+        lit = np.where(ray - surf > 1e-6, 0.0, lit)
+    return (lit * (lv[:, 2] > 0)).astype(F32)
+
+
+# --------------------------------------------------------------------------------------------------
 # Ground truth: the first hit of the view ray with the height field
 
 

@@ -30,6 +30,8 @@ def make_spec(
     extension=None,
     shading_normal=False,
     curvature=False,
+    shadow=None,
+    shadow_steps=None,
 ):
     """Validated GroupSpec from keyword settings (see build_group). Counts may be any integral number
     (17, 17.0, numpy.int64(17)); they are stored as int."""
@@ -42,6 +44,10 @@ def make_spec(
     source = height_source(height, channel, convention, invert, interpolation, extension)
     if refine_steps is None:
         refine_steps = DEFAULT_REFINE.get(method, 0)
+    shadow = shadow_mode(shadow)
+    shadow_steps = whole("shadow_steps", shadow_steps)
+    if shadow_steps is None:
+        shadow_steps = node_groups.spec.DEFAULT_SHADOW_STEPS if shadow else 0
     spec = node_groups.GroupSpec(
         method=method,
         layers=layers,
@@ -54,11 +60,24 @@ def make_spec(
         height=source,
         shading_normal=shading_normal,
         curvature=curvature,
+        shadow=shadow,
+        shadow_steps=shadow_steps,
     )
     try:
         return spec.validate()
     except node_groups.SpecError as err:
         raise ParallaxError(str(err)) from None
+
+
+def shadow_mode(value):
+    """shadow= as the spec stores it: None, False or "" is off, True is HARD, else HARD or SOFT."""
+    if value is None or value is False or value == "":
+        return ""
+    if value is True:
+        return "HARD"
+    if isinstance(value, str) and value.upper() in node_groups.spec.SHADOWS:
+        return value.upper()
+    raise ParallaxError("shadow={!r} is not supported; use None (off), 'HARD' or 'SOFT'".format(value))
 
 
 def build_group(method="pom", layers=32, height=None, scale=None, **options):
@@ -83,6 +102,10 @@ def build_group(method="pom", layers=32, height=None, scale=None, **options):
     curvature: True traces the ray's depth below the curved surface (the surface's curvature along
         the view per shading point, from the smooth normal's gradient), for curved meshes; physical
         units and a layered method only. On a flat surface it computes what the flat trace does.
+    shadow: "HARD" or "SOFT" adds a Shadow output (1 lit, 0 shadowed: the relief's shadow along the
+        Light input, a world-space vector toward the light) and the inputs Light and Shadow Softness
+        (SOFT: how dark one unit of normalised height above the ray is); shadow_steps (default 8,
+        1-64) height reads along the shadow ray. Not with curvature.
     scale: if given, the default of the group's Scale input (relief depth in `units`).
     Identical settings return the same group.
     """
