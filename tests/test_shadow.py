@@ -1,9 +1,11 @@
 """The Shadow output (GroupSpec.shadow): the relief's shadow at the traced hit toward the Light input,
 rendered through Cycles against numpy_parallax.shadow per pixel; off, groups are what they were."""
 
+import bpy
 import numpy as np
 import pytest
 from harness import Rig, smooth_field, steep_field
+from mathutils import Vector
 
 from parallax_addon import api, scenes
 from parallax_addon import numpy_parallax as npx
@@ -136,3 +138,104 @@ def test_numpy_shadow_converges_to_the_exact_shadow_ray():
     exact = npx.exact_shadow(uv, depth, lv, field, 0.08)
     agree = lambda n: (npx.shadow(uv, depth, lv, field, 0.08, n) == exact).mean()
     assert agree(32) > 0.97 and agree(32) >= agree(4), (agree(4), agree(32))
+
+
+def _lit_material(name, clip_edges=False):
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nt = mat.node_tree
+    albedo = nt.nodes.new("ShaderNodeTexImage")
+    albedo.image = scenes.float_image("albedo", np.random.default_rng(1).random((16, 16)))
+    nt.links.new(albedo.outputs[0], nt.nodes["Principled BSDF"].inputs["Base Color"])
+    return mat
+
+
+def _surface_chain(mat):
+    """Node names from the Material Output's Surface back along each Mix Shader's shader input."""
+    out = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    chain, socket = [], out.inputs["Surface"]
+    while socket.is_linked:
+        node = socket.links[0].from_node
+        chain.append(node.name)
+        socket = node.inputs[2] if node.bl_idname == "ShaderNodeMixShader" else node.inputs[-1]
+        if node.bl_idname != "ShaderNodeMixShader":
+            break
+    return chain
+
+
+def test_api_wires_the_shadow_follows_the_sun_and_remove_restores(fresh):
+    plane = scenes.plane()
+    weak = scenes.sun(elevation=60, azimuth=0, energy=1.0)
+    strong = scenes.sun(elevation=30, azimuth=90, energy=4.0)
+    mat = _lit_material("Shadowed")
+    plane.data.materials.append(mat)
+    image = scenes.float_image("height", steep_field(16))
+    before = api.snapshot(mat)
+    node = api.apply(mat, height=image, method="pom", layers=8, units="OBJECT", scale=0.05, shadow="SOFT")
+    direction = lambda sun: np.array(sun.matrix_world.to_3x3() @ Vector((0, 0, 1)))
+    assert np.allclose(node.inputs["Light"].default_value, direction(strong), atol=1e-6)  # the strongest
+    assert _surface_chain(mat) == ["Parallax Shadow", "Principled BSDF"]
+    mix = mat.node_tree.nodes["Parallax Shadow"]
+    assert mix.inputs["Fac"].links[0].from_socket == node.outputs["Shadow"] and not mix.inputs[1].is_linked
+    got = api.settings(mat)
+    assert (got["shadow"], got["shadow_steps"], got["light"]) == ("SOFT", 8, "")
+    # Moving the sun: update_shadow_light writes its direction once, then has nothing to change.
+    strong.rotation_euler.x += 0.3
+    bpy.context.view_layer.update()
+    assert api.update_shadow_light(mat) is True and api.update_shadow_light(mat) is False
+    assert np.allclose(node.inputs["Light"].default_value, direction(strong), atol=1e-6)
+    # A chosen sun, the softness and the step count; then clip edges wrap the shadow, not the reverse.
+    api.update(mat, light=weak, shadow_softness=5.0, shadow_steps=4)
+    assert np.allclose(node.inputs["Light"].default_value, direction(weak), atol=1e-6)
+    got = api.settings(mat)
+    assert (got["light"], got["shadow_softness"], got["shadow_steps"]) == ("Sun", 5.0, 4)
+    api.update(mat, clip_edges=True)
+    assert _surface_chain(mat) == ["Parallax Clip", "Parallax Shadow", "Principled BSDF"]
+    api.update(mat, shadow=None)  # the shadow goes; the clip reads the BSDF
+    assert _surface_chain(mat) == ["Parallax Clip", "Principled BSDF"] and "Shadow" not in node.outputs
+    assert api.settings(mat)["shadow"] is None
+    api.update(mat, shadow="HARD")  # back, inside the clip
+    assert _surface_chain(mat) == ["Parallax Clip", "Parallax Shadow", "Principled BSDF"]
+    assert api.group_spec(node.node_tree).shadow_steps == 8
+    api.remove(mat)
+    assert api.snapshot(mat) == before
+
+
+def test_shadow_then_clip_then_remove_restores(fresh):
+    """Shadow applied first, clip edges added later (the clip records the shadow mix as what it
+    replaced): remove() still restores exactly."""
+    plane = scenes.plane()
+    scenes.sun()
+    mat = _lit_material("Order")
+    plane.data.materials.append(mat)
+    before = api.snapshot(mat)
+    image = scenes.float_image("height", steep_field(16))
+    api.apply(mat, height=image, method="pom", layers=8, shadow="HARD")
+    api.update(mat, clip_edges=True)
+    api.remove(mat)
+    assert api.snapshot(mat) == before
+
+
+def test_shadow_errors_name_the_fix_and_change_nothing(fresh):
+    plane = scenes.plane()
+    mat = _lit_material("Errors")
+    plane.data.materials.append(mat)
+    image = scenes.float_image("height", steep_field(16))
+    before = api.snapshot(mat)
+    with pytest.raises(api.ParallaxError, match="shadow needs a Sun lamp.*add a Sun"):
+        api.apply(mat, height=image, shadow="HARD")
+    point = bpy.data.objects.new("Point", bpy.data.lights.new("Point", "POINT"))
+    with pytest.raises(api.ParallaxError, match="light must be a Sun lamp object"):
+        api.apply(mat, height=image, shadow="HARD", light=point)
+    scenes.sun()
+    with pytest.raises(api.ParallaxError, match="shadow_softness=-1.0 is negative"):
+        api.apply(mat, height=image, shadow="SOFT", shadow_softness=-1)
+    with pytest.raises(api.ParallaxError, match="shadow is traced in the tangent plane"):
+        api.apply(mat, height=image, units="OBJECT", shadow="HARD", curvature=True)
+    assert api.snapshot(mat) == before
+    api.apply(mat, height=image)
+    with pytest.raises(api.ParallaxError, match="shadow_softness and light need shadow"):
+        api.update(mat, shadow_softness=3.0)
+    with pytest.raises(api.ParallaxError, match="has no shadow"):
+        api.update_shadow_light(mat)

@@ -16,7 +16,8 @@ change no data.
 
 The modules behind it, one job each: groups (settings and get-or-build), materials (apply, update,
 remove, settings), record (the change record remove() undoes), consumers (who reads the UV), clip
-(clip edges), displacement (true displacement and dicing), reading (an existing Output/Displacement),
+(clip edges), shadow (the Shadow output's wiring and its Sun), displacement (true displacement and
+dicing), reading (an existing Output/Displacement),
 detection (find_height: which texture is the height map), ensure (apply_or_update: idempotent set-up),
 specs (apply_spec: parallax again from a stored settings() dict),
 prediction (the camera-view error prediction the panel and the batch command show),
@@ -41,6 +42,7 @@ from .materials import (
     remove,
     settings,
     update,
+    update_shadow_light,
     use_true_displacement,
 )
 from .optimize import optimize
@@ -48,6 +50,8 @@ from .prediction import Prediction, predict_error
 from .prediction import smallest_layers_applied as smallest_layers
 from .rays import MODES as RAY_MODES
 from .record import STATE_PROP, has_record
+from .shadow import strongest_sun
+from .shadow import update_all as update_shadow_lights
 from .specs import apply_spec
 
 __all__ = [
@@ -79,7 +83,10 @@ __all__ = [
     "settings",
     "smallest_layers",
     "snapshot",
+    "strongest_sun",
     "update",
+    "update_shadow_light",
+    "update_shadow_lights",
     "upgrade_groups",
     "use_true_displacement",
 ]

@@ -59,3 +59,13 @@ def reference_plane(reference, midlevel, default):
     if midlevel is not None:
         return 1.0 - finite("midlevel", midlevel)
     return default if reference is None else finite("reference", reference)
+
+
+def softness(value):
+    """The soft shadow's Softness: finite and not negative (None passes through)."""
+    if value is None:
+        return None
+    value = finite("shadow_softness", value)
+    if value < 0:
+        raise ParallaxError("shadow_softness={} is negative; use 0 or more (e.g. 20)".format(value))
+    return value

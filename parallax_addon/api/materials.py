@@ -3,10 +3,13 @@
 Every function validates all of its input before it changes anything. Reads (settings, parallax_node)
 change nothing; stale groups are upgraded by the first write (and on file load, by the add-on)."""
 
+import bpy
+
 from .._deps import node_groups
 from . import bumps, clip, consumers, displacement, groups, normals, reading, record
 from . import rays as switch  # the parameter is called rays
-from .errors import ParallaxError, depth_scale, reference_plane
+from . import shadow as shadows
+from .errors import ParallaxError, depth_scale, reference_plane, softness
 
 NODE_NAME = "Parallax"
 
@@ -26,6 +29,8 @@ def apply(
     from_displacement=False,
     rays="ALL",
     lod_distance=None,
+    shadow_softness=None,
+    light=None,
     **options,
 ):
     """Insert a parallax group into `material` and route every texture that read its UV through it.
@@ -34,8 +39,12 @@ def apply(
     node on the same map, are rerouted to the group's UV output. clip_edges=True mixes the surface with
     a Transparent BSDF where the displaced UV leaves [0, 1]. shading_normal=True gives the group a
     Normal output (the relief's normal at the traced UV) and links it into every shader whose Normal
-    input is free. Returns the group node (input UV, outputs UV, Depth, Mask, and Normal / Shell with
-    shading_normal / curvature). Undo with remove().
+    input is free. shadow="HARD" or "SOFT" (shadow_steps reads, default 8; shadow_softness for SOFT)
+    traces the relief's shadow toward `light` (a Sun object, or None: the scene's strongest Sun), whose
+    direction is written into the group's Light input and kept current (update_shadow_light), and
+    scales the surface shader by the group's Shadow output (api/shadow.py says what that makes exact).
+    Returns the group node (input UV, outputs UV, Depth, Mask, and Normal / Shell / Shadow with
+    shading_normal / curvature / shadow). Undo with remove().
 
     reference: depth of the polygon inside the relief (0: the polygon is the top). With physical units
     give midlevel instead, as on the Displacement node (the height that stays on the polygon);
@@ -76,6 +85,8 @@ def apply(
     reference = reference_plane(reference, midlevel, 0.0)
     consumers.check_uv_map(material, uv_map)
     spec = groups.make_spec(method, layers, height, uv_map=uv_map, units=units, **options)
+    shadow_softness = softness(shadow_softness)
+    sun = _check_shadow(material, tree, spec.shadow, light) if spec.shadow else None
     found = consumers.uv_consumers(tree, uv_map or "")
     if displacement_link is not None:  # the height texture stays on its own UV, for true displacement
         found = [(n, sock) for n, sock in found if n != height]
@@ -123,6 +134,8 @@ def apply(
         state["clip_link"] = rewired[-1]  # the Surface link clip.add recorded last
     if spec.shading_normal:
         state["normal"] = normals.wire(tree, node, rewired)
+    if sun is not None:
+        _add_shadow(tree, node, state, light, sun, shadow_softness)
     switch.add(tree, node, state, rays, lod_distance)
     record.save(material, state)
     return node
@@ -139,6 +152,8 @@ def remove(material):
     if state.get("displacement"):
         displacement.switch_off(material, tree, state)
     record.remove_nodes(tree, state["nodes"])
+    if state.get("shadow"):
+        shadows.redirect(state)  # records that name the shadow mix (a clip added after it) name its shader
     for link in state["links"]:
         record.restore_link(tree, link)
     record.forget(material)
@@ -176,6 +191,10 @@ def settings(material):
         rays=switch.mode(state),
         lod_distance=switch.lod(state),
         traced_bumps=bumps.traced(material.node_tree, node),
+        shadow=spec.shadow or None,
+        shadow_steps=spec.shadow_steps,
+        shadow_softness=node.inputs["Shadow Softness"].default_value if spec.shadow else None,
+        light=(state.get("shadow") or {}).get("light", "") if spec.shadow else None,
         true_displacement=bool(state.get("displacement")),
         dicing_rate=(state.get("displacement") or {}).get("dicing_rate"),
         unrouted=list(state.get("unrouted", [])),
@@ -193,11 +212,15 @@ def update(
     uv_map=None,
     rays=None,
     lod_distance=...,
+    shadow_softness=None,
+    light=None,
     **changes,
 ):
     """Change settings in place. Scale, reference/midlevel and clip_edges only set values or add and
     remove the clip nodes; anything else (method, layers, units, uv_map, height...) rebuilds the group
     in place (or switches to an existing group with those settings), keeping every link.
+    shadow_softness and light only set values (light: a Sun object to follow from now on; without it
+    the Sun recorded at apply).
     With true displacement on, its Displacement node follows; with rays other than ALL the flat copy
     is rebuilt from the network as it is now (rays=... switches the mode; lod_distance=None or 0
     turns the distance switch off, leaving it out keeps it)."""
@@ -229,6 +252,15 @@ def update(
 
     if state.get("displacement") and new is None:  # the path is rebuilt from the current source
         displacement.check_height_exists(material, node.node_tree)
+    shadow_softness = softness(shadow_softness)
+    mode = (new or node_groups.spec_of(node.node_tree)).shadow
+    if (shadow_softness is not None or light is not None) and not mode:
+        raise ParallaxError("shadow_softness and light need shadow; pass shadow='HARD' or 'SOFT' too")
+    light_name = (state.get("shadow") or {}).get("light", "") if light is None else None
+    if mode and (light is not None or state.get("shadow") is None):  # a new Sun, or the shadow turns on
+        sun = _check_shadow(material, tree, mode, light, light_name)
+    else:  # other changes keep the Light input current where its Sun still exists
+        sun = shadows.sun_of(light_name, bpy.context.scene) if mode else None
 
     # Validated; now change things. The flat copy comes out first and is rebuilt last, from the
     # network as the other changes leave it.
@@ -245,6 +277,17 @@ def update(
             state["normal"] = normals.wire(tree, node, state["links"])
         elif not new.shading_normal and state.get("normal"):
             normals.unwire(tree, state)
+        if not new.shadow and state.get("shadow"):
+            shadows.unwire(tree, state)
+    if sun is not None:
+        if state.get("shadow") is None:
+            _add_shadow(tree, node, state, light, sun, shadow_softness)
+        else:
+            if light is not None:
+                state["shadow"]["light"] = light.name
+            shadows.write_light(node, sun)
+            if shadow_softness is not None:
+                node.inputs["Shadow Softness"].default_value = shadow_softness
     if uv_map is not None and uv_map != state.get("uv_map", ""):
         _set_uv_source(tree, node, state, uv_map)
     if scale is not None:
@@ -280,6 +323,8 @@ def merged_spec(node, state, changes):
             "units",
             "shading_normal",
             "curvature",
+            "shadow",
+            "shadow_steps",
         )
     }
     h = old.height
@@ -293,6 +338,9 @@ def merged_spec(node, state, changes):
     )
     if "method" in changes and "refine_steps" not in changes:
         kwargs["refine_steps"] = None
+    if "shadow" in changes and "shadow_steps" not in changes:
+        if bool(old.shadow) != bool(groups.shadow_mode(changes["shadow"])):
+            kwargs["shadow_steps"] = None  # turned on: the default count; turned off: 0
     kwargs.update(changes)
     height = kwargs.pop("height", None) or groups.current_height(node.node_tree)
     if height is None and h.image:
@@ -359,6 +407,41 @@ def fix_bumps(material):
     state["links"] += freed_links  # after the Normal's records, so remove() ends on the Bumps' links
     record.save(material, state)
     return names
+
+
+def update_shadow_light(material, scene=None):
+    """Write the direction of the Sun `material`'s shadow follows (recorded at apply / update, else the
+    scene's strongest) into its group's Light input; True if it changed. The handlers call this for
+    every shadowed material when the scene changes or the frame moves. ParallaxError if the material
+    has no shadow or the scene has no such Sun."""
+    record.editable_tree(material)
+    node = _require_node(material, repairable=False)
+    state = record.load(material)
+    if state.get("shadow") is None:
+        raise ParallaxError(
+            "material {!r} has no shadow; use api.update(material, shadow='HARD')".format(material.name)
+        )
+    sun = shadows.require_sun(state["shadow"].get("light", ""), scene or bpy.context.scene, material)
+    return shadows.write_light(node, sun)
+
+
+def _check_shadow(material, tree, mode, light, name=None):
+    """Validate a shadow's light and surface before anything changes; returns its Sun."""
+    if mode:
+        name = shadows.check_light(light) if light is not None or name is None else name
+        sun = shadows.require_sun(name, bpy.context.scene, material)
+        shadows.check_surface(tree)
+        return sun
+    return None
+
+
+def _add_shadow(tree, node, state, light, sun, shadow_softness):
+    added = shadows.wire(tree, node, state["links"])
+    state["nodes"] += added
+    state["shadow"] = {"nodes": added, "link": state["links"][-1], "light": light.name if light is not None else ""}
+    shadows.write_light(node, sun)
+    if shadow_softness is not None:
+        node.inputs["Shadow Softness"].default_value = shadow_softness
 
 
 def has_displacement_node(material):

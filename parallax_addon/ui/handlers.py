@@ -1,5 +1,11 @@
-"""File-load handler: groups saved by an older version of the add-on are rebuilt once, when the file
-opens, so that panels and api.settings() only ever read (Blender forbids ID writes in draw())."""
+"""Handlers. File load: groups saved by an older version of the add-on are rebuilt once, when the file
+opens, so that panels and api.settings() only ever read (Blender forbids ID writes in draw()).
+
+Shadow light: a parallax shadow's Light input is a plain value (no scripted driver: untrusted files
+never run scripts), kept on its Sun by a depsgraph handler (the Sun moved or rotated, in the viewport
+or by a script) and a frame-change handler (an animated Sun, in playback and in animation renders,
+which change frames before each render). Both write only a value that changed, so the depsgraph
+update a write causes finds nothing more to do."""
 
 import bpy
 from bpy.app.handlers import persistent
@@ -18,14 +24,36 @@ def upgrade_on_load(_filepath=""):
         )
 
 
+@persistent
+def shadow_light_on_depsgraph(scene, depsgraph=None):
+    if depsgraph is None or any(
+        isinstance(u.id, bpy.types.Object) and u.is_updated_transform for u in depsgraph.updates
+    ):
+        api.update_shadow_lights(scene)
+
+
+@persistent
+def shadow_light_on_frame(scene, _depsgraph=None):
+    api.update_shadow_lights(scene)
+
+
+_HANDLERS = (
+    ("load_post", upgrade_on_load),
+    ("depsgraph_update_post", shadow_light_on_depsgraph),
+    ("frame_change_post", shadow_light_on_frame),
+)
+
+
 def append():
-    if upgrade_on_load not in bpy.app.handlers.load_post:
-        bpy.app.handlers.load_post.append(upgrade_on_load)
+    for name, handler in _HANDLERS:
+        if handler not in getattr(bpy.app.handlers, name):
+            getattr(bpy.app.handlers, name).append(handler)
 
 
 def remove():
-    if upgrade_on_load in bpy.app.handlers.load_post:
-        bpy.app.handlers.load_post.remove(upgrade_on_load)
+    for name, handler in _HANDLERS:
+        if handler in getattr(bpy.app.handlers, name):
+            getattr(bpy.app.handlers, name).remove(handler)
 
 
 CLASSES = ()
