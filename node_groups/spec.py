@@ -77,8 +77,9 @@ SHADOWS = tuple(SHADOW_INFO)
 MAX_SHADOW_STEPS = 64
 DEFAULT_SHADOW_STEPS = 8
 # The hard shadow's bias, in normalised depth: a sample shadows only where the relief rises more than
-# this above the ray, so the traced hit's own error does not shadow lit slopes (shadow acne).
-SHADOW_BIAS = 0.01
+# this above the ray, so hits on the one-texel bilinear slope of a wall's rim do not shadow themselves
+# (shadow acne). Toybox close-up, 128 px, 8 steps: 0.01 cost 0.8 dB against no shadow, 0.05 gained 0.2.
+SHADOW_BIAS = 0.05
 # The difference step of a procedural height (no texel size to take it from), in UV units.
 PROCEDURAL_NORMAL_STEP = 1.0 / 1024.0
 

@@ -37,7 +37,7 @@ def main(argv=None):
         "--config",
         action="append",
         help="only this parallax config, as labelled in the table (repeatable): "
-        "'pom 16', 'secant 8+3', 'pom 16 N' (lit by the group's Normal output)",
+        "'pom 16', 'secant 8+3', 'pom 16 N' (lit by the group's Normal output), 'secant 8+3 S8' (8-step shadow)",
     )
     for name, module in TOOLS.items():
         tool = importlib.import_module(f".tools.{module}", __package__)

@@ -66,8 +66,8 @@ def _render(rig, group, scale, light, softness=None, parallax=1.0):
 
 CASES = [
     ("UV", "pom", 32, "steep", "HARD", 16, {"rotation": (0.3, 0.2, 0.5)}),
-    ("OBJECT", "secant", 8, "steep", "SOFT", 12, {"rotation": (0.3, 0.2, 0.5), "scale": (1.0, 1.6, 0.7)}),
-    ("WORLD", "relief", 8, "smooth", "HARD", 8, {"rotation": (0.2, 0.0, 0.3)}),
+    ("OBJECT", "secant", 8, "smooth", "SOFT", 12, {"rotation": (0.3, 0.2, 0.5), "scale": (1.0, 1.6, 0.7)}),
+    ("WORLD", "relief", 8, "steep", "HARD", 8, {"rotation": (0.2, 0.0, 0.3)}),
 ]
 
 
@@ -79,7 +79,7 @@ def test_shadow_output_matches_numpy(units, method, layers, field, mode, steps, 
     image, values = rig.image(field, FIELDS[field]())
     scale = 0.06 if units == "UV" else 0.08
     group = api.build_group(method=method, layers=layers, height=image, units=units, shadow=mode, shadow_steps=steps)
-    light = _light(rig, 25.0 if field == "steep" else 8.0, 200.0)
+    light = _light(rig, 25.0 if field == "steep" else 3.0, 200.0)
     uv, depth, shade, cover = _render(rig, group, scale, light, softness=15.0)
     lv = npx.light_view(light, *_frame(rig, units))
     expected = npx.shadow(
@@ -93,7 +93,7 @@ def test_shadow_output_matches_numpy(units, method, layers, field, mode, steps, 
         softness=15.0,
     )
     err = np.abs(shade[cover] - expected)
-    # measured: hard exact on every pixel, soft max 3e-4 (p99 3e-7)
+    # measured: hard exact on every pixel, soft max 2e-5
     assert np.percentile(err, 99) <= 1e-3, np.percentile(err, 99)
     assert 0.02 < (expected < 1.0).mean() < 0.95, "the relief should shadow part of the plane, not all"
 

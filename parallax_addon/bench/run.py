@@ -45,8 +45,11 @@ CURVED_CONFIGS = [("pom", n, 0, "C") for n in (8, 16, 32, 64)] + [
     ("secant", 8, 3, "C"),
     ("secant", 16, 3, "C"),
 ]
+# S<n>: the group's hard shadow toward the scene's sun, n steps (GroupSpec.shadow), scaling the lit
+# surface; displacement shadows itself. The step series gives the cost per shadow step.
+SHADOW_CONFIGS = [("secant", 8, 3, f"S{n}") for n in (4, 8, 16, 32)] + [("secant", 8, 3, "N S16")]
 QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3), ("pom", 16, 0, "N")]
-ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS
+ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS + SHADOW_CONFIGS
 DICING = (1.0, 0.5)  # true-displacement rows, pixels; the last is the reference
 RESOLVED_TEXELS = 4.0  # micro-polygon size (texels) up to which displacement resolves a map
 COLUMNS = [
@@ -58,6 +61,7 @@ COLUMNS = [
     "refine_steps",
     "normal",
     "curvature",
+    "shadow_steps",
     "dicing_px",
     "uv_mean",
     "uv_p95",
@@ -72,6 +76,7 @@ COLUMNS = [
     "silhouette_agree",
     "shaded_rmse",
     "shaded_psnr_db",
+    "shadow_bound_psnr_db",
     "render_s",
     "render_s_all",
     "cycles_mem_mb",
@@ -175,6 +180,20 @@ def _shaded_error(a, b):
     return rmse, psnr
 
 
+def _shadow_bound(row, images, ref):
+    """For a shadow row (S<n>): the PSNR its config without the shadow would have with the reference's
+    own shadowed pixels (below half the unshadowed brightness) pasted in, i.e. with a perfect shadow:
+    how much PSNR shadows can give at all. NaN for other rows or when that config did not run."""
+    base = re.sub(r" ?S\d+", "", row["config"])
+    if not shadow_steps_of(row["config"]) or base not in images:
+        return float("nan")
+    plain = images[base][0].copy()
+    lum = lambda a: a[..., :3].mean(axis=-1)
+    dark = (lum(ref) < 0.5 * lum(plain)) & (ref[..., 3] > 0.5)
+    plain[dark, :3] = ref[dark, :3]
+    return _shaded_error(plain, ref)[1]
+
+
 def _silhouette(shaded, ref, band=2):
     """Silhouette agreement: of the pixels within `band` pixels of the reference's coverage edge
     (inside or out), the fraction the test covers exactly where the reference does."""
@@ -240,11 +259,17 @@ def _material_nodes(material):
 
 def config_label(method, layers, refine, flags=""):
     """The config's name in the tables: 'pom 16', 'secant 8+3', 'pom 16 N' (lit by the Normal output),
-    'pom 16 C' (curvature)."""
+    'pom 16 C' (curvature), 'secant 8+3 S8' (hard shadow, 8 steps)."""
     label = (
         method if method in ("parallax", "offset_limited") else f"{method} {layers}" + (f"+{refine}" if refine else "")
     )
     return f"{label} {flags}" if flags else label
+
+
+def shadow_steps_of(flags):
+    """The n of an S<n> flag (the shadow's steps), 0 without one."""
+    found = re.search(r"S(\d+)", flags)
+    return int(found.group(1)) if found else 0
 
 
 def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, configs=None):
@@ -283,6 +308,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
                 refine_steps=refine,
                 normal=normal,
                 curvature=False,
+                shadow_steps=0,
                 dicing_px=dicing,
                 render_s=t,
                 render_s_all=";".join(f"{x:.3f}" for x in times),
@@ -304,6 +330,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
         row.update(_uv_errors(uv, reference[1], size, resolved), uv_p95_exact=exact_p95(uv))
         row.update(_silhouette(shaded, reference[0]))
         row["shaded_rmse"], row["shaded_psnr_db"] = _shaded_error(shaded, reference[0])
+        row["shadow_bound_psnr_db"] = _shadow_bound(row, images, reference[0])
         rows.append(row)
         images[row["config"]] = (shaded, uv)
         log(row)
@@ -327,6 +354,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
     for method, layers, refine, *flags in configs or (QUICK_CONFIGS if quick else ALL_CONFIGS):
         flags = flags[0] if flags else ""
         normal = "N" in flags
+        shadow_steps = shadow_steps_of(flags)
         label = config_label(method, layers, refine, flags)
         setups.use_group_normal(mat, normal)
         t0 = time.perf_counter()
@@ -336,12 +364,15 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
             layers=layers,
             refine_steps=refine if method in ("relief", "secant") else None,
             curvature="C" in flags,
+            shadow="HARD" if shadow_steps else None,
+            shadow_steps=shadow_steps or None,
         )
         build_s = time.perf_counter() - t0
         setups.use_shell_clip(mat, "C" in flags)
         eevee_s = _eevee_compile(scene, mat, obj) if eevee(label) else float("nan")
         row, shaded, uv = measure(label, method, layers, refine, 0.0, build_s, eevee_s, "group" if normal else "map")
         row["curvature"] = "C" in flags
+        row["shadow_steps"] = shadow_steps
         finish(row, shaded, uv)
         setups.use_shell_clip(mat, False)
         setups.use_group_normal(mat, False)

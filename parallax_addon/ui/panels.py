@@ -22,6 +22,8 @@ def reads_per_point(s):
     extra = node_groups.spec.NORMAL_READS if s.shading_normal else 0
     if s.curvature and s.method == "steep" and s.units in PHYSICAL:
         extra += 1  # GroupSpec.reads: the last plane's read feeds the shell mask
+    if s.shadow != "NONE":
+        extra += s.shadow_steps
     if s.adaptive and s.method in LAYERED:
         return extra + numpy_parallax.reads_per_point(
             s.method, min_layers=s.min_layers, max_layers=s.max_layers, refine_steps=s.refine_steps
@@ -77,6 +79,13 @@ def draw_settings(layout, context, material):
     col.prop(s, "clip_edges")
     col.prop(s, "shading_normal")
     col.prop(s, "rays")
+    col.prop(s, "shadow")
+    if s.shadow != "NONE":
+        sub = col.column(align=True)
+        sub.prop(s, "shadow_steps")
+        if s.shadow == "SOFT":
+            sub.prop(s, "shadow_softness")
+        sub.prop(s, "shadow_light")
 
     applied = properties.applied_settings(material)
     _draw_true_displacement(layout.box(), s, applied)

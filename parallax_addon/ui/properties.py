@@ -14,7 +14,14 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, Po
 from .. import api
 from .._deps import node_groups
 from . import preferences
-from .vocabulary import CHANNEL_ITEMS, CONVENTION_ITEMS, EXTENSION_ITEMS, INTERPOLATION_ITEMS, RAYS_ITEMS
+from .vocabulary import (
+    CHANNEL_ITEMS,
+    CONVENTION_ITEMS,
+    EXTENSION_ITEMS,
+    INTERPOLATION_ITEMS,
+    RAYS_ITEMS,
+    SHADOW_ITEMS,
+)
 
 _HEIGHT_WORDS = re.compile(r"height|disp|depth|bump|parallax", re.IGNORECASE)
 
@@ -143,6 +150,33 @@ class ParallaxMaterialSettings(bpy.types.PropertyGroup):
         "(a silhouette); Object or World units and a layered method",
     )
     rays: EnumProperty(name="Rays", description="Which rays trace the relief", items=RAYS_ITEMS, default="ALL")
+    shadow: EnumProperty(
+        name="Shadow",
+        description="Self-shadowing: trace the relief's shadow toward a Sun and darken the surface by it "
+        "(exact for that Sun's direct light when it is the only light; other light is darkened too)",
+        items=SHADOW_ITEMS,
+        default="NONE",
+    )
+    shadow_steps: IntProperty(
+        name="Shadow Steps",
+        description="Height reads along the shadow ray",
+        default=node_groups.spec.DEFAULT_SHADOW_STEPS,
+        min=1,
+        max=node_groups.spec.MAX_SHADOW_STEPS,
+    )
+    shadow_softness: FloatProperty(
+        name="Softness",
+        description="Soft shadow: how dark one unit of normalised relief height above the shadow ray is",
+        default=20.0,
+        min=0.0,
+        soft_max=100.0,
+    )
+    shadow_light: PointerProperty(
+        name="Sun",
+        description="The Sun the shadow follows (empty: the scene's strongest Sun)",
+        type=bpy.types.Object,
+        poll=lambda _self, obj: obj.type == "LIGHT" and obj.data.type == "SUN",
+    )
     dicing_rate: FloatProperty(
         name="Dicing Rate",
         description="True Displacement gives the objects using the material an adaptive subdivision of this many "
@@ -223,13 +257,18 @@ def spec_kwargs(material):
         "shading_normal": s.shading_normal,
         # only where it applies, so a tick left on does not block UV units or a single-tap method
         "curvature": s.curvature and s.units in node_groups.spec.PHYSICAL and s.method in node_groups.LAYERED,
+        "shadow": None if s.shadow == "NONE" else s.shadow,
+        "shadow_steps": None if s.shadow == "NONE" else s.shadow_steps,
     }
 
 
 def api_kwargs(material):
     """Everything api.apply and api.update take, from the material's settings."""
     s = material.parallax
-    return dict(spec_kwargs(material), scale=s.scale, reference=s.reference, clip_edges=s.clip_edges, rays=s.rays)
+    out = dict(spec_kwargs(material), scale=s.scale, reference=s.reference, clip_edges=s.clip_edges, rays=s.rays)
+    if s.shadow != "NONE":  # the shadow's values, which api.update refuses without a shadow
+        out.update(shadow_softness=s.shadow_softness, light=s.shadow_light)
+    return out
 
 
 def adopt_applied(material):
@@ -268,9 +307,16 @@ def pending_changes(material):
     applied.pop("unrouted")  # a report about the material, not a setting
     applied.pop("traced_bumps")  # a report too
     applied.pop("lod_distance")  # set through the API (lod_distance=), not from the panel
+    softness, light = applied.pop("shadow_softness"), applied.pop("light")
     wanted.pop("uv_map")  # settings() reports the map the material reads, whatever the units
     wanted.setdefault("shading_normal", False)  # canonical() leaves these out when off
     wanted.setdefault("curvature", False)
+    wanted.setdefault("shadow", None)
+    wanted.setdefault("shadow_steps", 0)
+    if s.shadow != "NONE":
+        wanted_light = s.shadow_light.name if s.shadow_light else ""
+        if light != wanted_light or abs(softness - s.shadow_softness) > 1e-6:
+            return True
     same = (
         applied == wanted
         and abs(values["scale"] - s.scale) < 1e-6

@@ -20,6 +20,8 @@ CONVENTION_ITEMS = enum_items(_spec.CONVENTION_INFO)
 INTERPOLATION_ITEMS = enum_items(_spec.INTERPOLATION_INFO)
 EXTENSION_ITEMS = enum_items(_spec.EXTENSION_INFO)
 RAYS_ITEMS = enum_items(rays.MODE_INFO)
+# "NONE" (no shadow) first, so a material that never set it reads Off.
+SHADOW_ITEMS = enum_items({"NONE": ("Off", "No self-shadowing"), **_spec.SHADOW_INFO})
 LAYERED = _spec.LAYERED
 REFINED = _spec.REFINED
 PHYSICAL = _spec.PHYSICAL
