@@ -383,6 +383,7 @@ CASES = [
     dict(method="pom", layers=12, units="OBJECT", scale=0.05, midlevel=0.6, convention="DEPTH", invert=True),
     dict(method="parallax", scale=0.03, interpolation="Closest", extension="EXTEND"),
     dict(method="relief", layers=8, units="WORLD", scale=0.05, shading_normal=True, curvature=True),
+    dict(method="steep", layers=8, units="OBJECT", scale=0.05, shadow="SOFT", shadow_steps=6, shadow_softness=7.0),
 ]  # fmt: skip
 
 
@@ -391,6 +392,8 @@ def test_apply_spec_round_trip(fresh, case):
     """settings() -> JSON -> apply_spec on a fresh copy of the material: the same settings and the
     same rendered UVs, bit for bit."""
     _scene()
+    if case.get("shadow"):
+        scenes.sun()
     height = scenes.float_image("h", harness.smooth_field(64))
     source = _material("Source", height, _albedo("albedo", 5))
     fresh_copy = source.copy()

@@ -38,6 +38,10 @@ def apply_spec(material, spec, height=None):
     options = {k: spec[k] for k in _GROUP_KEYS}
     options.update({k: source[k] for k in _HEIGHT_KEYS if k in source})
     options.update({k: bool(spec[k]) for k in _OPTIONAL_KEYS if k in spec})
+    if spec.get("shadow"):  # its Sun by name where this file has it, else the scene's strongest
+        light = bpy.data.objects.get(spec.get("light") or "")
+        options.update(shadow=spec["shadow"], shadow_steps=spec.get("shadow_steps"), light=light)
+        options["shadow_softness"] = spec.get("shadow_softness")
     node = materials.apply(
         material,
         height=height,
