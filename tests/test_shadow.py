@@ -173,7 +173,9 @@ def test_api_wires_the_shadow_follows_the_sun_and_remove_restores(fresh):
     image = scenes.float_image("height", steep_field(16))
     before = api.snapshot(mat)
     node = api.apply(mat, height=image, method="pom", layers=8, units="OBJECT", scale=0.05, shadow="SOFT")
-    direction = lambda sun: np.array(sun.matrix_world.to_3x3() @ Vector((0, 0, 1)))
+    # from the rotation set in scenes.sun (matrix_world is stale until a depsgraph update)
+    direction = lambda sun: np.array(sun.rotation_euler.to_matrix() @ Vector((0, 0, 1)))
+    assert abs(direction(strong)[2] - np.sin(np.radians(30))) < 1e-6
     assert np.allclose(node.inputs["Light"].default_value, direction(strong), atol=1e-6)  # the strongest
     assert _surface_chain(mat) == ["Parallax Shadow", "Principled BSDF"]
     mix = mat.node_tree.nodes["Parallax Shadow"]
@@ -182,7 +184,6 @@ def test_api_wires_the_shadow_follows_the_sun_and_remove_restores(fresh):
     assert (got["shadow"], got["shadow_steps"], got["light"]) == ("SOFT", 8, "")
     # Moving the sun: update_shadow_light writes its direction once, then has nothing to change.
     strong.rotation_euler.x += 0.3
-    bpy.context.view_layer.update()
     assert api.update_shadow_light(mat) is True and api.update_shadow_light(mat) is False
     assert np.allclose(node.inputs["Light"].default_value, direction(strong), atol=1e-6)
     # A chosen sun, the softness and the step count; then clip edges wrap the shadow, not the reverse.

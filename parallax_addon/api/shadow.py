@@ -71,9 +71,12 @@ def require_sun(name, scene, material):
     return sun
 
 
-def write_light(node, sun):
+def write_light(node, sun, evaluate=True):
     """Set the group's Light input to `sun`'s direction; True if it changed (writes only then, so a
-    depsgraph handler calling this settles)."""
+    depsgraph handler calling this settles). evaluate: bring matrix_world up to date first (a script's
+    change of rotation_euler reaches it only through a depsgraph update; handlers run after one)."""
+    if evaluate:
+        bpy.context.view_layer.update()
     new = direction(sun)
     socket = node.inputs["Light"]
     if (Vector(socket.default_value) - new).length <= 1e-6:
@@ -158,6 +161,6 @@ def update_all(scene):
         state = record.load(material)
         node = record.find_node(material.node_tree, state) if material.node_tree else None
         sun = sun_of(state["shadow"].get("light", ""), scene)
-        if node is not None and sun is not None and "Light" in node.inputs and write_light(node, sun):
+        if node is not None and sun is not None and "Light" in node.inputs and write_light(node, sun, evaluate=False):
             changed.append(material.name)
     return changed

@@ -4,8 +4,10 @@ update) and an animated one (frame change), with no driver and no script in the 
 import bpy
 import numpy as np
 from mathutils import Vector
+from ui_support import assert_bound, draw, override
 
 from parallax_addon import api, scenes
+from parallax_addon.ui import panels, properties
 
 
 def _toward(sun):
@@ -27,3 +29,28 @@ def test_light_follows_a_moved_and_an_animated_sun(scene):
         scene["scene"].frame_set(frame)  # the frame-change handler runs
         assert np.allclose(light(), _toward(sun), atol=1e-6), frame
     assert scene["mat"].node_tree.animation_data is None  # no driver on the material
+
+
+def test_panel_settings_apply_and_update_the_shadow(scene):
+    sun = scenes.sun()
+    mat = scene["mat"]
+    s = mat.parallax
+    s.shadow, s.shadow_steps, s.shadow_softness, s.shadow_light = "SOFT", 6, 9.0, sun
+    assert panels.reads_per_point(s) == 33 + 6  # pom 32 and the shadow's reads
+    with override(scene):
+        assert bpy.ops.parallax.apply() == {"FINISHED"}
+    got = api.settings(mat)
+    assert (got["shadow"], got["shadow_steps"], got["shadow_softness"], got["light"]) == ("SOFT", 6, 9.0, "Sun")
+    assert not properties.pending_changes(mat)
+    s.shadow_softness = 4.0
+    assert properties.pending_changes(mat) is True
+    s.shadow = "NONE"
+    with override(scene):
+        assert bpy.ops.parallax.update() == {"FINISHED"}
+    assert api.settings(mat)["shadow"] is None and not properties.pending_changes(mat)
+    assert "Parallax Shadow" not in mat.node_tree.nodes
+    s.shadow = "SOFT"
+    with override(scene):
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
+    assert_bound(layout)
+    assert {"shadow", "shadow_steps", "shadow_softness", "shadow_light"} <= {name for _, name in layout.props()}
