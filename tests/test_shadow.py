@@ -240,3 +240,22 @@ def test_shadow_errors_name_the_fix_and_change_nothing(fresh):
         api.update(mat, shadow_softness=3.0)
     with pytest.raises(api.ParallaxError, match="has no shadow"):
         api.update_shadow_light(mat)
+
+
+def test_shadow_with_the_rays_switch_and_remove_restores(fresh):
+    """With rays=CAMERA the flat copy is made from the network with the shadow mix in it; updates
+    rebuild it, and remove() restores exactly."""
+    plane = scenes.plane()
+    scenes.sun()
+    mat = _lit_material("Rays")
+    plane.data.materials.append(mat)
+    before = api.snapshot(mat)
+    image = scenes.float_image("height", steep_field(16))
+    api.apply(mat, height=image, method="pom", layers=8, shadow="HARD", rays="CAMERA")
+    assert api.settings(mat)["rays"] == "CAMERA" and "Parallax Shadow" in mat.node_tree.nodes
+    api.update(mat, shadow_steps=4, clip_edges=True)
+    api.update(mat, shadow=None)
+    assert "Parallax Shadow" not in mat.node_tree.nodes
+    api.update(mat, shadow="SOFT")
+    api.remove(mat)
+    assert api.snapshot(mat) == before
