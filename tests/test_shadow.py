@@ -7,7 +7,7 @@ import pytest
 from harness import Rig, smooth_field, steep_field
 from mathutils import Vector
 
-from parallax_addon import api, scenes
+from parallax_addon import api, render, scenes
 from parallax_addon import numpy_parallax as npx
 from parallax_addon.bench import geometry
 
@@ -259,3 +259,24 @@ def test_shadow_with_the_rays_switch_and_remove_restores(fresh):
     api.update(mat, shadow="SOFT")
     api.remove(mat)
     assert api.snapshot(mat) == before
+
+
+@pytest.mark.eevee
+def test_shadow_output_in_eevee():
+    """EEVEE computes the same Shadow output: soft, Closest (the GPU's 8-bit bilinear weights move
+    hits), against numpy fed with EEVEE's own traced UV and depth, within half-float readback."""
+    rig = Rig(elevation=35, rotation=(0.3, 0.2, 0.5))
+    image, values = rig.image("steep", steep_field())
+    group = api.build_group(
+        method="pom", layers=32, height=image, shadow="SOFT", shadow_steps=8, interpolation="Closest"
+    )
+    render.configure(rig.scene, engine="EEVEE", resolution=(64, 64))
+    rig.scene.render.film_transparent = True
+    light = _light(rig, 25.0, 200.0)
+    uv, depth, shade, cover = _render(rig, group, 0.06, light, softness=15.0)
+    lv = npx.light_view(light, *_frame(rig, "UV"))
+    field = npx.HeightField(values, interpolation="Closest")
+    expected = npx.shadow(uv[cover], depth[cover], np.broadcast_to(lv, (cover.sum(), 3)), field, 0.06, 8, "SOFT", 15.0)
+    err = np.abs(shade[cover] - expected)
+    assert cover.mean() > 0.5 and (expected < 1.0).mean() > 0.05
+    assert np.percentile(err, 95) < 0.01, np.percentile(err, 95)  # measured: p95 0, p99 0.002 (a few hits flip)
