@@ -72,6 +72,12 @@ def test_bench_numpy_quick(tmp_path):
     assert pom[(20, 64)] < pom[(20, 8)], "more layers must mean less error against the exact hit"
     assert (tmp_path / "numpy_sweep_bricks.png").stat().st_size > 1000
     assert "fewest reads" in log
+    equal = [r for r in rows if r["equal"] == "True" and r["elevation"] == "20"]
+    assert {int(r["reads"]) for r in equal if r["method"] == "cone"} == {12, 16, 24}
+    for r in equal:  # every method of a row of the table reads the same number of times
+        assert int(r["reads"]) in (12, 16, 24), r
+    table = (tmp_path / "numpy_equal_reads.md").read_text()
+    assert table.count("| toybox |") == 3 and "cone" in table
 
 
 @pytest.mark.parametrize("mode", [[], ["--numpy"]])

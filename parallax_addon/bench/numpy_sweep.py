@@ -3,7 +3,9 @@
 For each height map, thousands of (UV, view direction) pairs per elevation go through every method and
 layer count of numpy_parallax, and the result is compared with the exact first hit of the ray with the
 interpolated height field (numpy_parallax.exact_hit). Writes numpy_sweep.csv and numpy_sweep.png
-(one panel per elevation, error p95 against reads per shading point, one line per method).
+(one panel per elevation, error p95 against reads per shading point, one line per method), and
+numpy_equal_reads.md: at 20 degrees, the cone method against POM, relief and secant at equal reads.
+Besides the bundled maps, "fbm" and "fbm_rough" name generated fractal maps (FBM).
 """
 
 import csv
@@ -12,6 +14,7 @@ import time
 
 import numpy as np
 
+from .. import cone_maps
 from .. import numpy_parallax as npx
 
 ELEVATIONS = (10, 20, 35, 60, 80)  # degrees above the surface
@@ -23,7 +26,27 @@ SWEEP = {
     "relief": [(n, 6) for n in (4, 8, 16, 32, 64)],
     "secant": [(n, 3) for n in (4, 8, 16, 32, 64)],
 }
+CONE = [8, 12, 16, 24, 32]  # reads per point (one RGBA fetch of depth + cone each)
+# Equal reads: (reads, {method: (layers, refine)}) such that every config reads exactly `reads` times.
+EQUAL_READS = [
+    (r, {"pom": (r - 1, 0), "relief": (r - 7, 6), "secant": (r - 4, 3), "cone": (r, 0)}) for r in (12, 16, 24)
+]
+EQUAL_ELEVATION = 20
 SCALE = 0.04  # relief depth in UV units: 8 cm on a 2 m tile
+FBM = {"fbm": 0.7, "fbm_rough": 0.85}  # name -> persistence (amplitude ratio per octave) of a 256 px map
+FBM_SIZE = 256
+
+
+def fbm(n=FBM_SIZE, persistence=0.7, seed=0):
+    """A tiling fractal height map (H, W) in [0, 1]: random phases, amplitude persistence**octave."""
+    rng = np.random.default_rng(seed)
+    k = np.fft.fftfreq(n) * n
+    r = np.hypot(*np.meshgrid(k, k))
+    amplitude = np.where(r > 0, np.maximum(r, 1.0) ** (np.log2(persistence) - 1.0), 0.0)
+    spec = (rng.normal(size=(n, n)) + 1j * rng.normal(size=(n, n))) * amplitude
+    out = np.real(np.fft.ifft2(spec))
+    out -= out.min()
+    return (out / out.max()).astype(np.float32)
 
 
 def load(name_or_path):
@@ -33,6 +56,8 @@ def load(name_or_path):
     from .setups import ASSETS as assets
     from .setups import height_path
 
+    if name_or_path in FBM:
+        return fbm(persistence=FBM[name_or_path])
     path = height_path(name_or_path)
     if path.endswith(".png") and os.path.dirname(os.path.abspath(path)) == assets:
         sys.path.insert(0, assets)
@@ -51,34 +76,64 @@ def load(name_or_path):
 
 
 def sweep(values, count=2048, seed=0, scale=SCALE):
-    """Rows of (elevation, method, layers, refine, reads, mean, p95, p99) in texels."""
+    """Rows of (elevation, method, layers, refine, reads, mean, p95, p99) in texels; the cone method's
+    "layers" are its reads. Also the EQUAL_READS configs at EQUAL_ELEVATION, with equal=True."""
     rng = np.random.default_rng(seed)
     field = npx.HeightField(values)  # HEIGHT convention: 1 is the top
+    cones = cone_maps.ConeField(*cone_maps.bake(values))
     size = values.shape[::-1]
     rows = []
+
+    def row(elevation, method, layers, refine, r, exact, equal=False):
+        s = npx.error_summary(npx.texel_error(r.uv, exact, size))
+        return dict(
+            elevation=elevation,
+            method=method,
+            layers=layers,
+            refine_steps=refine,
+            reads=r.reads,
+            mean=s["mean"],
+            p95=s["p95"],
+            p99=s["p99"],
+            equal=equal,
+        )
+
+    def run_one(method, layers, refine, uv, view):
+        if method == "cone":
+            return cone_maps.cone_trace(uv, view, cones, scale, layers)
+        return npx.trace(method, uv, view, field, scale, layers=layers, refine_steps=refine)
+
     for elevation in ELEVATIONS:
         e = np.radians(elevation)
         azimuth = rng.uniform(0, 2 * np.pi, count)
         view = np.stack([np.cos(e) * np.cos(azimuth), np.cos(e) * np.sin(azimuth), np.full(count, np.sin(e))], axis=1)
         uv = rng.uniform(0, 1, (count, 2))
         exact, _ = npx.exact_hit(uv, view, field, scale, texel_size=size)
-        for method, settings in SWEEP.items():
+        for method, settings in {**SWEEP, "cone": [(n, 0) for n in CONE]}.items():
             for layers, refine in settings:
-                r = npx.trace(method, uv, view, field, scale, layers=layers, refine_steps=refine)
-                s = npx.error_summary(npx.texel_error(r.uv, exact, size))
-                rows.append(
-                    dict(
-                        elevation=elevation,
-                        method=method,
-                        layers=layers,
-                        refine_steps=refine,
-                        reads=r.reads,
-                        mean=s["mean"],
-                        p95=s["p95"],
-                        p99=s["p99"],
-                    )
-                )
+                rows.append(row(elevation, method, layers, refine, run_one(method, layers, refine, uv, view), exact))
+        if elevation == EQUAL_ELEVATION:
+            for _, configs in EQUAL_READS:
+                for method, (layers, refine) in configs.items():
+                    r = run_one(method, layers, refine, uv, view)
+                    rows.append(row(elevation, method, layers, refine, r, exact, equal=True))
     return rows
+
+
+def equal_reads_table(rows):
+    """Markdown: per height map and read count, mean / p95 texels of each method at EQUAL_ELEVATION."""
+    methods = list(EQUAL_READS[0][1])
+    head = "| map | reads | " + " | ".join(methods) + " |\n|---|---|" + "---|" * len(methods) + "\n"
+    lines = []
+    for height in dict.fromkeys(r["height"] for r in rows):
+        for reads, _ in EQUAL_READS:
+            cells = []
+            for method in methods:
+                hit = [r for r in rows if r.get("equal") and r["height"] == height and r["reads"] == reads]
+                hit = [r for r in hit if r["method"] == method]
+                cells.append("{:.3f} / {:.3f}".format(hit[0]["mean"], hit[0]["p95"]) if hit else "-")
+            lines.append("| {} | {} | {} |".format(height, reads, " | ".join(cells)))
+    return head + "\n".join(lines) + "\n"
 
 
 def plot(rows, path, title):
@@ -89,9 +144,11 @@ def plot(rows, path, title):
 
     fig, axes = plt.subplots(1, len(ELEVATIONS), figsize=(3.3 * len(ELEVATIONS), 3.3), sharey=True)
     for ax, elevation in zip(axes, ELEVATIONS):
-        for method in SWEEP:
+        for method in (*SWEEP, "cone"):
             pts = sorted(
-                (r["reads"], max(r["p95"], 1e-4)) for r in rows if r["elevation"] == elevation and r["method"] == method
+                (r["reads"], max(r["p95"], 1e-4))
+                for r in rows
+                if r["elevation"] == elevation and r["method"] == method and not r["equal"]
             )
             ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", markersize=3, label=method)
         ax.axhline(0.5, color="grey", linewidth=0.8, linestyle="--")
@@ -110,7 +167,7 @@ def plot(rows, path, title):
 
 def run(out="out/bench", heights=None, quick=False):
     os.makedirs(out, exist_ok=True)
-    heights = heights or ["bricks", "toybox"]
+    heights = heights or (["bricks", "toybox"] if quick else ["bricks", "toybox", *FBM])
     count = 256 if quick else 2048
     all_rows = []
     for name in heights:
@@ -128,7 +185,7 @@ def run(out="out/bench", heights=None, quick=False):
         )
         print(f"numpy sweep {label}: {len(rows)} configs x {count} views in {time.perf_counter() - t0:.1f} s")
         for elevation in ELEVATIONS:
-            ok = [r for r in rows if r["elevation"] == elevation and r["p95"] <= 0.5]
+            ok = [r for r in rows if r["elevation"] == elevation and r["p95"] <= 0.5 and not r["equal"]]
             best = min(ok, key=lambda r: r["reads"]) if ok else None
             print(
                 f"  {elevation:2d} deg: fewest reads for p95 <= 0.5 texel: "
@@ -142,9 +199,15 @@ def run(out="out/bench", heights=None, quick=False):
             )
     with open(os.path.join(out, "numpy_sweep.csv"), "w", newline="") as f:
         w = csv.DictWriter(
-            f, fieldnames=["height", "elevation", "method", "layers", "refine_steps", "reads", "mean", "p95", "p99"]
+            f,
+            fieldnames=["height", "elevation", "method", "layers", "refine_steps", "reads"]
+            + ["mean", "p95", "p99", "equal"],
         )
         w.writeheader()
         w.writerows(all_rows)
-    print(f"wrote {out}/numpy_sweep.csv and numpy_sweep_<height>.png")
+    table = equal_reads_table(all_rows)
+    with open(os.path.join(out, "numpy_equal_reads.md"), "w") as f:
+        f.write(table)
+    print(f"{EQUAL_ELEVATION} deg, equal reads, mean / p95 texels against the exact hit:\n{table}")
+    print(f"wrote {out}/numpy_sweep.csv, numpy_equal_reads.md and numpy_sweep_<height>.png")
     return all_rows
