@@ -19,7 +19,8 @@ remove, settings), record (the change record remove() undoes), consumers (who re
 (clip edges), shadow (the Shadow output's wiring and its Sun), displacement (true displacement and
 dicing), reading (an existing Output/Displacement),
 detection (find_height: which texture is the height map), ensure (apply_or_update: idempotent set-up),
-specs (apply_spec: parallax again from a stored settings() dict),
+specs (apply_spec: parallax again from a stored settings() dict), cones (cone_image: the baked
+relaxed cone step map of a height image, kept current by a hash of its pixels),
 prediction (the camera-view error prediction the panel and the batch command show),
 rays (which rays trace, and how far: the flat copy behind a Light Path / distance switch), lod (the
 distance beyond which the relief is under a pixel budget), optimize (the cheapest settings that meet
@@ -27,6 +28,8 @@ a budget for a scene's cameras).
 """
 
 from ..snapshot import snapshot
+from . import cones
+from .cones import cone_image
 from .detection import HeightFound, find_height, resolve_image
 from .displacement import DICING_MODIFIER, adaptive_subdivision
 from .ensure import apply_or_update
@@ -70,6 +73,8 @@ __all__ = [
     "find_height",
     "fix_bumps",
     "build_group",
+    "cone_image",
+    "cones",
     "group_spec",
     "has_displacement_node",
     "has_record",

@@ -1,0 +1,58 @@
+"""The baked cone step image of a height image (cone_maps): found by the height image's tag and the
+channel settings, rebaked when a content hash of the height pixels no longer matches."""
+
+import hashlib
+import uuid
+
+import bpy
+import numpy as np
+
+from .. import cone_maps, scenes
+from .._deps import node_groups
+from .errors import ParallaxError
+
+HASH_PROP = "px_cone_hash"  # on the cone image: the hash of what it was baked from
+OF_PROP = "px_cone_of"  # on the cone image: the height image's tag and the channel settings
+BAKE_VERSION = 1  # bump when the bake changes, so stored cone images are rebaked
+
+
+def cone_image(height, channel="R", convention="HEIGHT", invert=False):
+    """The packed float image (R: depth, G: cone ratio in UV per unit depth, Non-Color) baked from
+    `height`, made or rebaked if the height pixels or the settings changed since; otherwise returned
+    as it is (no bake, no write)."""
+    if not isinstance(height, bpy.types.Image):
+        raise ParallaxError("height must be an image (bpy.types.Image), got {!r}".format(type(height).__name__))
+    w, h = height.size
+    if w == 0 or h == 0 or not height.has_data and not height.pixels:
+        raise ParallaxError("height image {!r} has no pixels; load or pack its file first".format(height.name))
+    for name, value, allowed in (
+        ("channel", channel, node_groups.spec.CHANNELS),
+        ("convention", convention, node_groups.spec.CONVENTIONS),
+    ):
+        if value not in allowed:
+            raise ParallaxError("{}={!r} is not supported; use one of {}".format(name, value, ", ".join(allowed)))
+    values = scenes.image_channel(height, channel)
+    key = "{}:{}:{}".format(channel, convention, bool(invert))
+    digest = hashlib.sha1(values.tobytes())
+    digest.update("{}|{}|{}|{}".format(key, w, cone_maps.MAX_RATIO, BAKE_VERSION).encode())
+    digest = digest.hexdigest()[:16]
+    uid = height.get(node_groups.IMAGE_UID_PROP) or ""
+    found = [i for i in bpy.data.images if uid and i.get(OF_PROP) == "{}:{}".format(uid, key)]
+    if found and found[0].get(HASH_PROP) == digest:
+        return found[0]
+    if not uid:
+        uid = height[node_groups.IMAGE_UID_PROP] = uuid.uuid4().hex[:16]
+    depth, cone = cone_maps.bake(values, convention, invert)
+    image = found[0] if found else None
+    if image is None:
+        image = bpy.data.images.new("{} Cone".format(height.name), w, h, alpha=True, float_buffer=True, is_data=True)
+    elif tuple(image.size) != (w, h):
+        image.scale(w, h)
+    image.colorspace_settings.name = "Non-Color"  # before the pixels: setting it after resets them
+    rgba = np.zeros((h, w, 4), np.float32)
+    rgba[..., 0], rgba[..., 1], rgba[..., 3] = depth, cone, 1.0
+    image.pixels.foreach_set(rgba.ravel())
+    image.pack()
+    image[OF_PROP] = "{}:{}".format(uid, key)
+    image[HASH_PROP] = digest
+    return image
