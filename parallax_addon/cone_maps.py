@@ -78,24 +78,26 @@ def _bake_chunk(flat, ys, xs, h, w, rings, max_ratio):
         live = live[F32(k / max(w, h)) < best[live] * d_s[live]]
         if live.size == 0:
             break
+        # The live texels' rows, columns, depths and cones, gathered once per ring.
+        yl, xl, dl, bl = ys[live], xs[live], d_s[live], best[live]
         new = {}
         for dx, dy in _ring(k):
             dist = F32(np.hypot(dx / w, dy / h))
-            d_e = flat[((ys[live] + dy) % h) * w + (xs[live] + dx) % w]
+            d_e = flat[((yl + dy) % h) * w + (xl + dx) % w]
             if k == 1:
                 block = np.full(live.size, np.inf, F32)
             else:
                 px, py = parent(dx, dy)
-                pd = flat[((ys[live] + py) % h) * w + (xs[live] + px) % w]
+                pd = flat[((yl + py) % h) * w + (xl + px) % w]
                 block = np.minimum(hide[(px, py)], pd / F32(np.hypot(px / w, py / h)))
             new[(dx, dy)] = block
-            hidden = (d_e / dist >= block) & (d_e < d_s[live])
-            ratio = dist / np.where(hidden, d_s[live] - d_e, F32(1.0))
-            best[live] = np.where(hidden, np.minimum(best[live], ratio), best[live])
-        hide = new
+            hidden = (d_e / dist >= block) & (d_e < dl)
+            ratio = dist / np.where(hidden, dl - d_e, F32(1.0))
+            bl = np.where(hidden, np.minimum(bl, ratio), bl)
+        best[live] = bl
         # Keep only the rows of the texels that the next ring still needs.
-        keep = F32((k + 1) / max(w, h)) < best[live] * d_s[live]
-        hide = {o: v[keep] for o, v in hide.items()}
+        keep = F32((k + 1) / max(w, h)) < bl * dl
+        hide = {o: v[keep] for o, v in new.items()}
         live = live[keep]
     return best
 
