@@ -5,7 +5,7 @@ of parallax_addon/numpy_parallax.py, op for op.
 Parallax = 0 passes the UV through (true-displacement mode). It is an unlinked constant, so Cycles'
 constant folding drops the whole trace from the compiled shader rather than evaluating and discarding it."""
 
-from . import curved, parts, shadow, trees
+from . import curved, parts, shadow, trees, zones
 from .spec import LAYERED, MIN_VIEW_Z, REFINED, GroupSpec
 
 KIND = "parallax"
@@ -20,13 +20,16 @@ def build(spec: GroupSpec, group=None):
     spec.validate()
     sampler = parts.height_sampler(spec.height)
     view = parts.tangent_view(spec.uv_map) if spec.units == "UV" else parts.surface_view(spec.units)
-    step = parts.layer_step(sampler) if spec.method in LAYERED and not spec.curvature else None
+    unrolled = spec.loop_used == "UNROLL"  # else zones.py builds the loops, from the same step nodes
+    step = parts.layer_step(sampler) if spec.method in LAYERED and not spec.curvature and unrolled else None
     chunks = {}
     if step is not None:
         full, rest = divmod(spec.steps, parts.CHUNK)
         for count in {parts.CHUNK if full else 0, rest} - {0}:
             chunks[count] = parts.layer_chunk(step, count)
-    refiner = parts.refine_step(sampler, spec.method) if spec.method in REFINED and spec.refine_steps else None
+    refiner = None
+    if spec.method in REFINED and spec.refine_steps and unrolled:
+        refiner = parts.refine_step(sampler, spec.method)
     normal = _normal_parts(spec, sampler) if spec.shading_normal else None
     bent = curved.parts_for(spec, sampler) if spec.curvature else None
     shade = shadow.shadow_step(sampler) if spec.shadow else None
@@ -118,6 +121,9 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, 
     state = [start, 0.0, d0, 0.0]
     col = 5
     remaining = spec.steps
+    if spec.loop_used == "ZONE":
+        state = zones.march(t.at(col, 0), sampler, state, spec.steps, ld, neg_delta)
+        col, remaining = t.col, 0
     while remaining:
         count = parts.CHUNK if remaining >= parts.CHUNK else remaining
         t.at(col, 0)
@@ -157,7 +163,10 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, 
     neg_p = t.vmath("SCALE", p, scale=-1.0)
     bracket = [ta, ga, depth_t, gb]
     col += 1
-    for k in range(spec.refine_steps):
+    if spec.loop_used == "ZONE" and spec.refine_steps:
+        bracket = zones.refine(t.at(col, 0), sampler, spec.method, bracket, spec.refine_steps, start, neg_p)
+        col = t.col
+    for k in range(spec.refine_steps if refiner is not None else 0):
         t.at(col, 0)
         node = t.group(refiner, *bracket, Start=start, NegP=neg_p)
         node.label = f"Refine {k + 1}"

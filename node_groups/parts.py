@@ -294,6 +294,23 @@ def height_sampler(height):
 
 _STEP_IO = [("UV", "VECTOR", None), ("T", "FLOAT", 0.0), ("D", "FLOAT", 0.0), ("Prev", "FLOAT", 0.0)]
 _STEP_CONST = [("LD", "FLOAT", 0.0), ("NegDelta", "VECTOR", None)]
+STEP_STATE = _STEP_IO  # what a layer step carries forward, also a repeat zone's items (zones.py)
+
+
+def step_nodes(t, sampler, state, ld, neg_delta):
+    """The nodes of one layer step, from the tree's current column: `state` is the (UV, T, D, Prev)
+    sockets going in, the result those coming out. The layer step group and the repeat zone's body
+    (zones.py) are both this function."""
+    uv, depth_t, d, prev = state
+    col = t.col
+    active = t.math("LESS_THAN", depth_t, d)
+    t.at(col + 1, 0)
+    new_uv = t.vmath("MULTIPLY_ADD", neg_delta, active, uv)
+    new_t = t.math("MULTIPLY_ADD", ld, active, depth_t)
+    new_prev = t.mix_float(active, prev, d)
+    t.at(col + 2, 0)
+    new_d = t.group(sampler, new_uv).outputs[0]
+    return [new_uv, new_t, new_d, new_prev]
 
 
 def layer_step(sampler):
@@ -305,14 +322,8 @@ def layer_step(sampler):
 
     def build(t):
         t.at(0, 0)
-        active = t.math("LESS_THAN", t.i("T"), t.i("D"))
-        t.at(1, 0)
-        uv = t.vmath("MULTIPLY_ADD", t.i("NegDelta"), active, t.i("UV"))
-        depth_t = t.math("MULTIPLY_ADD", t.i("LD"), active, t.i("T"))
-        prev = t.mix_float(active, t.i("Prev"), t.i("D"))
-        t.at(2, 0)
-        d = t.group(sampler, uv).outputs[0]
-        t.output(3, UV=uv, T=depth_t, D=d, Prev=prev)
+        state = step_nodes(t, sampler, [t.i(n) for n, _, _ in _STEP_IO], t.i("LD"), t.i("NegDelta"))
+        t.output(t.col + 1, **{n: s for (n, _, _), s in zip(_STEP_IO, state)})
 
     return trees.ensure_group(
         "layer_step",
@@ -348,6 +359,7 @@ def layer_chunk(step, count):
 
 _BRACKET = [("Ta", "FLOAT", 0.0), ("Ga", "FLOAT", 0.0), ("Tb", "FLOAT", 0.0), ("Gb", "FLOAT", 0.0)]
 _RAY = [("Start", "VECTOR", None), ("NegP", "VECTOR", None)]
+BRACKET = _BRACKET
 
 
 def bracket_weight(t, ga, gb):
@@ -355,31 +367,38 @@ def bracket_weight(t, ga, gb):
     return t.math("DIVIDE", ga, t.math("SUBTRACT", ga, gb), clamp=True)
 
 
+def refine_nodes(t, sampler, kind, bracket, start, neg_p):
+    """The nodes of one refinement step from the current column: `bracket` is (Ta, Ga, Tb, Gb) going
+    in, the result the bracket coming out. The refine step group and the refinement zone's body."""
+    ta, ga, tb, gb = bracket
+    col = t.col
+    if kind == "relief":
+        tm = t.math("MULTIPLY", t.math("ADD", ta, tb), 0.5)
+    else:
+        w = bracket_weight(t, ga, gb)
+        tm = t.math("MULTIPLY_ADD", t.math("SUBTRACT", tb, ta), w, ta)
+    t.at(col + 1, 0)
+    uv = t.vmath("MULTIPLY_ADD", neg_p, tm, start)
+    d = t.group(sampler, uv).outputs[0]
+    t.at(col + 2, 0)
+    gm = t.math("SUBTRACT", tm, d)
+    above = t.math("LESS_THAN", gm, 0.0)
+    t.at(col + 3, 0)
+    return [
+        t.mix_float(above, ta, tm),
+        t.mix_float(above, ga, gm),
+        t.mix_float(above, tm, tb),
+        t.mix_float(above, gm, gb),
+    ]
+
+
 def refine_step(sampler, kind):
     """Split the bracket [a above, b below] at its middle (relief) or its secant root (secant)."""
 
     def build(t):
-        ta, ga, tb, gb = (t.i(n) for n, _, _ in _BRACKET)
         t.at(0, 0)
-        if kind == "relief":
-            tm = t.math("MULTIPLY", t.math("ADD", ta, tb), 0.5)
-        else:
-            w = bracket_weight(t, ga, gb)
-            tm = t.math("MULTIPLY_ADD", t.math("SUBTRACT", tb, ta), w, ta)
-        t.at(1, 0)
-        uv = t.vmath("MULTIPLY_ADD", t.i("NegP"), tm, t.i("Start"))
-        d = t.group(sampler, uv).outputs[0]
-        t.at(2, 0)
-        gm = t.math("SUBTRACT", tm, d)
-        above = t.math("LESS_THAN", gm, 0.0)
-        t.at(3, 0)
-        t.output(
-            4,
-            Ta=t.mix_float(above, ta, tm),
-            Ga=t.mix_float(above, ga, gm),
-            Tb=t.mix_float(above, tm, tb),
-            Gb=t.mix_float(above, gm, gb),
-        )
+        bracket = refine_nodes(t, sampler, kind, [t.i(n) for n, _, _ in _BRACKET], t.i("Start"), t.i("NegP"))
+        t.output(t.col + 1, **{n: s for (n, _, _), s in zip(_BRACKET, bracket)})
 
     return trees.ensure_group(
         "refine_step",

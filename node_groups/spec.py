@@ -59,6 +59,22 @@ UNIT_INFO = {
     ),
 }
 UNITS = tuple(UNIT_INFO)
+# How the layer march and the refinement loop are built (zones.py). ZONE needs Blender 5.0+.
+LOOP_INFO = {
+    "UNROLL": (
+        "Unrolled",
+        "Chains of layer-step groups: runs in every supported Blender (4.2 and later); "
+        "EEVEE's compile time grows with the layer count",
+    ),
+    "ZONE": (
+        "Repeat Zone",
+        "One Repeat Zone per loop (Blender 5.0 and later): the same UVs and Cycles speed, a group of "
+        "the same size at any layer count, and EEVEE compiles it in about the time of one layer; "
+        "files with it do not open in Blender 4.x",
+    ),
+}
+LOOPS = tuple(LOOP_INFO)
+ZONE_MIN_VERSION = (5, 0, 0)
 PHYSICAL = ("OBJECT", "WORLD")
 MAX_LAYERS = 256
 MAX_REFINE = 32
@@ -139,6 +155,7 @@ class GroupSpec:
     curvature: bool = False  # trace below the curved surface (curvature along the view, per point)
     shadow: str = ""  # "" (off), HARD or SOFT: a Shadow output, the relief's shadow toward the Light input
     shadow_steps: int = 0  # height reads along the shadow ray (with shadow only)
+    loop: str = "UNROLL"  # how the loops are built (see LOOPS); the single-tap methods have none
 
     def validate(self):
         _one_of("method", self.method, METHODS)
@@ -159,6 +176,7 @@ class GroupSpec:
             _count("shadow_steps", self.shadow_steps, 1, MAX_SHADOW_STEPS)
         elif self.shadow_steps:
             raise SpecError("shadow_steps needs shadow (HARD or SOFT); set shadow or leave shadow_steps at 0")
+        _one_of("loop", self.loop, LOOPS)
         self.height.validate()
         if self.method in LAYERED:
             if self.adaptive:
@@ -182,6 +200,12 @@ class GroupSpec:
         if self.method not in LAYERED:
             return 0
         return self.max_layers if self.adaptive else self.layers
+
+    @property
+    def loop_used(self):
+        """The loop the group is built with: `loop` for the layered methods, UNROLL otherwise (the
+        single-tap methods have no loop; the curved trace is built unrolled only, for now)."""
+        return self.loop if self.method in LAYERED and not self.curvature else "UNROLL"
 
     @property
     def reads(self):
@@ -211,6 +235,8 @@ class GroupSpec:
                 del d[name]  # off: so groups built before the option keep their keys
         if not self.shadow:
             del d["shadow"], d["shadow_steps"]
+        if self.loop_used == "UNROLL":
+            del d["loop"]  # so unrolled groups keep the keys they had before loops had a choice
         return d
 
     def label(self):
@@ -227,6 +253,8 @@ class GroupSpec:
             name += " Curved"
         if self.shading_normal:
             name += " Normal"
+        if self.loop_used == "ZONE":
+            name += " Zone"
         if self.shadow:
             name += f" Shadow {self.shadow.title()} {self.shadow_steps}"
         return "Parallax {} ({})".format(name, self.height.image or self.height.group)

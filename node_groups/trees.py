@@ -225,12 +225,44 @@ def node_counts(group):
 
     def flat(tree):
         total = 0
+        repeats = _zone_repeats(tree)
         for node in tree.nodes:
+            times = repeats.get(node.name, 1)
             if node.bl_idname == "ShaderNodeGroup" and node.node_tree:
-                total += flat(node.node_tree)
-            elif node.bl_idname not in ("NodeGroupInput", "NodeGroupOutput", "NodeFrame"):
-                total += 1
+                total += times * flat(node.node_tree)
+            elif node.bl_idname not in _NOT_COUNTED:
+                total += times
         return total
 
     walk(group)
     return sum(seen.values()), flat(group)
+
+
+_NOT_COUNTED = ("NodeGroupInput", "NodeGroupOutput", "NodeFrame", "GeometryNodeRepeatInput", "GeometryNodeRepeatOutput")
+
+
+def _zone_repeats(tree):
+    """{node name: iterations} for the nodes inside the tree's repeat zones (Cycles unrolls each zone
+    into that many copies of its body): the nodes both downstream of a zone's input and upstream of
+    its output."""
+    out = {}
+    for zone_in in [n for n in tree.nodes if n.bl_idname == "GeometryNodeRepeatInput"]:
+        zone_out = zone_in.paired_output
+        if zone_out is None:
+            continue
+        after = _reach(zone_in, lambda n: [l.to_node for s in n.outputs for l in s.links])
+        before = _reach(zone_out, lambda n: [l.from_node for s in n.inputs for l in s.links])
+        count = zone_in.inputs["Iterations"].default_value
+        for name in (after & before) - {zone_in.name, zone_out.name}:
+            out[name] = out.get(name, 1) * count
+    return out
+
+
+def _reach(start, step):
+    seen, todo = set(), [start]
+    while todo:
+        node = todo.pop()
+        if node.name not in seen:
+            seen.add(node.name)
+            todo += step(node)
+    return seen

@@ -34,7 +34,16 @@ from .detection import HeightFound, find_height, resolve_image
 from .displacement import DICING_MODIFIER, adaptive_subdivision
 from .ensure import apply_or_update
 from .errors import ParallaxError
-from .groups import DEFAULT_REFINE, build_group, group_spec, make_spec, upgrade_groups
+from .groups import (
+    DEFAULT_REFINE,
+    build_group,
+    default_loop,
+    group_spec,
+    loop_for_target,
+    make_spec,
+    upgrade_groups,
+    zones_supported,
+)
 from .lod import lod_distance
 from .materials import (
     NODE_NAME,
@@ -75,11 +84,13 @@ __all__ = [
     "build_group",
     "cone_image",
     "cones",
+    "default_loop",
     "group_spec",
     "has_displacement_node",
     "has_record",
     "lod_distance",
     "optimize",
+    "loop_for_target",
     "make_spec",
     "parallax_node",
     "predict_error",
@@ -94,4 +105,5 @@ __all__ = [
     "update_shadow_lights",
     "upgrade_groups",
     "use_true_displacement",
+    "zones_supported",
 ]

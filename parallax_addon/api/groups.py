@@ -32,6 +32,7 @@ def make_spec(
     curvature=False,
     shadow=None,
     shadow_steps=None,
+    loop=None,
 ):
     """Validated GroupSpec from keyword settings (see build_group). Counts may be any integral number
     (17, 17.0, numpy.int64(17)); they are stored as int."""
@@ -41,6 +42,7 @@ def make_spec(
         whole("max_layers", max_layers),
     )
     refine_steps = whole("refine_steps", refine_steps)
+    loop = check_loop(loop)
     source = height_source(height, channel, convention, invert, interpolation, extension)
     if refine_steps is None:
         refine_steps = DEFAULT_REFINE.get(method, 0)
@@ -62,6 +64,7 @@ def make_spec(
         curvature=curvature,
         shadow=shadow,
         shadow_steps=shadow_steps,
+        loop=loop,
     )
     try:
         return spec.validate()
@@ -106,6 +109,10 @@ def build_group(method="pom", layers=32, height=None, scale=None, **options):
         Light input, a world-space vector toward the light) and the inputs Light and Shadow Softness
         (SOFT: how dark one unit of normalised height above the ray is); shadow_steps (default 8,
         1-64) height reads along the shadow ray. Not with curvature.
+    loop: how the layer march and the refinement are built. "ZONE": one Repeat Zone each (Blender 5.0+;
+        the same UVs, Cycles speed, a tree of the same size at any layer count, EEVEE compiles it
+        in about a second). "UNROLL": chains of step groups, the only kind Blender 4.2-4.5 run.
+        Default: default_loop(), ZONE on 5.0 and later.
     scale: if given, the default of the group's Scale input (relief depth in `units`).
     Identical settings return the same group.
     """
@@ -116,6 +123,48 @@ def build_group(method="pom", layers=32, height=None, scale=None, **options):
     if scale is not None:
         group.interface.items_tree["Scale"].default_value = scale
     return group
+
+
+def default_loop():
+    """The loop new groups get when none is asked for: ZONE where this Blender has shader repeat zones
+    (5.0+: same UVs and Cycles speed as UNROLL, EEVEE compiles in a fraction of the time), else UNROLL."""
+    return "ZONE" if zones_supported() else "UNROLL"
+
+
+def zones_supported(version=None):
+    """Whether Blender `version` (a tuple; default: this one) runs shader repeat zones."""
+    return tuple(version or bpy.app.version)[:3] >= node_groups.spec.ZONE_MIN_VERSION
+
+
+def loop_for_target(version):
+    """The loop for groups that must open in Blender `version` (a tuple such as (4, 2) or (5, 0, 1),
+    or a string "4.2"): UNROLL below 5.0, else ZONE. The rule the batch and library commands follow."""
+    if isinstance(version, str):
+        try:
+            version = tuple(int(part) for part in version.split("."))
+        except ValueError:
+            raise ParallaxError(
+                "target Blender version {!r} is not a version; write it as 4.2, 4.5 or 5.0".format(version)
+            ) from None
+    version = tuple(version) + (0,) * (3 - len(tuple(version)))
+    if version[:2] < (4, 2):
+        raise ParallaxError("target Blender {} is older than 4.2, the oldest this add-on supports".format(version))
+    return "ZONE" if zones_supported(version) else "UNROLL"
+
+
+def check_loop(loop):
+    """`loop` checked against this Blender (None: default_loop())."""
+    if loop is None:
+        return default_loop()
+    loops = node_groups.LOOPS
+    if loop not in loops:
+        raise ParallaxError("loop={!r} is not supported; use one of {}".format(loop, ", ".join(map(repr, loops))))
+    if loop == "ZONE" and not zones_supported():
+        raise ParallaxError(
+            "loop='ZONE' needs Blender 5.0 or later (shader repeat zones); this is Blender {}: "
+            "use loop='UNROLL'".format(bpy.app.version_string)
+        )
+    return loop
 
 
 def build(spec, group=None):
@@ -136,20 +185,28 @@ def group_spec(group):
 
 def upgrade_groups():
     """Rebuild in place every parallax group saved by an older version of the add-on, or missing an
-    internal group deleted by hand (links and values are kept); returns their names. The one place
-    stale groups are upgraded: on file load (a load_post handler) and before an API call changes a
-    material."""
-    stale = [
-        g
-        for g in bpy.data.node_groups
-        if node_groups.spec_of(g) is not None and not (node_groups.is_current(g) and node_groups.is_intact(g))
-    ]
-    for group in stale:
-        if group.library is None and height_datablock(node_groups.spec_of(group).height) is not None:
-            build(node_groups.spec_of(group), group=group)
+    internal group deleted by hand, and, in a Blender without shader repeat zones (4.x), every zone
+    group a 5.0 file brought, as unrolled (links and values are kept); returns their names. The one
+    place stale groups are upgraded: on file load (a load_post handler) and before an API call changes
+    a material. Linked (library) groups cannot be rebuilt: they are left as they are (a zone group
+    from a library then traces nothing in 4.x; export the library for the 4.x target instead)."""
+    zones = zones_supported()
+    stale = []
+    for group in bpy.data.node_groups:
+        spec = node_groups.spec_of(group)
+        if spec is None:
+            continue
+        if spec.loop_used == "ZONE" and not zones:
+            spec = dataclasses.replace(spec, loop="UNROLL")
+        elif node_groups.is_current(group) and node_groups.is_intact(group):
+            continue
+        stale.append((group, spec))
+    for group, spec in stale:
+        if group.library is None and height_datablock(spec.height) is not None:
+            build(spec, group=group)
         # else its height source is gone and it cannot be rebuilt: left as it is, and a call on a
         # material that uses it refuses clearly (materials._require_node) instead of every call failing
-    return [g.name for g in stale]
+    return [g.name for g, _ in stale]
 
 
 def _sampled(uid):

@@ -169,13 +169,15 @@ def parallax_node(material):
 
 def settings(material):
     """The material's parallax settings: the group's spec fields plus scale, reference (and midlevel,
-    its Displacement-node name), clip_edges, uv_map, whether true displacement is on, and `unrouted`:
+    its Displacement-node name), clip_edges, uv_map, loop (UNROLL for the single-tap methods, which
+    have none), whether true displacement is on, and `unrouted`:
     the textures inside the user's node groups that still read the flat UV (consumers.inside_groups).
     Reads only."""
     node = _require_node(material, repairable=False)
     state = record.load(material)
     spec = node_groups.spec_of(node.node_tree)
     out = spec.canonical()
+    out["loop"] = spec.loop_used
     image = groups.current_height(node.node_tree) if spec.height.image else None
     if image is not None:
         out["height"]["image"] = image.name  # its name now (the group recorded the name it was built with)
@@ -325,6 +327,7 @@ def merged_spec(node, state, changes):
             "curvature",
             "shadow",
             "shadow_steps",
+            "loop",
         )
     }
     h = old.height
