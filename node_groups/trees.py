@@ -250,8 +250,8 @@ def _zone_repeats(tree):
         zone_out = zone_in.paired_output
         if zone_out is None:
             continue
-        after = _reach(zone_in, lambda n: [l.to_node for s in n.outputs for l in s.links])
-        before = _reach(zone_out, lambda n: [l.from_node for s in n.inputs for l in s.links])
+        after = _reach(zone_in, lambda n: [k.to_node for s in n.outputs for k in s.links])
+        before = _reach(zone_out, lambda n: [k.from_node for s in n.inputs for k in s.links])
         count = zone_in.inputs["Iterations"].default_value
         for name in (after & before) - {zone_in.name, zone_out.name}:
             out[name] = out.get(name, 1) * count
