@@ -48,6 +48,10 @@ def draw_settings(layout, context, material):
             col.prop(s, "layers")
     if s.method in REFINED:
         col.prop(s, "refine_steps")
+    if s.method in LAYERED:
+        col.prop(s, "loop")
+        if s.loop == "ZONE" and not api.zones_supported():
+            col.label(text="Repeat zones need Blender 5.0: use Unrolled", icon="ERROR")
     col.prop(s, "units")
     if s.units in PHYSICAL and s.method in LAYERED:
         col.prop(s, "curvature")

@@ -8,7 +8,7 @@ until the material's own value is set.
 import bpy
 from bpy.props import EnumProperty, FloatProperty, IntProperty
 
-from .vocabulary import METHOD_ITEMS, UNITS_ITEMS
+from .vocabulary import DEFAULT_LOOP, LOOP_ITEMS, METHOD_ITEMS, UNITS_ITEMS
 
 # The add-on root is the package above parallax_addon: bl_ext.<repo>.<id> once installed as an
 # extension. In a source checkout parallax_addon is itself top-level and is its own root.
@@ -26,6 +26,7 @@ class Defaults:
     layers = 32
     scale = 0.05
     error_budget = 0.5
+    loop = DEFAULT_LOOP  # api.default_loop(): ZONE where shader repeat zones exist
 
 
 # name: (property function, its keyword arguments but the default, which Defaults gives)
@@ -43,6 +44,15 @@ SHARED = {
             "soft_max": 0.2,
             "precision": 3,
             "step": 0.1,
+        },
+    ),
+    "loop": (
+        EnumProperty,
+        {
+            "name": "Loop",
+            "description": "How the layer march and refinement are built: Repeat Zone (Blender 5.0+) or unrolled "
+            "(every version; what a file for Blender 4.x needs)",
+            "items": LOOP_ITEMS,
         },
     ),
     "error_budget": (

@@ -66,7 +66,7 @@ def _shader_group(_self, tree):
 
 @preferences.with_shared_properties(_from_preferences)
 class ParallaxMaterialSettings(bpy.types.PropertyGroup):
-    # method, units, layers, scale and error_budget: preferences.SHARED
+    # method, units, layers, scale, loop and error_budget: preferences.SHARED
     adaptive: BoolProperty(
         name="Adaptive", description="Vary the layer count with the view angle, from Min (head-on) to Max (grazing)"
     )
@@ -259,6 +259,7 @@ def spec_kwargs(material):
         "curvature": s.curvature and s.units in node_groups.spec.PHYSICAL and s.method in node_groups.LAYERED,
         "shadow": None if s.shadow == "NONE" else s.shadow,
         "shadow_steps": None if s.shadow == "NONE" else s.shadow_steps,
+        "loop": s.loop,
     }
 
 
@@ -296,7 +297,8 @@ def applied_settings(material):
 def pending_changes(material):
     """True when the settings differ from what is applied, False when not, or an api error message."""
     try:
-        wanted = api.make_spec(**spec_kwargs(material)).canonical()
+        spec = api.make_spec(**spec_kwargs(material))
+        wanted = spec.canonical()
         applied = api.settings(material)
     except api.ParallaxError as err:
         return str(err)
@@ -317,6 +319,7 @@ def pending_changes(material):
         wanted_light = s.shadow_light.name if s.shadow_light else ""
         if light != wanted_light or abs(softness - s.shadow_softness) > 1e-6:
             return True
+    wanted["loop"] = spec.loop_used  # settings() reports it always; canonical() leaves UNROLL out
     same = (
         applied == wanted
         and abs(values["scale"] - s.scale) < 1e-6

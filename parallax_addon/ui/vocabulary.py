@@ -1,6 +1,8 @@
 """The UI's enum items and method groups, derived from node_groups.spec (the one vocabulary) and, for
 the rays modes, api.rays."""
 
+import bpy
+
 from .._deps import node_groups
 from ..api import rays
 
@@ -22,6 +24,16 @@ EXTENSION_ITEMS = enum_items(_spec.EXTENSION_INFO)
 RAYS_ITEMS = enum_items(rays.MODE_INFO)
 # "NONE" (no shadow) first, so a material that never set it reads Off.
 SHADOW_ITEMS = enum_items({"NONE": ("Off", "No self-shadowing"), **_spec.SHADOW_INFO})
+# Both loops on every Blender, so a saved choice survives a round trip through 4.x; there ZONE says
+# it cannot run, and the API refuses it with the fix.
+_ZONES = bpy.app.version >= _spec.ZONE_MIN_VERSION
+LOOP_ITEMS = enum_items(
+    {
+        key: (label, description if key != "ZONE" or _ZONES else "Not in this Blender (needs 5.0). " + description)
+        for key, (label, description) in _spec.LOOP_INFO.items()
+    }
+)
+DEFAULT_LOOP = "ZONE" if _ZONES else "UNROLL"
 LAYERED = _spec.LAYERED
 REFINED = _spec.REFINED
 PHYSICAL = _spec.PHYSICAL
