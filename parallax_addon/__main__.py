@@ -39,6 +39,11 @@ def main(argv=None):
         help="only this parallax config, as labelled in the table (repeatable): "
         "'pom 16', 'secant 8+3', 'pom 16 N' (lit by the group's Normal output), 'secant 8+3 S8' (8-step shadow)",
     )
+    bench.add_argument(
+        "--loop",
+        choices=("UNROLL", "ZONE", "both"),
+        help="loop of the layered configs (default: ZONE on Blender 5.0+, else UNROLL); both: each config both ways",
+    )
     for name, module in TOOLS.items():
         tool = importlib.import_module(f".tools.{module}", __package__)
         tool.add_arguments(sub.add_parser(name, help=tool.HELP, description=tool.__doc__))
@@ -86,6 +91,7 @@ def main(argv=None):
             repeats=args.repeats,
             eevee="off" if args.no_eevee else "auto",
             configs=args.config,
+            loops=("UNROLL", "ZONE") if args.loop == "both" else (args.loop,) if args.loop else None,
         )
         return 0 if rows else 1
     elif args.command == "bench-build":

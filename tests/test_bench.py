@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+from parallax_addon import api
 from parallax_addon.bench.run import COLUMNS, QUICK_CONFIGS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -29,14 +30,22 @@ def _run(*args, out):
 
 @pytest.mark.slow
 def test_bench_quick_writes_the_table(tmp_path):
-    log = _run("--quick", out=tmp_path)
+    log = _run("--quick", *(["--loop", "both"] if api.zones_supported() else []), out=tmp_path)
     with open(tmp_path / "bench.csv") as f:
         reader = csv.DictReader(f)
         assert reader.fieldnames == COLUMNS
         rows = list(reader)
     configs = {r["config"] for r in rows}
     assert {"displacement 0.5px", "displacement 1px"} <= configs
-    assert len(rows) == 2 * (2 + len(QUICK_CONFIGS))  # two scenes
+    loops = 2 if api.zones_supported() else 1
+    assert len(rows) == 2 * (2 + loops * len(QUICK_CONFIGS))  # two scenes
+    if loops == 2:  # the same config both ways: the same UVs and cost, the loop in its column and label
+        by = {(r["scene"], r["config"]): r for r in rows}
+        for r in rows:
+            if r["loop"] == "ZONE":
+                other = by[(r["scene"], r["config"].replace(" zone", " unroll"))]
+                assert other["loop"] == "UNROLL" and other["reads"] == r["reads"] and other["nodes"] == r["nodes"]
+                assert abs(float(other["uv_p95"]) - float(r["uv_p95"])) <= 1e-4, (r, other)
     for r in rows:
         assert float(r["render_s"]) > 0 and float(r["cycles_mem_mb"]) > 0 and int(r["nodes"]) > 0, r
         assert math.isfinite(float(r["uv_p95"])) and math.isfinite(float(r["uv_p95_exact"])), r
@@ -50,8 +59,9 @@ def test_bench_quick_writes_the_table(tmp_path):
     assert all(float(r["uv_p95"]) == 0.0 for r in ref), "the reference has no error against itself"
     # true displacement needs far more memory than parallax on the grazing floor
     floor = {r["config"]: r for r in rows if r["scene"] == "floor"}
-    assert float(floor["displacement 0.5px"]["cycles_mem_mb"]) > 4 * float(floor["pom 16"]["cycles_mem_mb"])
-    assert math.isfinite(float(floor["pom 16"]["eevee_compile_s"]))  # measured once, copied to every scene
+    for pom in [c for c in floor if c.startswith("pom 16")]:
+        assert float(floor["displacement 0.5px"]["cycles_mem_mb"]) > 4 * float(floor[pom]["cycles_mem_mb"])
+        assert math.isfinite(float(floor[pom]["eevee_compile_s"]))  # measured once, copied to every scene
     data = json.loads((tmp_path / "bench.json").read_text())
     assert data["machine"] and len(data["rows"]) == len(rows) and data["targets"]
     for name in ("pareto.png", "closeup_bricks_compare.png", "floor_bricks_compare.png"):

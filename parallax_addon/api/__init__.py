@@ -37,6 +37,7 @@ from .errors import ParallaxError
 from .groups import (
     DEFAULT_REFINE,
     build_group,
+    check_loop,
     default_loop,
     group_spec,
     loop_for_target,
@@ -84,6 +85,7 @@ __all__ = [
     "build_group",
     "cone_image",
     "cones",
+    "check_loop",
     "default_loop",
     "group_spec",
     "has_displacement_node",

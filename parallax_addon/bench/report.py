@@ -217,15 +217,17 @@ def markdown(out, rows, found, machine, configs=README_CONFIGS):
     lines = [
         f"Machine: {machine}.",
         "",
-        "| scene | height | config | UV p95 vs 0.5 px (tx) | UV p95 vs exact (tx) | silhouette agree | PSNR (dB) "
-        "| render (s) | Cycles mem (MB) | nodes | reads | EEVEE compile (s) |",
+        "| scene | height | config | loop | UV p95 vs 0.5 px (tx) | UV p95 vs exact (tx) | silhouette agree "
+        "| PSNR (dB) | render (s) | Cycles mem (MB) | nodes | reads | EEVEE compile (s) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        if r["config"] not in configs:
+        base = r["config"].removesuffix(" " + str(r.get("loop", "")).lower())  # a run of both loops
+        if base not in configs:
             continue
         lines.append(
-            f"| {r['scene']} | {r['height']} | {r['config']} | {f(r['uv_p95'], '.3f')} | {f(r['uv_p95_exact'], '.3f')} "
+            f"| {r['scene']} | {r['height']} | {base} | {r.get('loop', '-')} "
+            f"| {f(r['uv_p95'], '.3f')} | {f(r['uv_p95_exact'], '.3f')} "
             f"| {f(r['silhouette_agree'], '.3f')} | {f(r['shaded_psnr_db'], '.1f')} | {f(r['render_s'], '.3f')} "
             f"| {f(r['cycles_mem_mb'], '.0f')} "
             f"| {r['nodes']} | {r['reads']} | {_compile(r['eevee_compile_s'])} |"

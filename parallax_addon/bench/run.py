@@ -56,6 +56,7 @@ COLUMNS = [
     "scene",
     "height",
     "config",
+    "loop",
     "method",
     "layers",
     "refine_steps",
@@ -272,7 +273,7 @@ def shadow_steps_of(flags):
     return int(found.group(1)) if found else 0
 
 
-def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, configs=None):
+def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, configs=None, loops=("UNROLL",)):
     resolution = tuple(max(32, r // 4) for r in scene_def.resolution) if quick else scene_def.resolution
     scene, obj = setups.build(scene_def, resolution)
     height = setups.load_height(height_name)
@@ -291,7 +292,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
         ok = (uv[..., 3] > 0.5) & np.isfinite(exact[..., 0])
         return npx.error_summary(npx.texel_error(uv[..., :2][ok], exact[ok], size))["p95"]
 
-    def measure(label, method, layers, refine, dicing, build_s, eevee_s, normal="map"):
+    def measure(label, method, layers, refine, dicing, build_s, eevee_s, normal="map", loop="-"):
         shaded = _render_exact(scene, mat, obj)
         probe = scenes.uv_probe(mat)
         uv = _render_exact(scene, probe, obj)
@@ -303,6 +304,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
                 scene=scene_def.name,
                 height=name,
                 config=label,
+                loop=loop,
                 method=method,
                 layers=layers,
                 refine_steps=refine,
@@ -351,11 +353,19 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
             resolved = np.nan_to_num(footprint, nan=np.inf) * min(DICING) <= RESOLVED_TEXELS
         finish(row, shaded, uv)
 
-    for method, layers, refine, *flags in configs or (QUICK_CONFIGS if quick else ALL_CONFIGS):
+    runs = [
+        (config, loop)
+        for config in configs or (QUICK_CONFIGS if quick else ALL_CONFIGS)
+        # the single-tap methods have no loop, and the curved trace is built unrolled only
+        for loop in (loops if config[0] in node_groups.LAYERED and "C" not in "".join(config[3:]) else loops[:1])
+    ]
+    for (method, layers, refine, *flags), loop in runs:
         flags = flags[0] if flags else ""
         normal = "N" in flags
         shadow_steps = shadow_steps_of(flags)
         label = config_label(method, layers, refine, flags)
+        if len(loops) > 1 and method in node_groups.LAYERED and "C" not in flags:
+            label += " " + loop.lower()  # a run of both loops: 'pom 16 zone', 'pom 16 unroll'
         setups.use_group_normal(mat, normal)
         t0 = time.perf_counter()
         api.update(
@@ -366,11 +376,15 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
             curvature="C" in flags,
             shadow="HARD" if shadow_steps else None,
             shadow_steps=shadow_steps or None,
+            loop=loop,
         )
         build_s = time.perf_counter() - t0
         setups.use_shell_clip(mat, "C" in flags)
         eevee_s = _eevee_compile(scene, mat, obj) if eevee(label) else float("nan")
-        row, shaded, uv = measure(label, method, layers, refine, 0.0, build_s, eevee_s, "group" if normal else "map")
+        normal_kind = "group" if normal else "map"
+        row, shaded, uv = measure(
+            label, method, layers, refine, 0.0, build_s, eevee_s, normal_kind, api.settings(mat)["loop"]
+        )
         row["curvature"] = "C" in flags
         row["shadow_steps"] = shadow_steps
         finish(row, shaded, uv)
@@ -403,10 +417,14 @@ def run(
     repeats=None,
     eevee="auto",
     configs=None,
+    loops=None,
 ):
     """Run the benchmark; returns the rows. See the module docstring. `configs`: table labels of the
-    parallax configs to run (default: all); the displacement rows always run."""
+    parallax configs to run (default: all); the displacement rows always run. `loops`: the loops to
+    run each layered config with (default: api.default_loop() alone); with two, each config runs
+    both ways and its label says which ('pom 16 zone', 'pom 16 unroll')."""
     configs = select_configs(configs)
+    loops = tuple(api.check_loop(loop) for loop in (loops or (None,)))
     os.makedirs(out, exist_ok=True)
     # Driver shader caches on disk (Mesa here, NVIDIA's too) would hide EEVEE compile times on every
     # run after the first; the GL context is made at the first EEVEE render, after this.
@@ -422,7 +440,7 @@ def run(
 
     def want_eevee(label):
         # EEVEE compile time depends on the shader, not the scene: measure each config once.
-        if eevee == "off" or label in measured_eevee or (quick and label != "pom 16"):
+        if eevee == "off" or label in measured_eevee or (quick and not label.startswith("pom 16")):
             return False
         measured_eevee.add(label)
         return True
@@ -431,7 +449,8 @@ def run(
     rows = []
     print(
         f"bench: scenes {', '.join(scene_names)}; heights {', '.join(heights)}; "
-        f"{'quick' if quick else 'full'} run, {samples} samples x {repeats} repeats (Blender {bpy.app.version_string})"
+        f"{'quick' if quick else 'full'} run, {samples} samples x {repeats} repeats, loop {' and '.join(loops)} "
+        f"(Blender {bpy.app.version_string})"
     )
 
     def log(row):
@@ -445,7 +464,7 @@ def run(
     for scene_name in scene_names:
         for height in heights:
             scene_rows, images, reference, size = run_scene(
-                setups.SCENES[scene_name], height, quick, samples, repeats, want_eevee, log, configs
+                setups.SCENES[scene_name], height, quick, samples, repeats, want_eevee, log, configs, loops
             )
             rows += scene_rows
             bench_report.images(out, scene_rows, images, reference, size)
