@@ -27,13 +27,21 @@ def rig():
 # On the steep map the checks use Closest: the GPU's bilinear filter (llvmpipe here) quantises its
 # weights to 8 bits, which moves a wall's height by up to ~0.003 and flips layer decisions on ~14% of
 # pixels. That is the texture unit, not the group; Closest isolates the group's arithmetic.
-CASES = [("pom", 64, "smooth", "Linear"), ("secant", 16, "steep", "Closest"), ("steep", 8, "steep", "Closest")]
+CASES = [
+    ("pom", 64, "smooth", "Linear"),
+    ("secant", 16, "steep", "Closest"),
+    ("steep", 8, "steep", "Closest"),
+    ("relief", 32, "steep", "Closest"),
+]
+# Repeat zones are real loops in EEVEE (unrolled in Cycles): both kinds against numpy.
+LOOPS = ("UNROLL", "ZONE") if api.zones_supported() else ("UNROLL",)
 
 
+@pytest.mark.parametrize("loop", LOOPS)
 @pytest.mark.parametrize("method,layers,field,interp", CASES)
-def test_eevee_matches_numpy(rig, method, layers, field, interp):
+def test_eevee_matches_numpy(rig, method, layers, field, interp, loop):
     image, values = rig.images[field]
-    group = api.build_group(method=method, layers=layers, height=image, interpolation=interp)
+    group = api.build_group(method=method, layers=layers, height=image, interpolation=interp, loop=loop)
     uv, _ = rig.group_output(group, SCALE)
     c = rig.cover
     expected = npx.trace(
@@ -82,3 +90,28 @@ def test_eevee_surface_view_matches_geometry(fresh):
     err = np.abs(got[c] - offset - want[c])
     assert c.sum() > 200
     assert err.max() <= 4 * 2.0**-7, err.max()  # half-float spacing at 16-32 is 2^-6; rounding is half that
+
+
+@pytest.mark.skipif(not api.zones_supported(), reason="shader repeat zones need Blender 5.0")
+def test_eevee_adaptive_zone_matches_numpy(rig):
+    """Adaptive layers as a zone (a constant max_layers count, no-op steps past the per-pixel count)."""
+    image, values = rig.images["steep"]
+    group = api.build_group(
+        method="pom", adaptive=True, min_layers=4, max_layers=24, height=image, interpolation="Closest", loop="ZONE"
+    )
+    uv, _ = rig.group_output(group, SCALE, reference=0.5)
+    c = rig.cover
+    expected = npx.trace(
+        "pom",
+        rig.uv[c],
+        rig.v[c],
+        npx.HeightField(values, interpolation="Closest"),
+        SCALE,
+        min_layers=4,
+        max_layers=24,
+        reference=0.5,
+    )
+    inside = ((expected.uv > 0) & (expected.uv < 1)).all(axis=1)
+    err_uv = np.abs(uv[c][inside] - expected.uv[inside]).max(axis=1)
+    assert uv[c][inside].max() > 0.05, "EEVEE rendered nothing (shader failed to compile?)"
+    assert np.percentile(err_uv, 95) <= 2 * HALF_UV, np.percentile(err_uv, [50, 95, 99])

@@ -1,0 +1,148 @@
+"""Repeat zones against unrolled chunks: EEVEE compile, Cycles render time, and a per-pixel layer
+count in EEVEE, on the bench's close-up (bricks, read through channel L, as the bench does).
+
+    .venv/bin/python scripts/zone_timings.py
+
+Prints:
+- EEVEE compile (s, median of 3): the material with the trace compiled away (Parallax 0), then POM 128,
+  relief 64+6 and secant 64+3 with each loop. As in the bench: the first 64 px render of a fresh copy
+  of the material minus the median of three more, the engine warmed first, the driver's shader cache
+  off (MESA_SHADER_CACHE_DISABLE=true). Here that is llvmpipe (software OpenGL), no GPU.
+- Cycles render time (s, 256 px, 8 samples, median of 3) of POM 8/32/128/256 with each loop.
+- EEVEE render time (256 px, 16 samples, median of 3, after compiling) of adaptive POM 8-64 as a zone
+  with the constant count (64, what the API builds) and with a per-pixel count (ceil(n) + 1, this
+  script links it in), and what each renders in Cycles: a per-pixel count gives 0 iterations there.
+"""
+
+import os
+import statistics
+import sys
+import time
+
+os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import bpy  # noqa: E402  (bpy before the add-on, which imports mathutils)
+import numpy as np  # noqa: E402
+
+from parallax_addon import api, render, scenes  # noqa: E402
+from parallax_addon.bench import run as bench  # noqa: E402
+from parallax_addon.bench import setups  # noqa: E402
+
+
+def main():
+    scene_def = setups.SCENES["closeup"]
+    scene, obj = setups.build(scene_def, scene_def.resolution)
+    height = setups.load_height("bricks")
+    mat = setups.lit_material(
+        "Bench",
+        setups.albedo_for(height, "bricks"),
+        setups.normal_image(height, scene_def, "bricks"),
+        height,
+        scene_def,
+    )
+    obj.data.materials.append(mat)
+
+    def compile_s(parallax=1.0, repeats=3):
+        out = []
+        for _ in range(repeats):
+            copy = mat.copy()  # a new material: EEVEE compiles its shader again
+            copy.node_tree.nodes[api.NODE_NAME].inputs["Parallax"].default_value = parallax
+            out.append(bench._eevee_compile(scene, copy, obj))
+            bpy.data.materials.remove(copy)
+        return statistics.median(out)
+
+    print(f"Blender {bpy.app.version_string}; EEVEE on {_gl_renderer()}", flush=True)
+    compile_s(repeats=1)  # warms the engine (its first render compiles EEVEE's own shaders)
+    print(f"EEVEE compile, material with Parallax 0: {compile_s(0.0):.2f} s", flush=True)
+    for method, layers, refine in (("pom", 128, 0), ("relief", 64, 6), ("secant", 64, 3)):
+        for loop in ("UNROLL", "ZONE"):
+            api.update(mat, method=method, layers=layers, refine_steps=refine or None, loop=loop)
+            print(f"EEVEE compile, {method} {layers} {loop}: {compile_s():.2f} s", flush=True)
+
+    for layers in (8, 32, 128, 256):
+        times = {}
+        for loop in ("UNROLL", "ZONE"):
+            api.update(mat, method="pom", layers=layers, loop=loop)
+            times[loop] = bench._timed(scene, mat, obj, samples=8, repeats=3)[0]
+        print(f"Cycles render, pom {layers}: UNROLL {times['UNROLL']:.3f} s, ZONE {times['ZONE']:.3f} s", flush=True)
+
+    api.update(mat, method="pom", adaptive=True, min_layers=8, max_layers=64, loop="ZONE")
+    fixed = mat.copy()
+    dynamic = mat.copy()
+    node = dynamic.node_tree.nodes[api.NODE_NAME]
+    node.node_tree = node.node_tree.copy()
+    _link_per_pixel_count(node.node_tree, 64)
+    for label, m in (("constant count 64", fixed), ("per-pixel count", dynamic)):
+        print(f"EEVEE render, adaptive pom 8-64 zone, {label}: {_eevee_render_s(scene, m, obj):.3f} s", flush=True)
+        uv = bench._render_exact(scene, scenes.uv_probe(m), obj)
+        print(f"  Cycles UV spread over the plane: {np.nanstd(uv[..., 0][uv[..., 3] > 0.5]):.4f}", flush=True)
+    a = bench._render_exact(scene, scenes.uv_probe(fixed), obj)
+    render.configure(scene, engine="EEVEE", resolution=(64, 64))
+    e_fixed = bench._render_exact(scene, scenes.uv_probe(fixed), obj)
+    e_dyn = bench._render_exact(scene, scenes.uv_probe(dynamic), obj)
+    c = (e_fixed[..., 3] > 0.5) & (e_dyn[..., 3] > 0.5)
+    print(f"EEVEE UV, per-pixel against constant count: max difference {np.abs(e_fixed - e_dyn)[c].max():.2e}")
+    del a
+
+
+def _eevee_render_s(scene, material, obj, size=(256, 256), samples=16):
+    render.configure(scene, engine="EEVEE", resolution=size, samples=samples, exact=False)
+    before = list(obj.data.materials)
+    obj.data.materials.clear()
+    obj.data.materials.append(material)
+    try:
+        bpy.ops.render.render(write_still=False, scene=scene.name)  # compiles
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            bpy.ops.render.render(write_still=False, scene=scene.name)
+            times.append(time.perf_counter() - t0)
+    finally:
+        render.configure(scene, engine="CYCLES", resolution=setups.SCENES["closeup"].resolution)
+        scene.render.film_transparent = True
+        obj.data.materials.clear()
+        for m in before:
+            obj.data.materials.append(m)
+    return statistics.median(times)
+
+
+def _link_per_pixel_count(group, max_layers):
+    """Feed the layer zone's Iterations with min(ceil(n) + 1, max): n is the layer count the group
+    divides 1 by (ld = 1 / n); the steps after ceil(n) are no-ops, the + 1 covers rounding in T."""
+    divide = next(
+        n
+        for n in group.nodes
+        if n.bl_idname == "ShaderNodeMath"
+        and n.operation == "DIVIDE"
+        and n.inputs[1].is_linked
+        and not n.inputs[0].is_linked
+        and n.inputs[0].default_value == 1.0
+    )
+    n_socket = divide.inputs[1].links[0].from_socket
+    zone = next(n for n in group.nodes if n.bl_idname == "GeometryNodeRepeatInput")
+    ceil = group.nodes.new("ShaderNodeMath")
+    ceil.operation = "CEIL"
+    group.links.new(n_socket, ceil.inputs[0])
+    plus = group.nodes.new("ShaderNodeMath")
+    plus.operation = "ADD"
+    plus.inputs[1].default_value = 1.0
+    group.links.new(ceil.outputs[0], plus.inputs[0])
+    cap = group.nodes.new("ShaderNodeMath")
+    cap.operation = "MINIMUM"
+    cap.inputs[1].default_value = float(max_layers)
+    group.links.new(plus.outputs[0], cap.inputs[0])
+    group.links.new(cap.outputs[0], zone.inputs["Iterations"])
+
+
+def _gl_renderer():
+    try:
+        import gpu
+
+        return gpu.platform.renderer_get()
+    except Exception:  # no GL context yet in background mode
+        return "software OpenGL (llvmpipe) where no GPU is present"
+
+
+if __name__ == "__main__":
+    main()
