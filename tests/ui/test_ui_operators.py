@@ -360,3 +360,33 @@ def test_parallax_from_displacement_operator_adopts_the_node(scene):
         assert properties.pending_changes(mat) is False, "the panel shows what is applied"
         assert bpy.ops.parallax.remove() == {"FINISHED"}
     assert api.snapshot(mat) == before
+
+
+@pytest.mark.smoke
+def test_loop_setting_in_the_panel_and_update(scene):
+    """The Loop control (layered methods only) starts from the version's default; switching it is a
+    pending change that Update applies; on 4.x the panel says Repeat Zone cannot run."""
+    mat = scene["mat"]
+    with override(scene):
+        assert mat.parallax.loop == api.default_loop()
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
+        assert "loop" in {name for _, name in layout.props()}
+        assert bpy.ops.parallax.apply() == {"FINISHED"}
+        assert api.settings(mat)["loop"] == api.default_loop() and not properties.pending_changes(mat)
+        mat.parallax.loop = "UNROLL" if api.zones_supported() else "ZONE"
+        pending = properties.pending_changes(mat)
+        if api.zones_supported():
+            assert pending is True
+            assert bpy.ops.parallax.update() == {"FINISHED"}
+            assert api.settings(mat)["loop"] == "UNROLL" and not properties.pending_changes(mat)
+        else:  # the panel shows the API's message as the pending change's error, and a warning
+            assert "needs Blender 5.0" in pending
+            layout = draw(panels.PARALLAX_PT_material, bpy.context)
+            assert any("need Blender 5.0" in text for text in layout.names("label"))
+            before = api.snapshot(mat)
+            with pytest.raises(RuntimeError, match="needs Blender 5.0 or later"):
+                bpy.ops.parallax.update()
+            assert api.snapshot(mat) == before and api.settings(mat)["loop"] == "UNROLL"
+        mat.parallax.method = "parallax"
+        layout = draw(panels.PARALLAX_PT_material, bpy.context)
+        assert "loop" not in {name for _, name in layout.props()}
