@@ -43,22 +43,25 @@ def main():
     )
     obj.data.materials.append(mat)
 
-    def compile_s(parallax=1.0, repeats=3):
-        out = []
-        for _ in range(repeats):
-            copy = mat.copy()  # a new material: EEVEE compiles its shader again
-            copy.node_tree.nodes[api.NODE_NAME].inputs["Parallax"].default_value = parallax
-            out.append(bench._eevee_compile(scene, copy, obj))
-            bpy.data.materials.remove(copy)
-        return statistics.median(out)
+    def compile_s(material):
+        # Once per shader: EEVEE reuses a compiled shader for any material with the same code, so a
+        # second copy of a config would read about 0.
+        return bench._eevee_compile(scene, material, obj)
 
-    print(f"Blender {bpy.app.version_string}; EEVEE on {_gl_renderer()}", flush=True)
-    compile_s(repeats=1)  # warms the engine (its first render compiles EEVEE's own shaders)
-    print(f"EEVEE compile, material with Parallax 0: {compile_s(0.0):.2f} s", flush=True)
+    print(f"Blender {bpy.app.version_string}; EEVEE on llvmpipe (software OpenGL), no GPU", flush=True)
+    warm = scenes.emission_material("warm", lambda tree: tree.nodes.new("ShaderNodeTexCoord").outputs["UV"])
+    warm_node = warm.node_tree.nodes.new("ShaderNodeGroup")  # _eevee_compile switches a Parallax node
+    warm_node.node_tree = bpy.data.node_groups.new("warm", "ShaderNodeTree")
+    warm_node.node_tree.interface.new_socket("Parallax", in_out="INPUT", socket_type="NodeSocketFloat")
+    warm_node.name = api.NODE_NAME
+    compile_s(warm)  # its first render compiles EEVEE's own shaders
+    plain = mat.copy()
+    plain.node_tree.nodes[api.NODE_NAME].inputs["Parallax"].default_value = 0.0  # EEVEE cuts the trace
+    print(f"EEVEE compile, material with Parallax 0: {compile_s(plain):.2f} s", flush=True)
     for method, layers, refine in (("pom", 128, 0), ("relief", 64, 6), ("secant", 64, 3)):
         for loop in ("UNROLL", "ZONE"):
             api.update(mat, method=method, layers=layers, refine_steps=refine or None, loop=loop)
-            print(f"EEVEE compile, {method} {layers} {loop}: {compile_s():.2f} s", flush=True)
+            print(f"EEVEE compile, {method} {layers} {loop}: {compile_s(mat):.2f} s", flush=True)
 
     for layers in (8, 32, 128, 256):
         times = {}
@@ -68,22 +71,29 @@ def main():
         print(f"Cycles render, pom {layers}: UNROLL {times['UNROLL']:.3f} s, ZONE {times['ZONE']:.3f} s", flush=True)
 
     api.update(mat, method="pom", adaptive=True, min_layers=8, max_layers=64, loop="ZONE")
-    fixed = mat.copy()
-    dynamic = mat.copy()
+    fixed, dynamic = mat.copy(), mat.copy()
     node = dynamic.node_tree.nodes[api.NODE_NAME]
     node.node_tree = node.node_tree.copy()
     _link_per_pixel_count(node.node_tree, 64)
+    uvs = {}
     for label, m in (("constant count 64", fixed), ("per-pixel count", dynamic)):
         print(f"EEVEE render, adaptive pom 8-64 zone, {label}: {_eevee_render_s(scene, m, obj):.3f} s", flush=True)
-        uv = bench._render_exact(scene, scenes.uv_probe(m), obj)
-        print(f"  Cycles UV spread over the plane: {np.nanstd(uv[..., 0][uv[..., 3] > 0.5]):.4f}", flush=True)
-    a = bench._render_exact(scene, scenes.uv_probe(fixed), obj)
-    render.configure(scene, engine="EEVEE", resolution=(64, 64))
-    e_fixed = bench._render_exact(scene, scenes.uv_probe(fixed), obj)
-    e_dyn = bench._render_exact(scene, scenes.uv_probe(dynamic), obj)
-    c = (e_fixed[..., 3] > 0.5) & (e_dyn[..., 3] > 0.5)
-    print(f"EEVEE UV, per-pixel against constant count: max difference {np.abs(e_fixed - e_dyn)[c].max():.2e}")
-    del a
+        probe = scenes.uv_probe(m)
+        cycles = bench._render_exact(scene, probe, obj)
+        render.configure(scene, engine="EEVEE", resolution=(64, 64))
+        uvs[label] = bench._render_exact(scene, probe, obj)
+        render.configure(scene, engine="CYCLES", resolution=scene_def.resolution)
+        moved = np.abs(cycles[..., :2] - _flat_uv(scene, m, obj)[..., :2])[cycles[..., 3] > 0.5]
+        print(f"  Cycles: UV shifted by the trace on {100 * np.mean(moved.max(axis=1) > 1e-6):.0f}% of pixels")
+    a, b = uvs["constant count 64"], uvs["per-pixel count"]
+    both = (a[..., 3] > 0.5) & (b[..., 3] > 0.5)
+    print(f"EEVEE UV, per-pixel against constant count: max difference {np.abs(a - b)[..., :2][both].max():.2e}")
+
+
+def _flat_uv(scene, material, obj):
+    probe = scenes.uv_probe(material)
+    probe.node_tree.nodes[api.NODE_NAME].inputs["Parallax"].default_value = 0.0
+    return bench._render_exact(scene, probe, obj)
 
 
 def _eevee_render_s(scene, material, obj, size=(256, 256), samples=16):
@@ -133,15 +143,6 @@ def _link_per_pixel_count(group, max_layers):
     cap.inputs[1].default_value = float(max_layers)
     group.links.new(plus.outputs[0], cap.inputs[0])
     group.links.new(cap.outputs[0], zone.inputs["Iterations"])
-
-
-def _gl_renderer():
-    try:
-        import gpu
-
-        return gpu.platform.renderer_get()
-    except Exception:  # no GL context yet in background mode
-        return "software OpenGL (llvmpipe) where no GPU is present"
 
 
 if __name__ == "__main__":

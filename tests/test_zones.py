@@ -149,6 +149,19 @@ def test_zone_groups_rebuilt_unrolled_without_zones(fresh, monkeypatch):
     assert api.upgrade_groups() == []
 
 
+@needs_zones
+def test_rebuild_for_target(fresh):
+    """Before saving for a 4.x target, zone groups are rebuilt unrolled in place; a 5.0 target keeps them."""
+    image = bpy.data.images.new("h", 16, 16)
+    mat = bpy.data.materials.new("M")
+    node = api.apply(mat, height=image, method="relief", layers=32, loop="ZONE")
+    plain = api.build_group("parallax", 1, image)
+    assert api.rebuild_for_target("5.0") == []
+    assert api.rebuild_for_target((4, 5)) == [node.node_tree.name]
+    assert "GeometryNodeRepeatInput" not in _tree_kinds(node.node_tree) and api.settings(mat)["loop"] == "UNROLL"
+    assert api.rebuild_for_target("4.2") == [] and api.group_spec(plain).method == "parallax"
+
+
 _WRITE_50 = """
 import sys
 sys.path[:0] = [{root!r}, {tests!r}]

@@ -42,6 +42,7 @@ from .groups import (
     group_spec,
     loop_for_target,
     make_spec,
+    rebuild_for_target,
     upgrade_groups,
     zones_supported,
 )
@@ -96,6 +97,7 @@ __all__ = [
     "make_spec",
     "parallax_node",
     "predict_error",
+    "rebuild_for_target",
     "remove",
     "resolve_image",
     "settings",

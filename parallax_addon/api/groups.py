@@ -220,6 +220,22 @@ def _sampled(uid):
     return None
 
 
+def rebuild_for_target(version):
+    """Rebuild in place, unrolled, every local parallax group whose loop Blender `version` cannot run
+    (loop_for_target: zone groups for a 4.x target; links and values kept); returns their names.
+    What the batch and library commands do before saving a file for that Blender. Groups linked from
+    a library are left alone (their own file decides)."""
+    loop = loop_for_target(version)
+    changed = []
+    for group in list(bpy.data.node_groups):
+        spec = node_groups.spec_of(group)
+        if spec is None or group.library is not None or loop == "ZONE" or spec.loop_used == "UNROLL":
+            continue
+        build(dataclasses.replace(spec, loop="UNROLL"), group=group)
+        changed.append(group.name)
+    return changed
+
+
 def used_groups(trees):
     """Every generated group the given trees use, themselves included, before a change drops them:
     what purge() may remove afterwards."""
