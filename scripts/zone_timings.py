@@ -1,17 +1,18 @@
 """Repeat zones against unrolled chunks: EEVEE compile, Cycles render time, and a per-pixel layer
 count in EEVEE, on the bench's close-up (bricks, read through channel L, as the bench does).
 
-    .venv/bin/python scripts/zone_timings.py
+    .venv/bin/python scripts/zone_timings.py [eevee] [cycles] [dynamic]   (default: all three)
 
 Prints:
 - EEVEE compile (s, median of 3): the material with the trace compiled away (Parallax 0), then POM 128,
   relief 64+6 and secant 64+3 with each loop. As in the bench: the first 64 px render of a fresh copy
   of the material minus the median of three more, the engine warmed first, the driver's shader cache
   off (MESA_SHADER_CACHE_DISABLE=true). Here that is llvmpipe (software OpenGL), no GPU.
-- Cycles render time (s, 256 px, 8 samples, median of 3) of POM 8/32/128/256 with each loop.
+- Cycles render time (s, 256 px, 8 samples, median of 5, the two loops interleaved) of POM 8/32/128/256.
 - EEVEE render time (256 px, 16 samples, median of 3, after compiling) of adaptive POM 8-64 as a zone
-  with the constant count (64, what the API builds) and with a per-pixel count (ceil(n) + 1, this
-  script links it in), and what each renders in Cycles: a per-pixel count gives 0 iterations there.
+  with the constant count (64, what the API builds) and with a per-pixel count (min(ceil(n) + 1, 64),
+  which this script links in: the API never builds it, since Cycles runs 0 iterations for any count
+  that does not fold to a constant), and the largest UV difference between the two in EEVEE.
 """
 
 import os
@@ -48,7 +49,17 @@ def main():
         # second copy of a config would read about 0.
         return bench._eevee_compile(scene, material, obj)
 
+    parts = sys.argv[1:] or ["eevee", "cycles", "dynamic"]
     print(f"Blender {bpy.app.version_string}; EEVEE on llvmpipe (software OpenGL), no GPU", flush=True)
+    if "eevee" in parts:
+        _compile_times(mat, compile_s)
+    if "cycles" in parts:
+        _cycles_times(scene, mat, obj)
+    if "dynamic" in parts:
+        _dynamic_count(scene, scene_def, mat, obj)
+
+
+def _compile_times(mat, compile_s):
     warm = scenes.emission_material("warm", lambda tree: tree.nodes.new("ShaderNodeTexCoord").outputs["UV"])
     warm_node = warm.node_tree.nodes.new("ShaderNodeGroup")  # _eevee_compile switches a Parallax node
     warm_node.node_tree = bpy.data.node_groups.new("warm", "ShaderNodeTree")
@@ -63,13 +74,19 @@ def main():
             api.update(mat, method=method, layers=layers, refine_steps=refine or None, loop=loop)
             print(f"EEVEE compile, {method} {layers} {loop}: {compile_s(mat):.2f} s", flush=True)
 
+
+def _cycles_times(scene, mat, obj):
     for layers in (8, 32, 128, 256):
-        times = {}
-        for loop in ("UNROLL", "ZONE"):
-            api.update(mat, method="pom", layers=layers, loop=loop)
-            times[loop] = bench._timed(scene, mat, obj, samples=8, repeats=3)[0]
+        times = {"UNROLL": [], "ZONE": []}
+        for _ in range(5):  # interleaved, so that load from elsewhere hits both alike
+            for loop in times:
+                api.update(mat, method="pom", layers=layers, loop=loop)
+                times[loop].append(bench._timed(scene, mat, obj, samples=8, repeats=1)[0])
+        times = {loop: statistics.median(t) for loop, t in times.items()}
         print(f"Cycles render, pom {layers}: UNROLL {times['UNROLL']:.3f} s, ZONE {times['ZONE']:.3f} s", flush=True)
 
+
+def _dynamic_count(scene, scene_def, mat, obj):
     api.update(mat, method="pom", adaptive=True, min_layers=8, max_layers=64, loop="ZONE")
     fixed, dynamic = mat.copy(), mat.copy()
     node = dynamic.node_tree.nodes[api.NODE_NAME]
@@ -78,22 +95,12 @@ def main():
     uvs = {}
     for label, m in (("constant count 64", fixed), ("per-pixel count", dynamic)):
         print(f"EEVEE render, adaptive pom 8-64 zone, {label}: {_eevee_render_s(scene, m, obj):.3f} s", flush=True)
-        probe = scenes.uv_probe(m)
-        cycles = bench._render_exact(scene, probe, obj)
         render.configure(scene, engine="EEVEE", resolution=(64, 64))
-        uvs[label] = bench._render_exact(scene, probe, obj)
+        uvs[label] = bench._render_exact(scene, scenes.uv_probe(m), obj)
         render.configure(scene, engine="CYCLES", resolution=scene_def.resolution)
-        moved = np.abs(cycles[..., :2] - _flat_uv(scene, m, obj)[..., :2])[cycles[..., 3] > 0.5]
-        print(f"  Cycles: UV shifted by the trace on {100 * np.mean(moved.max(axis=1) > 1e-6):.0f}% of pixels")
     a, b = uvs["constant count 64"], uvs["per-pixel count"]
     both = (a[..., 3] > 0.5) & (b[..., 3] > 0.5)
     print(f"EEVEE UV, per-pixel against constant count: max difference {np.abs(a - b)[..., :2][both].max():.2e}")
-
-
-def _flat_uv(scene, material, obj):
-    probe = scenes.uv_probe(material)
-    probe.node_tree.nodes[api.NODE_NAME].inputs["Parallax"].default_value = 0.0
-    return bench._render_exact(scene, probe, obj)
 
 
 def _eevee_render_s(scene, material, obj, size=(256, 256), samples=16):
