@@ -8,7 +8,8 @@ Prints:
   relief 64+6 and secant 64+3 with each loop. As in the bench: the first 64 px render of a fresh copy
   of the material minus the median of three more, the engine warmed first, the driver's shader cache
   off (MESA_SHADER_CACHE_DISABLE=true). Here that is llvmpipe (software OpenGL), no GPU.
-- Cycles render time (s, 256 px, 8 samples, median of 5, the two loops interleaved) of POM 8/32/128/256.
+- Cycles render time (256 px, 8 samples, median of 5, the two loops interleaved) of POM 8/32/128/256:
+  wall clock and this process's CPU time.
 - EEVEE render time (256 px, 16 samples, median of 3, after compiling) of adaptive POM 8-64 as a zone
   with the constant count (64, what the API builds) and with a per-pixel count (min(ceil(n) + 1, 64),
   which this script links in: the API never builds it, since Cycles runs 0 iterations for any count
@@ -76,14 +77,27 @@ def _compile_times(mat, compile_s):
 
 
 def _cycles_times(scene, mat, obj):
+    """Wall and CPU time (this process, all threads: less sensitive to other jobs on the machine)."""
+    obj.data.materials.clear()
+    obj.data.materials.append(mat)
+    scene.cycles.samples = 8
     for layers in (8, 32, 128, 256):
-        times = {"UNROLL": [], "ZONE": []}
+        wall, cpu = {"UNROLL": [], "ZONE": []}, {"UNROLL": [], "ZONE": []}
         for _ in range(5):  # interleaved, so that load from elsewhere hits both alike
-            for loop in times:
+            for loop in wall:
                 api.update(mat, method="pom", layers=layers, loop=loop)
-                times[loop].append(bench._timed(scene, mat, obj, samples=8, repeats=1)[0])
-        times = {loop: statistics.median(t) for loop, t in times.items()}
-        print(f"Cycles render, pom {layers}: UNROLL {times['UNROLL']:.3f} s, ZONE {times['ZONE']:.3f} s", flush=True)
+                t0, c0 = time.perf_counter(), time.process_time()
+                bpy.ops.render.render(write_still=False, scene=scene.name)
+                wall[loop].append(time.perf_counter() - t0)
+                cpu[loop].append(time.process_time() - c0)
+        w = {loop: statistics.median(t) for loop, t in wall.items()}
+        c = {loop: statistics.median(t) for loop, t in cpu.items()}
+        print(
+            f"Cycles render, pom {layers}: wall UNROLL {w['UNROLL']:.3f} s, ZONE {w['ZONE']:.3f} s; "
+            f"CPU UNROLL {c['UNROLL']:.3f} s, ZONE {c['ZONE']:.3f} s",
+            flush=True,
+        )
+    scene.cycles.samples = 1
 
 
 def _dynamic_count(scene, scene_def, mat, obj):
