@@ -213,7 +213,11 @@ def test_library_loads_without_the_addon_and_renders_equal(library, tmp_path):
     result, isolated_px = _isolated(tmp, out / "a.blend", "Bricks")
     assert result["importable"] is False
     assert sorted(result["asset_materials"]) == ["Bricks", "Tiles"]
-    assert sorted(result["asset_groups"]) == ["Parallax POM 16 Object (height)", "Parallax Secant 8 +3 (height)"]
+    zone = " Zone" if api.default_loop() == "ZONE" else ""  # the default loop is in the group's name
+    assert sorted(result["asset_groups"]) == [
+        "Parallax POM 16 Object{} (height)".format(zone),
+        "Parallax Secant 8 +3{} (height)".format(zone),
+    ]
     known = {u for u in catalogs.read(str(out))}
     for name, m in result["materials"].items():
         assert m["asset"] and m["catalog_id"] == catalogs.catalog_uuid("Parallax/a"), name

@@ -236,3 +236,39 @@ def test_file_from_5_0_in_4_x(tmp_path):
     err = npx.error_summary(npx.texel_error(uv[cover], uv50[cover], (RES, RES)))
     assert err["p99"] <= 0.01, err
     sys.stdout.flush()
+
+
+@needs_zones
+def test_library_for_a_4x_target(tmp_path):
+    """library --target-blender 4.5 writes unrolled groups (what 4.5 runs; the rebuilt groups are in the
+    report); a 4.2 target, or --loop ZONE with a 4.x target, is bad usage (exit 2) before any work."""
+    from test_library import _build_inputs
+
+    from parallax_addon.__main__ import main
+
+    _build_inputs(tmp_path)
+    lib = tmp_path / "lib"
+    src = str(tmp_path / "a.blend")
+    report = tmp_path / "r.json"
+    assert (
+        main(
+            ["library", src, "--out", str(lib), "--preview", "none", "--target-blender", "4.5", "--report", str(report)]
+        )
+        == 0
+    )
+    import json
+
+    entry = json.loads(report.read_text())["inputs"][0]
+    assert sorted(entry["rebuilt_unrolled"]) == [
+        "Parallax POM 16 Object Zone (height)",
+        "Parallax Secant 8 +3 Zone (height)",
+    ]
+    with bpy.data.libraries.load(str(lib / "a.blend")) as (found, wanted):
+        wanted.node_groups = list(found.node_groups)
+    kinds = set()
+    for group in wanted.node_groups:
+        kinds |= _tree_kinds(group)
+    assert "ShaderNodeGroup" in kinds and "GeometryNodeRepeatInput" not in kinds
+    for bad in (["--target-blender", "4.2"], ["--target-blender", "4.5", "--loop", "ZONE"], ["--target-blender", "x"]):
+        assert main(["library", src, "--out", str(tmp_path / "lib2"), "--preview", "none", *bad]) == 2
+    assert not (tmp_path / "lib2").exists()

@@ -3,7 +3,8 @@ applied again, so that the same group, values and mode come back."""
 
 import bpy
 
-from . import materials, record
+from .._deps import node_groups
+from . import groups, materials, record
 from .errors import ParallaxError
 
 # settings() keys apply() takes as they are; the height source's fields are passed one by one.
@@ -42,6 +43,9 @@ def apply_spec(material, spec, height=None):
         light = bpy.data.objects.get(spec.get("light") or "")
         options.update(shadow=spec["shadow"], shadow_steps=spec.get("shadow_steps"), light=light)
         options["shadow_softness"] = spec.get("shadow_softness")
+    if spec.get("loop") in node_groups.LOOPS:  # dicts from before the loop option have none: the default
+        # A zone group from 5.0 becomes unrolled where zones do not exist, as upgrade_groups does on load.
+        options["loop"] = spec["loop"] if groups.zones_supported() else "UNROLL"
     node = materials.apply(
         material,
         height=height,

@@ -71,6 +71,9 @@ def _export_all(args, sources, lib_names, settings):
             bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
             api.upgrade_groups()  # in memory only: the library holds current groups
             _apply_options(entry, settings, args.height)
+            rebuilt = options.prepare_for_target(args)
+            if rebuilt:
+                entry["rebuilt_unrolled"] = rebuilt  # zone groups, for --target-blender below 5.0
             materials = library_export.parallax_materials()
             for linked in [m for m in bpy.data.materials if m.library is not None and api.has_record(m)]:
                 entry["skipped"].append(
@@ -134,6 +137,9 @@ def _usage_problem(args):
         return "--out {} is a file; give a folder".format(args.out)
     if args.preview_size < 128 or args.preview_size > 1024:
         return "--preview-size {} is out of range; use 128 to 1024".format(args.preview_size)
+    target = options.target_problem(args)
+    if target:
+        return target
     if getattr(args, "auto_layers", None) is not None:
         return "--auto-layers needs the batch command (it predicts per camera); run batch first, then library"
     return ""

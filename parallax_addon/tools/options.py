@@ -7,6 +7,9 @@ append a row (and handle its keyword in the api)."""
 
 import argparse
 
+import bpy
+
+from .. import api
 from .._deps import node_groups
 
 _spec = node_groups.spec
@@ -43,6 +46,23 @@ OPTIONS = [
     ("--uv-map", "uv_map", dict(help="UV map of the relief (default: the active render map)")),
     ("--clip-edges", "clip_edges", dict(action=argparse.BooleanOptionalAction, help="transparent outside [0, 1]")),
     (
+        "--loop",
+        "loop",
+        dict(
+            choices=_spec.LOOPS,
+            help="how the layer loops are built: ZONE (Blender 5.0+, the default there) or UNROLL (every version)",
+        ),
+    ),
+    (
+        "--target-blender",
+        "target_blender",
+        dict(
+            metavar="VERSION",
+            help="the Blender the written files are for (4.5, 5.0...): below 5.0 every group is built or rebuilt "
+            "unrolled (api.loop_for_target)",
+        ),
+    ),
+    (
         "--height",
         "height",
         dict(
@@ -53,7 +73,7 @@ OPTIONS = [
 ]
 
 # Keywords that are not api settings: the command resolves them itself.
-NOT_SETTINGS = ("auto_layers", "height")
+NOT_SETTINGS = ("auto_layers", "height", "target_blender")
 
 
 def add_parallax_arguments(parser):
@@ -78,3 +98,38 @@ def settings_from_args(args):
     elif "layers" in out:
         out["adaptive"] = False  # a fixed count, also on a material that had adaptive layers
     return out
+
+
+def target_problem(args):
+    """Why --loop / --target-blender cannot be honoured (a usage error, before any work), or ""."""
+    target = getattr(args, "target_blender", None)
+    loop = getattr(args, "loop", None)
+    if loop == "ZONE" and not api.zones_supported():
+        return "--loop ZONE needs Blender 5.0 or later; this is Blender {}: use --loop UNROLL".format(
+            bpy.app.version_string
+        )
+    if target is None:
+        return ""
+    try:
+        wanted = api.loop_for_target(target)
+    except api.ParallaxError as err:
+        return "--target-blender: {}".format(err)
+    if loop == "ZONE" and wanted == "UNROLL":
+        return "--loop ZONE cannot run in Blender {} (--target-blender); drop --loop or use UNROLL".format(target)
+    if bpy.app.version >= (5, 0, 0) and _version(target)[:2] < (4, 5):
+        return (
+            "Blender {} cannot open files written by Blender 5.0 or later (a new file header; 4.5 can): "
+            "run this command under Blender 4.2-4.5 for that target".format(target)
+        )
+    return ""
+
+
+def prepare_for_target(args):
+    """Before a command saves a file: rebuild its zone groups unrolled when --target-blender needs it
+    (api.rebuild_for_target); returns the rebuilt groups' names."""
+    target = getattr(args, "target_blender", None)
+    return api.rebuild_for_target(target) if target is not None else []
+
+
+def _version(text):
+    return tuple(int(p) for p in str(text).split(".")) + (0, 0, 0)
