@@ -260,8 +260,8 @@ def test_library_for_a_4x_target(tmp_path):
 
     entry = json.loads(report.read_text())["inputs"][0]
     assert sorted(entry["rebuilt_unrolled"]) == [
-        "Parallax POM 16 Object Zone (height)",
-        "Parallax Secant 8 +3 Zone (height)",
+        "Parallax POM 16 Object (height)",
+        "Parallax Secant 8 +3 (height)",
     ]
     with bpy.data.libraries.load(str(lib / "a.blend")) as (found, wanted):
         wanted.node_groups = list(found.node_groups)
