@@ -60,6 +60,32 @@ def test_eevee_matches_numpy(rig, method, layers, field, interp, loop):
     assert np.median(err_uv) <= HALF_UV
 
 
+@pytest.mark.skipif(not api.zones_supported(), reason="shader repeat zones need Blender 5.0")
+def test_eevee_adaptive_zone_matches_numpy(rig):
+    """Adaptive layers as a zone (a constant max_layers count, no-op steps past the per-pixel count).
+    Before the tests that reset the file: the module's rig holds its images."""
+    image, values = rig.images["steep"]
+    group = api.build_group(
+        method="pom", adaptive=True, min_layers=4, max_layers=24, height=image, interpolation="Closest", loop="ZONE"
+    )
+    uv, _ = rig.group_output(group, SCALE, reference=0.5)
+    c = rig.cover
+    expected = npx.trace(
+        "pom",
+        rig.uv[c],
+        rig.v[c],
+        npx.HeightField(values, interpolation="Closest"),
+        SCALE,
+        min_layers=4,
+        max_layers=24,
+        reference=0.5,
+    )
+    inside = ((expected.uv > 0) & (expected.uv < 1)).all(axis=1)
+    err_uv = np.abs(uv[c][inside] - expected.uv[inside]).max(axis=1)
+    assert uv[c][inside].max() > 0.05, "EEVEE rendered nothing (shader failed to compile?)"
+    assert np.percentile(err_uv, 95) <= 2 * HALF_UV, np.percentile(err_uv, [50, 95, 99])
+
+
 def test_eevee_surface_view_matches_geometry(fresh):
     """Physical units rest on the Bump node's surface gradient; EEVEE computes it with screen-space
     derivatives instead of ray differentials, and must agree with the geometry too."""
@@ -90,28 +116,3 @@ def test_eevee_surface_view_matches_geometry(fresh):
     err = np.abs(got[c] - offset - want[c])
     assert c.sum() > 200
     assert err.max() <= 4 * 2.0**-7, err.max()  # half-float spacing at 16-32 is 2^-6; rounding is half that
-
-
-@pytest.mark.skipif(not api.zones_supported(), reason="shader repeat zones need Blender 5.0")
-def test_eevee_adaptive_zone_matches_numpy(rig):
-    """Adaptive layers as a zone (a constant max_layers count, no-op steps past the per-pixel count)."""
-    image, values = rig.images["steep"]
-    group = api.build_group(
-        method="pom", adaptive=True, min_layers=4, max_layers=24, height=image, interpolation="Closest", loop="ZONE"
-    )
-    uv, _ = rig.group_output(group, SCALE, reference=0.5)
-    c = rig.cover
-    expected = npx.trace(
-        "pom",
-        rig.uv[c],
-        rig.v[c],
-        npx.HeightField(values, interpolation="Closest"),
-        SCALE,
-        min_layers=4,
-        max_layers=24,
-        reference=0.5,
-    )
-    inside = ((expected.uv > 0) & (expected.uv < 1)).all(axis=1)
-    err_uv = np.abs(uv[c][inside] - expected.uv[inside]).max(axis=1)
-    assert uv[c][inside].max() > 0.05, "EEVEE rendered nothing (shader failed to compile?)"
-    assert np.percentile(err_uv, 95) <= 2 * HALF_UV, np.percentile(err_uv, [50, 95, 99])
