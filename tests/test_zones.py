@@ -11,7 +11,7 @@ import pytest
 from harness import RES, Rig, smooth_field, steep_field
 
 from node_groups import node_counts, spec_of
-from parallax_addon import api
+from parallax_addon import api, scenes
 from parallax_addon import numpy_parallax as npx
 
 ZONES = api.zones_supported()
@@ -168,7 +168,7 @@ sys.path[:0] = [{root!r}, {tests!r}]
 import bpy, numpy as np
 from harness import Rig, steep_field
 from node_groups import node_counts, spec_of
-from parallax_addon import api
+from parallax_addon import api, scenes
 rig = Rig(elevation=35, resolution=32)
 image, values = rig.image("steep", steep_field())
 group = api.build_group(method="pom", layers=32, height=image, loop="ZONE")
@@ -272,3 +272,33 @@ def test_library_for_a_4x_target(tmp_path):
     for bad in (["--target-blender", "4.2"], ["--target-blender", "4.5", "--loop", "ZONE"], ["--target-blender", "x"]):
         assert main(["library", src, "--out", str(tmp_path / "lib2"), "--preview", "none", *bad]) == 2
     assert not (tmp_path / "lib2").exists()
+
+
+@needs_zones
+def test_batch_for_a_4x_target(fresh, tmp_path):
+    """batch --target-blender 4.5 saves its outputs with unrolled groups (listed in the report), the
+    input untouched; a 4.2 target or --loop ZONE for 4.x is bad usage (exit 2) before any work."""
+    import json
+
+    import blendfiles
+
+    from parallax_addon.__main__ import main
+
+    blendfiles.scene_with_camera()
+    height = blendfiles.height_image(tmp_path, "h", blendfiles.field(1))
+    mat = blendfiles.with_unlinked_height("Zoned", height, scenes.plane("P"))
+    node = api.apply(mat, height=height, method="pom", layers=32, loop="ZONE")
+    zone_name = node.node_tree.name
+    src = blendfiles.save(tmp_path / "zoned.blend")
+    before = open(src, "rb").read()
+    out = tmp_path / "out"
+    for bad in (["--target-blender", "4.2"], ["--target-blender", "4.5", "--loop", "ZONE"]):
+        assert main(["batch", src, "--out", str(out), *bad]) == 2
+    assert not out.exists()
+    assert main(["batch", src, "--out", str(out), "--target-blender", "4.5"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["files"][0]["rebuilt_unrolled"] == [zone_name.replace(" Zone", "")]
+    assert open(src, "rb").read() == before
+    bpy.ops.wm.open_mainfile(filepath=str(out / "zoned.blend"), load_ui=False, use_scripts=False)
+    group = bpy.data.materials["Zoned"].node_tree.nodes[api.NODE_NAME].node_tree
+    assert "GeometryNodeRepeatInput" not in _tree_kinds(group) and api.group_spec(group).loop == "UNROLL"

@@ -134,6 +134,9 @@ def _check_settings(settings, args):
         raise Usage("--optimize takes an error budget in texels above 0, e.g. 0.5")
     if args.optimize is not None and args.auto_layers is not None:
         raise Usage("--optimize chooses the method and layers itself; drop --auto-layers")
+    target = options.target_problem(args)
+    if target:
+        raise Usage(target)
 
 
 def _frames(text):
@@ -291,6 +294,9 @@ class Batch:
                 entry["error"] = "optimize: {}".format(err)
         if output is not None and not self.args.dry_run:
             try:
+                rebuilt = options.prepare_for_target(self.args)  # zone groups, for a 4.x --target-blender
+                if rebuilt:
+                    entry["rebuilt_unrolled"] = rebuilt
                 os.makedirs(os.path.dirname(output), exist_ok=True)
                 bpy.ops.wm.save_as_mainfile(filepath=output, check_existing=False)
                 entry["saved"] = True
