@@ -225,7 +225,10 @@ def test_file_from_5_0_in_4_x(tmp_path):
 
     bpy.ops.wm.open_mainfile(filepath=blend, load_ui=False, use_scripts=False)
     group = next(g for g in bpy.data.node_groups if spec_of(g) is not None)
-    assert "GeometryNodeRepeatInput" in _tree_kinds(group)  # as saved: it renders nothing here
+    assert "GeometryNodeRepeatInput" in _tree_kinds(group)  # as saved
+    px, _ = render.render_array(bpy.context.scene)
+    shown = px[..., 3] > 0.5
+    assert shown.mean() > 0.5 and np.abs(px[..., :2][shown]).max() == 0.0  # 4.5 runs no zone: UV (0, 0)
     handlers.upgrade_on_load()
     assert "GeometryNodeRepeatInput" not in _tree_kinds(group)
     assert api.group_spec(group).loop == "UNROLL"
