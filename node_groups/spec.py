@@ -249,12 +249,12 @@ class GroupSpec:
             name += f" +{self.refine_steps}"
         if self.units != "UV":
             name += f" {self.units.title()}"
+        if self.loop_used == "ZONE":
+            name += " Zone"
         if self.curvature:
             name += " Curved"
         if self.shading_normal:
             name += " Normal"
-        if self.loop_used == "ZONE":
-            name += " Zone"
         if self.shadow:
             name += f" Shadow {self.shadow.title()} {self.shadow_steps}"
         return "Parallax {} ({})".format(name, self.height.image or self.height.group)
