@@ -107,26 +107,8 @@ def layer_step(sampler):
 
 
 def layer_chunk(step, count):
-    """`count` curved layer steps in a row."""
-
-    def build(t):
-        state = [t.i(name) for name, _, _ in _STEP_IO]
-        consts = {name: t.i(name) for name, _, _ in _STEP_CONST}
-        for k in range(count):
-            t.at(k, 0)
-            node = t.group(step, *state, **consts)
-            node.label = f"Layer {k + 1}"
-            state = list(node.outputs)
-        t.output(count, **{name: s for (name, _, _), s in zip(_STEP_IO, state)})
-
-    return trees.ensure_group(
-        "curved_layer_chunk",
-        {"step": step[trees.KEY_PROP], "count": count},
-        f".PX Curved Layers x{count}",
-        inputs=_STEP_IO + _STEP_CONST,
-        outputs=_STEP_IO,
-        build=build,
-    )
+    """`count` curved layer steps in a row (parts.layer_chunk with the curved step's sockets)."""
+    return parts.layer_chunk(step, count, _STEP_IO, _STEP_CONST, "curved_layer_chunk", ".PX Curved Layers")
 
 
 def refine_step(sampler, kind):

@@ -335,24 +335,26 @@ def layer_step(sampler):
     )
 
 
-def layer_chunk(step, count):
-    """`count` layer steps in a row, one column each."""
+def layer_chunk(step, count, state_io=_STEP_IO, consts=_STEP_CONST, kind="layer_chunk", name=".PX Layers"):
+    """`count` layer steps in a row, one column each: the carried state `state_io` flows from step to
+    step, the `consts` feed every step. The curved trace chains its own step with its own sockets."""
 
     def build(t):
-        state = [t.i(name) for name, _, _ in _STEP_IO]
+        state = [t.i(n) for n, _, _ in state_io]
+        fixed = {n: t.i(n) for n, _, _ in consts}
         for k in range(count):
             t.at(k, 0)
-            node = t.group(step, *state, LD=t.i("LD"), NegDelta=t.i("NegDelta"))
+            node = t.group(step, *state, **fixed)
             node.label = f"Layer {k + 1}"
             state = list(node.outputs)
-        t.output(count, **{name: s for (name, _, _), s in zip(_STEP_IO, state)})
+        t.output(count, **{n: s for (n, _, _), s in zip(state_io, state)})
 
     return trees.ensure_group(
-        "layer_chunk",
+        kind,
         {"step": step[trees.KEY_PROP], "count": count},
-        f".PX Layers x{count}",
-        inputs=_STEP_IO + _STEP_CONST,
-        outputs=_STEP_IO,
+        f"{name} x{count}",
+        inputs=state_io + consts,
+        outputs=state_io,
         build=build,
     )
 

@@ -21,17 +21,7 @@ from parallax_addon.bench import setups as bench_scenes
 
 
 def main():
-    scene_def = bench_scenes.SCENES["closeup"]
-    scene, obj = bench_scenes.build(scene_def, scene_def.resolution)
-    height = bench_scenes.load_height("bricks")
-    mat = bench_scenes.lit_material(
-        "Bench",
-        bench_scenes.albedo_for(height, "bricks"),
-        bench_scenes.normal_image(height, scene_def, "bricks"),
-        height,
-        scene_def,
-    )
-    obj.data.materials.append(mat)
+    scene, obj, mat, height = bench_scenes.closeup("bricks")
     node = api.parallax_node(mat)
 
     def timed(label):

@@ -33,17 +33,8 @@ from parallax_addon.bench import setups  # noqa: E402
 
 
 def main():
+    scene, obj, mat, height = setups.closeup("bricks")
     scene_def = setups.SCENES["closeup"]
-    scene, obj = setups.build(scene_def, scene_def.resolution)
-    height = setups.load_height("bricks")
-    mat = setups.lit_material(
-        "Bench",
-        setups.albedo_for(height, "bricks"),
-        setups.normal_image(height, scene_def, "bricks"),
-        height,
-        scene_def,
-    )
-    obj.data.materials.append(mat)
 
     def compile_s(material):
         # Once per shader: EEVEE reuses a compiled shader for any material with the same code, so a

@@ -19,17 +19,8 @@ from . import setups
 
 
 def build():
+    scene, _obj, mat, height = setups.closeup("bricks")
     scene_def = setups.SCENES["closeup"]
-    scene, obj = setups.build(scene_def, scene_def.resolution)
-    height = setups.load_height("bricks")
-    mat = setups.lit_material(
-        "Bench",
-        setups.albedo_for(height, "bricks"),
-        setups.normal_image(height, scene_def, "bricks"),
-        height,
-        scene_def,
-    )
-    obj.data.materials.append(mat)
     nt = mat.node_tree
     bsdf = nt.nodes["Principled BSDF"]
     nt.nodes.remove(nt.nodes["Bench Normal Map"])

@@ -31,10 +31,7 @@ def build(resolution=(256, 144)):
     scene.world = world
     scenes.sun(elevation=40, azimuth=60, energy=3.0)
     scene_def = setups.SCENES["closeup"]
-    height = setups.load_height("bricks")
-    base = setups.lit_material(
-        "Tile", setups.albedo_for(height, "bricks"), setups.normal_image(height, scene_def, "bricks"), height, scene_def
-    )
+    base, height = setups.asset_material("Tile", "bricks", scene_def)
     api.remove(base)
     mats = []
     for k in range(TILES):

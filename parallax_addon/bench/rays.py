@@ -41,14 +41,7 @@ def build(resolution=192):
     cam = scenes.camera(elevation=30, azimuth=45, distance=4.5, target=(-0.6, 0.6, 0.5), lens=28)
     cam.data.clip_end = 50
     scene_def = setups.SCENES["closeup"]
-    height = setups.load_height("bricks")
-    mat = setups.lit_material(
-        "Room Floor",
-        setups.albedo_for(height, "bricks"),
-        setups.normal_image(height, scene_def, "bricks"),
-        height,
-        scene_def,
-    )
+    mat, height = setups.asset_material("Room Floor", "bricks", scene_def)
     api.update(mat, layers=32)
     floor.data.materials.append(mat)
     return scene, mat

@@ -276,11 +276,8 @@ def shadow_steps_of(flags):
 def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, configs=None, loops=("UNROLL",)):
     resolution = tuple(max(32, r // 4) for r in scene_def.resolution) if quick else scene_def.resolution
     scene, obj = setups.build(scene_def, resolution)
-    height = setups.load_height(height_name)
-    name = os.path.splitext(os.path.basename(height_name))[0].replace("_height", "")
-    albedo = setups.albedo_for(height, name)
-    normal = setups.normal_image(height, scene_def, name)
-    mat = setups.lit_material("Bench", albedo, normal, height, scene_def)
+    mat, height = setups.asset_material("Bench", height_name, scene_def)
+    name = setups.asset_name(height_name)
     obj.data.materials.append(mat)
     size = tuple(height.size)
     rows, images = [], {}

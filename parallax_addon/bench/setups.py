@@ -208,3 +208,26 @@ def use_shell_clip(material, enabled):
         nt.links.new(mix.inputs[2].links[0].from_socket, out.inputs["Surface"])
         nt.nodes.remove(nt.nodes["Bench Shell Transparent"])
         nt.nodes.remove(mix)
+
+
+def asset_material(name, height_name, scene_def):
+    """(lit_material for a bundled map or image path, its height image): albedo and matching normal map
+    found or made as the bench does."""
+    height = load_height(height_name)
+    asset = asset_name(height_name)
+    mat = lit_material(name, albedo_for(height, asset), normal_image(height, scene_def, asset), height, scene_def)
+    return mat, height
+
+
+def asset_name(height_name):
+    """The name a height map is reported by: the bundled asset's, or the file's stem without _height."""
+    return os.path.splitext(os.path.basename(height_name))[0].replace("_height", "")
+
+
+def closeup(height_name="bricks", resolution=None):
+    """The close-up scene with the lit bench material on its plane: (scene, plane, material, height)."""
+    scene_def = SCENES["closeup"]
+    scene, obj = build(scene_def, resolution or scene_def.resolution)
+    mat, height = asset_material("Bench", height_name, scene_def)
+    obj.data.materials.append(mat)
+    return scene, obj, mat, height
