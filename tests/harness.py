@@ -4,6 +4,7 @@ the numpy oracle needs (the undisplaced UV and the tangent-space view vector).""
 import numpy as np
 
 from node_groups import parts
+from parallax_addon import numpy_parallax as npx
 from parallax_addon import render, scenes
 from parallax_addon.bench import geometry
 
@@ -21,6 +22,20 @@ def steep_field(res=RES):
     y, x = (np.mgrid[0:res, 0:res] + 0.5) / res
     cell = ((x * 4) % 1.0 > 0.2) & ((y * 4) % 1.0 > 0.2)
     return np.where(cell, 0.9, 0.15) + 0.05 * np.sin(2 * np.pi * 5 * x)
+
+
+def principled_material(name):
+    """A Principled material whose base colour reads a random albedo image through its implicit UV."""
+    import bpy
+
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nt = mat.node_tree
+    albedo = nt.nodes.new("ShaderNodeTexImage")
+    albedo.image = scenes.float_image("albedo", np.random.default_rng(1).random((16, 16)))
+    nt.links.new(albedo.outputs[0], nt.nodes["Principled BSDF"].inputs["Base Color"])
+    return mat
 
 
 class Rig:
@@ -60,6 +75,12 @@ class Rig:
 
         vals, _ = self.show(connect)
         return vals
+
+    def trace(self, method, field, scale, **kwargs):
+        """numpy_parallax.trace over the covered pixels: what the group must render there (needs the
+        fixture's .uv, .v and .cover, from uv0() and view())."""
+        c = self.cover
+        return npx.trace(method, self.uv[c], self.v[c], field, scale, **kwargs)
 
     def group_output(self, group, scale, reference=0.0):
         """(UV, Depth) of `group` fed with the plane's UV."""

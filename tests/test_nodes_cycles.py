@@ -32,10 +32,8 @@ def test_group_matches_numpy(rig, field, method, layers):
     group = api.build_group(method=method, layers=layers, height=image)
     uv, depth = rig.group_output(group, SCALE)
     c = rig.cover
-    expected = npx.trace(
+    expected = rig.trace(
         method,
-        rig.uv[c],
-        rig.v[c],
         npx.HeightField(values),
         SCALE,
         layers=layers,
@@ -52,9 +50,7 @@ def test_adaptive_layers_and_reference_plane(rig):
     group = api.build_group(method="pom", adaptive=True, min_layers=4, max_layers=24, height=image)
     uv, _ = rig.group_output(group, SCALE, reference=0.5)
     c = rig.cover
-    expected = npx.trace(
-        "pom", rig.uv[c], rig.v[c], npx.HeightField(values), SCALE, min_layers=4, max_layers=24, reference=0.5
-    )
+    expected = rig.trace("pom", npx.HeightField(values), SCALE, min_layers=4, max_layers=24, reference=0.5)
     assert npx.error_summary(npx.texel_error(uv[c], expected.uv, (RES, RES)))["p99"] <= 0.01
 
 
@@ -64,7 +60,7 @@ def test_256_layers_render(rig):
     group = api.build_group(method="pom", layers=256, height=image)
     uv, _ = rig.group_output(group, SCALE)
     c = rig.cover
-    expected = npx.trace("pom", rig.uv[c], rig.v[c], npx.HeightField(values), SCALE, layers=256)
+    expected = rig.trace("pom", npx.HeightField(values), SCALE, layers=256)
     assert npx.error_summary(npx.texel_error(uv[c], expected.uv, (RES, RES)))["p99"] <= 0.01
 
 
@@ -76,10 +72,8 @@ def test_luminance_channel_equals_r_on_greyscale_maps(rig, method, layers):
     group = api.build_group(method=method, layers=layers, height=image, channel="L")
     uv, _ = rig.group_output(group, SCALE)
     c = rig.cover
-    expected = npx.trace(
+    expected = rig.trace(
         method,
-        rig.uv[c],
-        rig.v[c],
         npx.HeightField(values),
         SCALE,
         layers=layers,
@@ -107,5 +101,5 @@ def test_luminance_channel_of_a_colour_map(rig):
     group = api.build_group(method="pom", layers=16, height=image, channel="L")
     uv, _ = rig.group_output(group, SCALE)
     c = rig.cover
-    expected = npx.trace("pom", rig.uv[c], rig.v[c], npx.HeightField(lum), SCALE, layers=16)
+    expected = rig.trace("pom", npx.HeightField(lum), SCALE, layers=16)
     assert npx.error_summary(npx.texel_error(uv[c], expected.uv, (RES, RES)))["p99"] <= 0.01

@@ -44,10 +44,8 @@ def test_eevee_matches_numpy(rig, method, layers, field, interp, loop):
     group = api.build_group(method=method, layers=layers, height=image, interpolation=interp, loop=loop)
     uv, _ = rig.group_output(group, SCALE)
     c = rig.cover
-    expected = npx.trace(
+    expected = rig.trace(
         method,
-        rig.uv[c],
-        rig.v[c],
         npx.HeightField(values, interpolation=interp),
         SCALE,
         layers=layers,
@@ -70,10 +68,8 @@ def test_eevee_adaptive_zone_matches_numpy(rig):
     )
     uv, _ = rig.group_output(group, SCALE, reference=0.5)
     c = rig.cover
-    expected = npx.trace(
+    expected = rig.trace(
         "pom",
-        rig.uv[c],
-        rig.v[c],
         npx.HeightField(values, interpolation="Closest"),
         SCALE,
         min_layers=4,

@@ -5,7 +5,7 @@ wires it into the free BSDF Normal inputs and remove() takes it out again."""
 import bpy
 import numpy as np
 import pytest
-from harness import Rig, smooth_field, steep_field
+from harness import Rig, principled_material, smooth_field, steep_field
 
 from node_groups import spec as spec_module
 from parallax_addon import api, render, scenes
@@ -116,20 +116,9 @@ def test_option_off_leaves_groups_as_they_were(fresh):
         api.build_group(method="pom", layers=16, height=image, shading_normal=1)
 
 
-def _principled(name):
-    mat = bpy.data.materials.new(name)
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nt = mat.node_tree
-    albedo = nt.nodes.new("ShaderNodeTexImage")
-    albedo.image = scenes.float_image("albedo", np.random.default_rng(1).random((16, 16)))
-    nt.links.new(albedo.outputs[0], nt.nodes["Principled BSDF"].inputs["Base Color"])
-    return mat
-
-
 def test_api_wires_free_normal_inputs_and_remove_restores(fresh):
     plane = scenes.plane()
-    mat = _principled("Height only")
+    mat = principled_material("Height only")
     nt = mat.node_tree
     diffuse = nt.nodes.new("ShaderNodeBsdfDiffuse")  # a shader with its own normal map: left alone
     nmap = nt.nodes.new("ShaderNodeNormalMap")

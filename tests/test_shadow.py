@@ -4,7 +4,7 @@ rendered through Cycles against numpy_parallax.shadow per pixel; off, groups are
 import bpy
 import numpy as np
 import pytest
-from harness import Rig, smooth_field, steep_field
+from harness import Rig, principled_material, smooth_field, steep_field
 from mathutils import Vector
 
 from parallax_addon import api, render, scenes
@@ -140,17 +140,6 @@ def test_numpy_shadow_converges_to_the_exact_shadow_ray():
     assert agree(32) > 0.97 and agree(32) >= agree(4), (agree(4), agree(32))
 
 
-def _lit_material(name, clip_edges=False):
-    mat = bpy.data.materials.new(name)
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nt = mat.node_tree
-    albedo = nt.nodes.new("ShaderNodeTexImage")
-    albedo.image = scenes.float_image("albedo", np.random.default_rng(1).random((16, 16)))
-    nt.links.new(albedo.outputs[0], nt.nodes["Principled BSDF"].inputs["Base Color"])
-    return mat
-
-
 def _surface_chain(mat):
     """Node names from the Material Output's Surface back along each Mix Shader's shader input."""
     out = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
@@ -168,7 +157,7 @@ def test_api_wires_the_shadow_follows_the_sun_and_remove_restores(fresh):
     plane = scenes.plane()
     weak = scenes.sun(elevation=60, azimuth=0, energy=1.0)
     strong = scenes.sun(elevation=30, azimuth=90, energy=4.0)
-    mat = _lit_material("Shadowed")
+    mat = principled_material("Shadowed")
     plane.data.materials.append(mat)
     image = scenes.float_image("height", steep_field(16))
     before = api.snapshot(mat)
@@ -208,7 +197,7 @@ def test_shadow_then_clip_then_remove_restores(fresh):
     replaced): remove() still restores exactly."""
     plane = scenes.plane()
     scenes.sun()
-    mat = _lit_material("Order")
+    mat = principled_material("Order")
     plane.data.materials.append(mat)
     before = api.snapshot(mat)
     image = scenes.float_image("height", steep_field(16))
@@ -220,7 +209,7 @@ def test_shadow_then_clip_then_remove_restores(fresh):
 
 def test_shadow_errors_name_the_fix_and_change_nothing(fresh):
     plane = scenes.plane()
-    mat = _lit_material("Errors")
+    mat = principled_material("Errors")
     plane.data.materials.append(mat)
     image = scenes.float_image("height", steep_field(16))
     before = api.snapshot(mat)
@@ -247,7 +236,7 @@ def test_shadow_with_the_rays_switch_and_remove_restores(fresh):
     rebuild it, and remove() restores exactly."""
     plane = scenes.plane()
     scenes.sun()
-    mat = _lit_material("Rays")
+    mat = principled_material("Rays")
     plane.data.materials.append(mat)
     before = api.snapshot(mat)
     image = scenes.float_image("height", steep_field(16))

@@ -66,10 +66,8 @@ def test_zone_equals_unrolled_in_cycles(rig, method, layers):
     between = npx.error_summary(npx.texel_error(uv_z[c], uv_u[c], (RES, RES)))
     assert between["p99"] <= 1e-4, between
     assert np.percentile(np.abs(depth_z[c] - depth_u[c]), 99) <= 1e-5
-    expected = npx.trace(
+    expected = rig.trace(
         method,
-        rig.uv[c],
-        rig.v[c],
         npx.HeightField(values),
         SCALE,
         layers=layers,
@@ -90,10 +88,8 @@ def test_adaptive_zone_equals_unrolled(rig, method):
     uv_u, _ = rig.group_output(api.build_group(loop="UNROLL", **kwargs), SCALE, reference=0.5)
     c = rig.cover
     assert npx.error_summary(npx.texel_error(uv_z[c], uv_u[c], (RES, RES)))["p99"] <= 1e-4
-    expected = npx.trace(
+    expected = rig.trace(
         method,
-        rig.uv[c],
-        rig.v[c],
         npx.HeightField(values),
         SCALE,
         min_layers=4,
