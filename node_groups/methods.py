@@ -122,7 +122,11 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, 
     col = 5
     remaining = spec.steps
     if spec.loop_used == "ZONE":
-        state = zones.march(t.at(col, 0), sampler, state, spec.steps, ld, neg_delta)
+        count = spec.steps
+        if spec.dynamic:  # per pixel, for EEVEE: enough steps to pass depth 1 (+1 for float32 rounding)
+            t.at(4, 2)
+            count = t.math("MINIMUM", t.math("ADD", t.math("CEIL", n), 1.0), float(spec.steps))
+        state = zones.march(t.at(col, 0), sampler, state, count, ld, neg_delta)
         col, remaining = t.col, 0
     while remaining:
         count = parts.CHUNK if remaining >= parts.CHUNK else remaining

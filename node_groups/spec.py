@@ -75,6 +75,22 @@ LOOP_INFO = {
 }
 LOOPS = tuple(LOOP_INFO)
 ZONE_MIN_VERSION = (5, 0, 0)
+# How adaptive layers reach each engine (a material setting, api.apply(engine_layers=...)). Cycles runs a
+# zone only with a count that folds to a constant; EEVEE runs a per-pixel count. DYNAMIC gives EEVEE its
+# own Material Output, reading a copy of the group whose zone count is per pixel (GroupSpec.dynamic).
+ENGINE_LAYERS_INFO = {
+    "SAME": (
+        "Same",
+        "Both engines run max layers: the steps past the per-pixel count change nothing",
+    ),
+    "DYNAMIC": (
+        "Per Engine",
+        "EEVEE runs the per-pixel count, ceil(mix(max, min, cos)) + 1, through a second Material Output "
+        "(target EEVEE) with a copy of the surface; Cycles, which needs a constant count, runs max layers. "
+        "Adaptive layers with a Repeat Zone loop (Blender 5.0 and later)",
+    ),
+}
+ENGINE_LAYERS = tuple(ENGINE_LAYERS_INFO)
 PHYSICAL = ("OBJECT", "WORLD")
 MAX_LAYERS = 256
 MAX_REFINE = 32
@@ -156,6 +172,9 @@ class GroupSpec:
     shadow: str = ""  # "" (off), HARD or SOFT: a Shadow output, the relief's shadow toward the Light input
     shadow_steps: int = 0  # height reads along the shadow ray (with shadow only)
     loop: str = "UNROLL"  # how the loops are built (see LOOPS); the single-tap methods have none
+    # The zone's count is per pixel, min(ceil(n) + 1, max_layers), n the adaptive layer count: EEVEE only
+    # (Cycles runs such a zone 0 times). The group an engine_layers="DYNAMIC" material's EEVEE output reads.
+    dynamic: bool = False
 
     def validate(self):
         _one_of("method", self.method, METHODS)
@@ -177,6 +196,12 @@ class GroupSpec:
         elif self.shadow_steps:
             raise SpecError("shadow_steps needs shadow (HARD or SOFT); set shadow or leave shadow_steps at 0")
         _one_of("loop", self.loop, LOOPS)
+        if not isinstance(self.dynamic, bool):
+            raise SpecError("dynamic must be True or False, got {!r}".format(self.dynamic))
+        if self.dynamic:
+            problem = dynamic_problem(self, "dynamic=True")
+            if problem:
+                raise SpecError(problem)
         self.height.validate()
         if self.method in LAYERED:
             if self.adaptive:
@@ -230,7 +255,7 @@ class GroupSpec:
             d["refine_steps"] = 0
         if self.units != "UV":
             d["uv_map"] = ""  # the frame comes from whatever UV is plugged in
-        for name in ("shading_normal", "curvature"):
+        for name in ("shading_normal", "curvature", "dynamic"):
             if not d[name]:
                 del d[name]  # off: so groups built before the option keep their keys
         if not self.shadow:
@@ -251,6 +276,8 @@ class GroupSpec:
             name += f" {self.units.title()}"
         if self.loop_used == "ZONE":
             name += " Zone"
+        if self.dynamic:
+            name += " Dynamic"
         if self.curvature:
             name += " Curved"
         if self.shading_normal:
@@ -258,6 +285,21 @@ class GroupSpec:
         if self.shadow:
             name += f" Shadow {self.shadow.title()} {self.shadow_steps}"
         return "Parallax {} ({})".format(name, self.height.image or self.height.group)
+
+
+def dynamic_problem(spec, what, fallback="leave it off"):
+    """Why `spec` cannot have a per-pixel layer count (`what` names the setting asked for), or ""."""
+    if spec.method not in LAYERED or not spec.adaptive:
+        need = "adaptive layers (adaptive=True with min_layers and max_layers)"
+    elif spec.curvature:
+        need = "the flat trace (the curved one is unrolled only); turn off curvature"
+    elif spec.loop != "ZONE":
+        need = "loop='ZONE' (an unrolled group runs every step in both engines)"
+    else:
+        return ""
+    if spec.method not in LAYERED:
+        need += " and a layered method ({}), not {!r}".format(", ".join(LAYERED), spec.method)
+    return "{} needs {}; {}".format(what, need, fallback)
 
 
 def reads_per_point(method, steps, refine_steps=0):

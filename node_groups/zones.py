@@ -7,7 +7,8 @@ keeps its compile time flat. Blender 4.2-4.5 have no repeat zones in shader tree
 run there (SUPPORTED), and the API refuses loop="ZONE" before it builds anything.
 
 Cycles needs an iteration count it can fold to a constant: any per-pixel term in the count makes it
-run 0 iterations (measured on 5.0.1), so the count is always a plain number on the zone's input.
+run 0 iterations (measured on 5.0.1), so the count is a plain number on the zone's input, except in the
+dynamic groups (GroupSpec.dynamic), which only an EEVEE-target Material Output reads.
 """
 
 import bpy
@@ -19,7 +20,8 @@ SUPPORTED = bpy.app.version >= ZONE_MIN_VERSION
 
 
 def repeat(t, count, items, initial, body):
-    """Add a repeat zone of `count` iterations (an int: see the module note) to the tree `t` writes,
+    """Add a repeat zone of `count` iterations (an int, or a socket for EEVEE only: see the module
+    note) to the tree `t` writes,
     from its current column. `items` are (name, "VECTOR"|"FLOAT") state items, `initial` their values
     going in; body(t, sockets) adds the nodes of one iteration and returns the new state. Returns the
     zone's output sockets, one per item."""
@@ -32,7 +34,10 @@ def repeat(t, count, items, initial, body):
     zone_in.pair_with_output(zone_out)
     for name, kind in items:
         zone_out.repeat_items.new(kind, name)
-    zone_in.inputs["Iterations"].default_value = int(count)
+    if isinstance(count, int):
+        zone_in.inputs["Iterations"].default_value = count
+    else:
+        t.set(zone_in.inputs["Iterations"], count)
     for (name, _), value in zip(items, initial):
         t.set(zone_in.inputs[name], value)
     t.at(col + 1, 0)

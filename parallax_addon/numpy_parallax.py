@@ -185,6 +185,14 @@ def unroll_count(layers=None, min_layers=None, max_layers=None):
     return int(layers) if layers is not None else int(np.ceil(max_layers))
 
 
+def dynamic_count(n_layers, steps):
+    """The per-pixel step count of a dynamic group (EEVEE's loop): min(ceil(n) + 1, steps). A step is
+    active while its layer is above the surface, t < d <= 1, and after ceil(n) steps t = ceil(n) / n >= 1
+    up to float32 rounding, which the one more step covers: the steps it leaves out change nothing."""
+    n_layers = np.asarray(n_layers, F32)
+    return np.minimum(np.ceil(n_layers) + F32(1.0), F32(steps)).astype(np.int64)
+
+
 class Result:
     """Displaced UV (N, 2), depth at the hit (N,), mask (N,: inside the UV square, and for curved
     traces inside the relief's shell) and texture reads per point."""
@@ -200,11 +208,12 @@ class Result:
             self.mask = (self.mask * self.inside).astype(F32)
 
 
-def _march(depth_at, uv_start, p, n_layers, steps, read_last=True):
+def _march(depth_at, uv_start, p, n_layers, steps, read_last=True, counts=None):
     """The tutorial's layer loop, unrolled to `steps` and carrying its state forward.
 
     Each step is active while the current layer is above the surface (t < d); an inactive step leaves
-    the state unchanged, so the loop behaves as if it had stopped.
+    the state unchanged, so the loop behaves as if it had stopped. `counts` (N,): each point runs only
+    its own number of steps (a dynamic group's per-pixel loop), the rest inactive.
     """
     ld = (F32(1.0) / n_layers).astype(F32)
     neg_delta = (-(p / n_layers[:, None])).astype(F32)
@@ -214,7 +223,7 @@ def _march(depth_at, uv_start, p, n_layers, steps, read_last=True):
     prev = np.zeros_like(ld)
     reads = 1
     for k in range(steps):
-        active = (t < d).astype(F32)
+        active = ((t < d) if counts is None else (t < d) & (k < counts)).astype(F32)
         prev = np.where(active > 0, d, prev).astype(F32)
         uv = (neg_delta * active[:, None] + uv).astype(F32)
         t = (ld * active + t).astype(F32)
@@ -262,8 +271,11 @@ def trace(
     reference=0.0,
     cos=None,
     bend=None,
+    dynamic=False,
 ):
     """Run one parallax method; `depth_at(uv) -> depth` is a HeightField or any vectorised callable.
+    dynamic=True (adaptive layers, flat trace): each point marches only dynamic_count(n) steps, as the
+    dynamic group's per-pixel loop does in EEVEE.
     bend=(K, M), per point and per unit of scale (surface_bend), traces below the curved surface
     (node_groups.curved); K = M = 0 gives exactly the flat trace.
     `scale` and `reference` are one value or one per point (N,), as a group's linked inputs are (one
@@ -277,6 +289,8 @@ def trace(
         ref = F32(reference)  # the curved trace takes one reference plane for every point
         if method not in node_groups.LAYERED:
             raise ValueError("bend needs a layered method {}, got {!r}".format(node_groups.LAYERED, method))
+        if dynamic:
+            raise ValueError("dynamic is for the flat trace; the curved one is unrolled only")
         n = layer_count(view, layers, min_layers, max_layers, cos)
         steps = unroll_count(layers, min_layers, max_layers)
         return _trace_curved(method, depth_at, uv, p, scale, ref, n, steps, int(refine_steps), bend)
@@ -288,10 +302,15 @@ def trace(
     uv_start = (p * ref + uv).astype(F32)
     n = layer_count(view, layers, min_layers, max_layers, cos)
     steps = unroll_count(layers, min_layers, max_layers)
+    counts = None
+    if dynamic:
+        if layers is not None:
+            raise ValueError("dynamic needs adaptive layers (min_layers, max_layers), not layers={}".format(layers))
+        counts = dynamic_count(n, steps)
     if method == "steep":
-        uv_s, t, _, _, _, _, reads = _march(depth_at, uv_start, p, n, steps, read_last=False)
+        uv_s, t, _, _, _, _, reads = _march(depth_at, uv_start, p, n, steps, read_last=False, counts=counts)
         return Result(uv_s, t, reads)
-    uv_s, t, d, prev, ld, neg_delta, reads = _march(depth_at, uv_start, p, n, steps)
+    uv_s, t, d, prev, ld, neg_delta, reads = _march(depth_at, uv_start, p, n, steps, counts=counts)
     if method == "pom":
         prev_uv = (uv_s - neg_delta).astype(F32)
         after = (d - t).astype(F32)
