@@ -22,7 +22,8 @@ detection (find_height: which texture is the height map), ensure (apply_or_updat
 specs (apply_spec: parallax again from a stored settings() dict), cones (cone_image: the baked
 relaxed cone step map of a height image, kept current by a hash of its pixels),
 prediction (the camera-view error prediction the panel and the batch command show),
-rays (which rays trace, and how far: the flat copy behind a Light Path / distance switch), lod (the
+rays (which rays trace, and how far: the flat copy behind a Light Path / distance switch),
+engine_layers (adaptive layers per engine: EEVEE's own output with a per-pixel count), lod (the
 distance beyond which the relief is under a pixel budget), optimize (the cheapest settings that meet
 a budget for a scene's cameras).
 """
@@ -32,6 +33,7 @@ from . import cones
 from .cones import cone_image
 from .detection import HeightFound, find_height, resolve_image
 from .displacement import DICING_MODIFIER, adaptive_subdivision
+from .engine_layers import MODES as ENGINE_LAYERS
 from .ensure import apply_or_update
 from .errors import ParallaxError
 from .groups import (
@@ -71,6 +73,7 @@ from .specs import apply_spec
 __all__ = [
     "DEFAULT_REFINE",
     "DICING_MODIFIER",
+    "ENGINE_LAYERS",
     "NODE_NAME",
     "STATE_PROP",
     "ParallaxError",

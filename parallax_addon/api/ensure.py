@@ -9,8 +9,8 @@ from .._deps import node_groups
 from . import materials, record
 from .errors import ParallaxError
 
-# Settings that are values on the group node (or clip nodes), not part of the group.
-_VALUES = ("scale", "reference", "midlevel", "clip_edges", "uv_map")
+# Settings that are values on the group node (or clip nodes, or the material's outputs), not part of the group.
+_VALUES = ("scale", "reference", "midlevel", "clip_edges", "uv_map", "engine_layers")
 # What apply(from_displacement=True) reads from the Displacement node; given explicitly, they win.
 _FROM_NODE = ("channel", "units", "scale", "midlevel")
 

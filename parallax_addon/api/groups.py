@@ -196,8 +196,8 @@ def upgrade_groups():
         spec = node_groups.spec_of(group)
         if spec is None:
             continue
-        if spec.loop_used == "ZONE" and not zones:
-            spec = dataclasses.replace(spec, loop="UNROLL")
+        if spec.loop_used == "ZONE" and not zones:  # a dynamic (EEVEE) copy too: at the constant count
+            spec = dataclasses.replace(spec, loop="UNROLL", dynamic=False)
         elif node_groups.is_current(group) and node_groups.is_intact(group):
             continue
         stale.append((group, spec))
@@ -231,7 +231,8 @@ def rebuild_for_target(version):
         spec = node_groups.spec_of(group)
         if spec is None or group.library is not None or loop == "ZONE" or spec.loop_used == "UNROLL":
             continue
-        build(dataclasses.replace(spec, loop="UNROLL"), group=group)
+        # the EEVEE output's dynamic copy too: unrolled, it runs the constant max count as Cycles does
+        build(dataclasses.replace(spec, loop="UNROLL", dynamic=False), group=group)
         changed.append(group.name)
     return changed
 

@@ -7,6 +7,7 @@ import bpy
 
 from .._deps import node_groups
 from . import bumps, clip, consumers, displacement, groups, normals, reading, record
+from . import engine_layers as engines  # the parameter is called engine_layers
 from . import rays as switch  # the parameter is called rays
 from . import shadow as shadows
 from .errors import ParallaxError, depth_scale, reference_plane, softness
@@ -31,6 +32,7 @@ def apply(
     lod_distance=None,
     shadow_softness=None,
     light=None,
+    engine_layers="SAME",
     **options,
 ):
     """Insert a parallax group into `material` and route every texture that read its UV through it.
@@ -61,6 +63,11 @@ def apply(
     by Light Path (api/rays.py); what the camera sees is the same in every mode.
     lod_distance: beyond this distance from the camera (scene units) the surface is flat for every ray;
     api.lod_distance() computes where the relief's shift falls under a pixel budget. None: no switch.
+
+    engine_layers: "SAME" (both engines run max_layers) or "DYNAMIC" (adaptive layers, loop ZONE,
+    Blender 5.0+): the Material Output then targets Cycles, which keeps the constant max_layers, and a
+    second Material Output targeting EEVEE shows a copy of the surface whose group runs the per-pixel
+    count, min(ceil(n) + 1, max_layers) (api/engine_layers.py).
     """
     tree = record.editable_tree(material)
     if record.has_record(material):
@@ -94,6 +101,7 @@ def apply(
     unrouted = consumers.inside_groups(tree)
     lod_distance = switch.check_lod(lod_distance)
     switch.check_can_twin(tree, [n for n, _ in found], switch.check_mode(rays), lod_distance)
+    engines.check(tree, spec, engine_layers, [n for n, _ in found])
     groups.upgrade_groups()
     group = groups.build(groups.tagged(spec, height))
 
@@ -136,6 +144,7 @@ def apply(
         state["normal"] = normals.wire(tree, node, rewired)
     if sun is not None:
         _add_shadow(tree, node, state, light, sun, shadow_softness)
+    engines.add(tree, node, state, engine_layers)  # before the flat copy: EEVEE's copy is of the traced network
     switch.add(tree, node, state, rays, lod_distance)
     record.save(material, state)
     return node
@@ -149,6 +158,7 @@ def remove(material):
     record.sync_node_name(state, node)
     dropped = groups.used_groups([node.node_tree] if node is not None and node.bl_idname == "ShaderNodeGroup" else [])
     switch.take_out(tree, state)
+    engines.take_out(tree, state)
     if state.get("displacement"):
         displacement.switch_off(material, tree, state)
     record.remove_nodes(tree, state["nodes"])
@@ -170,7 +180,7 @@ def parallax_node(material):
 def settings(material):
     """The material's parallax settings: the group's spec fields plus scale, reference (and midlevel,
     its Displacement-node name), clip_edges, uv_map, loop (UNROLL for the single-tap methods, which
-    have none), whether true displacement is on, and `unrouted`:
+    have none), engine_layers, whether true displacement is on, and `unrouted`:
     the textures inside the user's node groups that still read the flat UV (consumers.inside_groups).
     Reads only."""
     node = _require_node(material, repairable=False)
@@ -192,6 +202,7 @@ def settings(material):
         curvature=spec.curvature,
         rays=switch.mode(state),
         lod_distance=switch.lod(state),
+        engine_layers=engines.mode(state),
         traced_bumps=bumps.traced(material.node_tree, node),
         shadow=spec.shadow or None,
         shadow_steps=spec.shadow_steps,
@@ -216,6 +227,7 @@ def update(
     lod_distance=...,
     shadow_softness=None,
     light=None,
+    engine_layers=None,
     **changes,
 ):
     """Change settings in place. Scale, reference/midlevel and clip_edges only set values or add and
@@ -225,7 +237,9 @@ def update(
     the Sun recorded at apply).
     With true displacement on, its Displacement node follows; with rays other than ALL the flat copy
     is rebuilt from the network as it is now (rays=... switches the mode; lod_distance=None or 0
-    turns the distance switch off, leaving it out keeps it)."""
+    turns the distance switch off, leaving it out keeps it). With engine_layers="DYNAMIC" the EEVEE
+    output's copy is rebuilt likewise (engine_layers=... switches; a change that makes the per-pixel
+    count impossible, such as fixed layers, is refused unless it also passes engine_layers="SAME")."""
     record.editable_tree(material)
     node = _require_node(material)
     tree = material.node_tree
@@ -252,6 +266,8 @@ def update(
             "(api.use_true_displacement(material, False)) or keep units OBJECT/WORLD"
         )
 
+    engine_layers = engines.mode(state) if engine_layers is None else engines.check_mode(engine_layers)
+    engines.check(tree, new or node_groups.spec_of(node.node_tree), engine_layers, readers, state)
     if state.get("displacement") and new is None:  # the path is rebuilt from the current source
         displacement.check_height_exists(material, node.node_tree)
     shadow_softness = softness(shadow_softness)
@@ -265,8 +281,9 @@ def update(
         sun = shadows.sun_of(light_name, bpy.context.scene) if mode else None
 
     # Validated; now change things. The flat copy comes out first and is rebuilt last, from the
-    # network as the other changes leave it.
+    # network as the other changes leave it; so does EEVEE's.
     switch.take_out(tree, state)
+    engines.take_out(tree, state)
     groups.upgrade_groups()
     displaced = state.get("displacement")
     if displaced:
@@ -304,6 +321,7 @@ def update(
         clip.remove(tree, state)
     if displaced:
         displacement.switch_on(material, tree, node, state, displaced.get("dicing_rate"))
+    engines.add(tree, node, state, engine_layers)
     switch.add(tree, node, state, rays, lod_distance)
     record.save(material, state)
     return node
@@ -376,11 +394,15 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
         groups.upgrade_groups()
         if legacy is not None:  # re-keyed by the image's tag first (see update), so the path reads it
             _swap_group(node, groups.tagged(*legacy))
+        per_engine = engines.take_out(tree, state)  # rebuilt after, on the switched network
         if state.get("displacement"):
             displacement.switch_off(material, tree, state)
         displacement.switch_on(material, tree, node, state, dicing_rate)
+        engines.add(tree, node, state, per_engine)
     elif state.get("displacement"):
+        per_engine = engines.take_out(tree, state)
         displacement.switch_off(material, tree, state)
+        engines.add(tree, node, state, per_engine)
     record.save(material, state)
     return node
 

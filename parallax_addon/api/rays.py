@@ -69,14 +69,21 @@ def check_can_twin(tree, readers, rays, lod_distance=None):
     feed on the way to the Surface) can be copied, and there is a surface to switch."""
     if rays == "ALL" and lod_distance is None:
         return
+    check_copyable(tree, readers, "rays={!r}".format(rays), "rays='ALL'", "a flat copy")
+
+
+def check_copyable(tree, readers, what, instead, copy="a copy"):
+    """twin() can copy the traced network of `readers`: there is a Surface shader and no curve or
+    script node reads the traced UV. `what` is the setting that asks for the copy, `instead` the one
+    that needs none (for the message)."""
     out = output_node(tree)
     if not out.inputs["Surface"].is_linked:
-        raise ParallaxError("rays={!r} needs a shader on the Material Output's Surface; connect one first".format(rays))
+        raise ParallaxError("{} needs a shader on the Material Output's Surface; connect one first".format(what))
     stuck = sorted(n.name for n in _traced_part(tree, readers, out) if n.bl_idname in _UNCOPYABLE)
     if stuck:
         raise ParallaxError(
-            "rays={!r} cannot make a flat copy of {} (curve or script nodes read the traced UV); "
-            "use rays='ALL' or take them off the UV path".format(rays, ", ".join(map(repr, stuck)))
+            "{} cannot make {} of {} (curve or script nodes read the traced UV); "
+            "use {} or take them off the UV path".format(what, copy, ", ".join(map(repr, stuck)), instead)
         )
 
 
@@ -89,38 +96,10 @@ def add(tree, node, state, rays, lod_distance=None):
     out = output_node(tree)
     surface = out.inputs["Surface"]
     shader = surface.links[0].from_socket
-    part = _traced_part(tree, [node], out, with_sources=False)
     added = []
-
-    def new(bl_idname, name, location):
-        made = tree.nodes.new(bl_idname)
-        made.name = made.label = "{} {}".format(PREFIX, name) if name else PREFIX
-        made.location = location
-        added.append(made.name)
-        return made
-
-    flat = new("ShaderNodeGroup", "", (node.location.x, node.location.y - 260))
-    flat.node_tree = node.node_tree
-    flat.width = node.width
-    for sock in node.inputs:
-        if sock.is_linked:
-            tree.links.new(sock.links[0].from_socket, flat.inputs[sock.identifier])
-        else:
-            flat.inputs[sock.identifier].default_value = sock.default_value
-    flat.inputs["Parallax"].default_value = 0.0  # Cycles folds the trace away: UV through, Depth 0, Mask 1
-    twins = {node.name: flat}
-    for original in part:
-        twin = new(original.bl_idname, original.name, (original.location.x, original.location.y - 600))
-        _copy_settings(original, twin)
-        twins[original.name] = twin
-    for original in part:
-        twin = twins[original.name]
-        for sock in original.inputs:
-            for link in sock.links:
-                src = twins.get(link.from_node.name)
-                from_socket = link.from_socket if src is None else _by_id(src.outputs, link.from_socket.identifier)
-                tree.links.new(from_socket, _by_id(twin.inputs, sock.identifier))
-
+    new = node_maker(tree, PREFIX, added)
+    # Parallax 0: Cycles folds the trace away (UV through, Depth 0, Mask 1)
+    _, flat_shader = twin(tree, node, out, new, parallax=0.0, dy=-600)
     switch = new("ShaderNodeMixShader", "Switch", (out.location.x - 200, out.location.y + 200))
     factor = None
     if rays != "ALL":
@@ -149,12 +128,60 @@ def add(tree, node, state, rays, lod_distance=None):
             tree.links.new(near.outputs[0], both.inputs[1])
             factor = both.outputs[0]
     tree.links.new(factor, switch.inputs["Fac"])
-    flat_shader = twins[shader.node.name].outputs[shader.identifier] if shader.node.name in twins else shader
     tree.links.new(flat_shader, switch.inputs[1])  # factor 0: the flat twin
     tree.links.new(shader, switch.inputs[2])  # factor 1: the traced network
     link = record.link_record(surface, shader)
     tree.links.new(switch.outputs[0], surface)
     state["rays"] = {"mode": rays, "lod_distance": lod_distance, "nodes": added, "link": link}
+
+
+def twin(tree, node, out, new, group=None, parallax=None, dy=-600):
+    """Copy the nodes between the group node `node` and `out`'s Surface (what reads the traced UV on
+    its way there) so that the copies read a second group node instead: its inputs linked and set as
+    `node`'s, with `group` (default: the same group) and `parallax` (default: the same) on its Parallax
+    input. new(bl_idname, name, location) makes each node (see node_maker). Nodes that do not depend on
+    the traced UV stay shared. Returns (the second group node, the Surface shader's copy, or the
+    shader itself when it does not read the traced UV)."""
+    shader = out.inputs["Surface"].links[0].from_socket
+    part = _traced_part(tree, [node], out, with_sources=False)
+    second = new("ShaderNodeGroup", "", (node.location.x, node.location.y - 260))
+    second.node_tree = group or node.node_tree
+    second.width = node.width
+    for sock in node.inputs:
+        if sock.is_linked:
+            tree.links.new(sock.links[0].from_socket, second.inputs[sock.identifier])
+        else:
+            second.inputs[sock.identifier].default_value = sock.default_value
+    if parallax is not None:
+        second.inputs["Parallax"].default_value = parallax
+    twins = {node.name: second}
+    for original in part:
+        copy = new(original.bl_idname, original.name, (original.location.x, original.location.y + dy))
+        _copy_settings(original, copy)
+        twins[original.name] = copy
+    for original in part:
+        copy = twins[original.name]
+        for sock in original.inputs:
+            for link in sock.links:
+                src = twins.get(link.from_node.name)
+                from_socket = link.from_socket if src is None else _by_id(src.outputs, link.from_socket.identifier)
+                tree.links.new(from_socket, _by_id(copy.inputs, sock.identifier))
+    copied = twins[shader.node.name].outputs[shader.identifier] if shader.node.name in twins else shader
+    return second, copied
+
+
+def node_maker(tree, prefix, added):
+    """new(bl_idname, name, location) for twin(): nodes named and labelled `prefix name` (the group
+    node: `prefix`), their names appended to `added` (the change record)."""
+
+    def new(bl_idname, name, location):
+        made = tree.nodes.new(bl_idname)
+        made.name = made.label = "{} {}".format(prefix, name) if name else prefix
+        made.location = location
+        added.append(made.name)
+        return made
+
+    return new
 
 
 def take_out(tree, state):

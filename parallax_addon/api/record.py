@@ -9,6 +9,7 @@ from .errors import ParallaxError
 
 STATE_PROP = "px_state"  # on the material: what apply() changed, as JSON
 NODE_TAG = "px_node"  # on the group node apply() added: found by this, not by its name, which users rename
+COPY_TAG = "eevee"  # NODE_TAG's value on the second group node of engine_layers="DYNAMIC" (its EEVEE output)
 
 
 def has_record(material):
@@ -92,6 +93,11 @@ def find_node(tree, state):
     if tagged:
         return tagged[0]
     return named
+
+
+def copies(node):
+    """The second group nodes that copy `node`'s input values (engine_layers="DYNAMIC"), in its tree."""
+    return [n for n in node.id_data.nodes if n.get(NODE_TAG) == COPY_TAG]
 
 
 def sync_node_name(state, node):

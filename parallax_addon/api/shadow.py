@@ -78,10 +78,11 @@ def write_light(node, sun, evaluate=True):
     if evaluate:
         bpy.context.view_layer.update()
     new = direction(sun)
-    socket = node.inputs["Light"]
-    if (Vector(socket.default_value) - new).length <= 1e-6:
+    sockets = [n.inputs["Light"] for n in [node, *record.copies(node)] if "Light" in n.inputs]
+    if all((Vector(s.default_value) - new).length <= 1e-6 for s in sockets):
         return False
-    socket.default_value = new
+    for socket in sockets:
+        socket.default_value = new
     return True
 
 

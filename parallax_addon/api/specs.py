@@ -46,6 +46,8 @@ def apply_spec(material, spec, height=None):
     if spec.get("loop") in node_groups.LOOPS:  # dicts from before the loop option have none: the default
         # A zone group from 5.0 becomes unrolled where zones do not exist, as upgrade_groups does on load.
         options["loop"] = spec["loop"] if groups.zones_supported() else "UNROLL"
+    if spec.get("engine_layers") in node_groups.spec.ENGINE_LAYERS and groups.zones_supported():
+        options["engine_layers"] = spec["engine_layers"]  # without zones both engines run the max count
     node = materials.apply(
         material,
         height=height,
