@@ -337,7 +337,18 @@ class Batch:
         applied = api.settings(material)
         result["settings"] = {
             k: applied[k]
-            for k in ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps", "units", "scale")
+            for k in (
+                "method",
+                "layers",
+                "adaptive",
+                "min_layers",
+                "max_layers",
+                "refine_steps",
+                "units",
+                "scale",
+                "loop",
+                "engine_layers",
+            )
         }
         result["settings"]["scale"] = float("{:.6g}".format(applied["scale"]))  # as typed, not float32's tail
         result["settings"]["height"] = applied["height"]["image"] or applied["height"]["group"]

@@ -54,6 +54,15 @@ OPTIONS = [
         ),
     ),
     (
+        "--engine-layers",
+        "engine_layers",
+        dict(
+            choices=_spec.ENGINE_LAYERS,
+            help="DYNAMIC: adaptive layers per engine, EEVEE's own Material Output running the per-pixel count "
+            "(needs --loop ZONE, Blender 5.0 targets); SAME: both engines run max layers",
+        ),
+    ),
+    (
         "--target-blender",
         "target_blender",
         dict(
@@ -71,6 +80,10 @@ OPTIONS = [
         ),
     ),
 ]
+
+# The Blender versions --target-blender names in the UI's list (the export operator): the manifest's
+# minimum (4.2) and later; the option itself takes any version api.loop_for_target reads.
+TARGET_VERSIONS = ("4.2", "4.5", "5.0")
 
 # Keywords that are not api settings: the command resolves them itself.
 NOT_SETTINGS = ("auto_layers", "height", "target_blender")
@@ -104,10 +117,15 @@ def target_problem(args):
     """Why --loop / --target-blender cannot be honoured (a usage error, before any work), or ""."""
     target = getattr(args, "target_blender", None)
     loop = getattr(args, "loop", None)
-    if loop == "ZONE" and not api.zones_supported():
-        return "--loop ZONE needs Blender 5.0 or later; this is Blender {}: use --loop UNROLL".format(
-            bpy.app.version_string
+    dynamic = getattr(args, "engine_layers", None) == "DYNAMIC"
+    if (loop == "ZONE" or dynamic) and not api.zones_supported():
+        return "{} needs Blender 5.0 or later; this is Blender {}: {}".format(
+            "--loop ZONE" if loop == "ZONE" else "--engine-layers DYNAMIC",
+            bpy.app.version_string,
+            "use --loop UNROLL" if loop == "ZONE" else "drop it",
         )
+    if dynamic and loop == "UNROLL":
+        return "--engine-layers DYNAMIC needs --loop ZONE (an unrolled group runs every step); drop one of them"
     if target is None:
         return ""
     try:
@@ -116,12 +134,20 @@ def target_problem(args):
         return "--target-blender: {}".format(err)
     if loop == "ZONE" and wanted == "UNROLL":
         return "--loop ZONE cannot run in Blender {} (--target-blender); drop --loop or use UNROLL".format(target)
+    if dynamic and wanted == "UNROLL":
+        message = "--engine-layers DYNAMIC cannot run in Blender {} (--target-blender): it needs repeat zones; drop it"
+        return message.format(target)
     if bpy.app.version >= (5, 0, 0) and _version(target)[:2] < (4, 5):
         return (
             "Blender {} cannot open files written by Blender 5.0 or later (a new file header; 4.5 can): "
             "run this command under Blender 4.2-4.5 for that target".format(target)
         )
     return ""
+
+
+def target_blender_problem(target):
+    """target_problem() for --target-blender alone (the export operator's check), or ""."""
+    return target_problem(argparse.Namespace(target_blender=target, loop=None, engine_layers=None))
 
 
 def prepare_for_target(args):
