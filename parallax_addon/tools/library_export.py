@@ -30,7 +30,7 @@ import bpy
 
 from .. import api, engines, render
 from .._deps import node_groups
-from . import catalogs, previews, surface
+from . import catalogs, options, previews, surface
 
 MANIFEST = "parallax_library.json"
 CATALOG_ROOT = "Parallax"
@@ -392,13 +392,19 @@ def _sha256(path):
     return h.hexdigest()
 
 
-def export_current_file(out_dir, *, catalog=None, preview="plane", pack=True, force=False, timeout=600):
+def export_current_file(
+    out_dir, *, catalog=None, preview="plane", pack=True, force=False, target_blender=None, timeout=600
+):
     """Export the current file's parallax materials through the `library` command, run on a copy of
-    them in a second process (so nothing here is renamed, marked or packed). Returns (exit status,
-    report dict or None, the command's error output)."""
+    them in a second process (so nothing here is renamed, marked or packed). target_blender: the
+    Blender the library is for (the command's --target-blender: below 5.0 its groups are unrolled).
+    Returns (exit status, report dict or None, the command's error output)."""
     materials = parallax_materials()
     if not materials:
         raise api.ParallaxError("no material in this file has parallax; apply it first")
+    problem = options.target_blender_problem(target_blender) if target_blender else ""
+    if problem:
+        raise api.ParallaxError(problem)
     users = [
         o for o in bpy.data.objects if o.library is None and any(s.material in materials for s in o.material_slots)
     ]
@@ -413,6 +419,7 @@ def export_current_file(out_dir, *, catalog=None, preview="plane", pack=True, fo
         argv += ["--copy-of", bpy.data.filepath or source]
         argv += ["--preview", preview] + (["--catalog", catalog] if catalog else [])
         argv += ([] if pack else ["--no-pack"]) + (["--force"] if force else [])
+        argv += ["--target-blender", target_blender] if target_blender else []
         run = subprocess.run(_command(argv), capture_output=True, text=True, timeout=timeout)
         report = None
         if os.path.isfile(report_path):

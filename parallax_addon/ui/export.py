@@ -5,7 +5,31 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 
 from .. import api
-from ..tools import library_export
+from ..tools import library_export, options
+
+THIS_BLENDER = "CURRENT"
+
+
+def _target_items():
+    """This Blender, then the versions --target-blender names (tools/options.py), each with the loop its
+    groups get (api.loop_for_target) or why this Blender cannot write for it. Fixed for a Blender
+    version, so built once (a static list: no strings for Blender to lose)."""
+    items = [(THIS_BLENDER, "This Blender", "Groups as they are in this file", 0)]
+    for k, version in enumerate(options.TARGET_VERSIONS, start=1):
+        problem = options.target_blender_problem(version)
+        if problem:
+            description = problem
+        elif api.loop_for_target(version) == "UNROLL":
+            description = "Repeat-zone groups are rebuilt unrolled in the library (what Blender {} runs)".format(
+                version
+            )
+        else:
+            description = "Groups as they are (Blender {} runs repeat zones)".format(version)
+        items.append((version, version, description, k))
+    return items
+
+
+TARGET_ITEMS = _target_items()
 
 
 class PARALLAX_OT_export_library(bpy.types.Operator):
@@ -30,6 +54,13 @@ class PARALLAX_OT_export_library(bpy.types.Operator):
     force: BoolProperty(
         name="Force", default=False, description="Overwrite library files that were changed since the last export"
     )
+    target_blender: EnumProperty(
+        name="Target Blender",
+        description="The Blender the library is for (the library command's --target-blender): for 4.x its "
+        "repeat-zone groups are written unrolled",
+        items=TARGET_ITEMS,
+        default=THIS_BLENDER,
+    )
 
     @classmethod
     def poll(cls, context):
@@ -48,7 +79,12 @@ class PARALLAX_OT_export_library(bpy.types.Operator):
             return {"CANCELLED"}
         try:
             code, report, errors = library_export.export_current_file(
-                self.directory, catalog=self.catalog or None, preview=self.preview, pack=self.pack, force=self.force
+                self.directory,
+                catalog=self.catalog or None,
+                preview=self.preview,
+                pack=self.pack,
+                force=self.force,
+                target_blender=None if self.target_blender == THIS_BLENDER else self.target_blender,
             )
         except (api.ParallaxError, OSError) as err:
             self.report({"ERROR"}, str(err))

@@ -52,6 +52,8 @@ def draw_settings(layout, context, material):
         col.prop(s, "loop")
         if s.loop == "ZONE" and not api.zones_supported():
             col.label(text="Repeat zones need Blender 5.0: use Unrolled", icon="ERROR")
+        elif s.loop == "ZONE" and s.adaptive:
+            col.prop(s, "engine_layers")
     col.prop(s, "units")
     if s.units in PHYSICAL and s.method in LAYERED:
         col.prop(s, "curvature")

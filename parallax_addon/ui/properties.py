@@ -17,6 +17,7 @@ from . import preferences
 from .vocabulary import (
     CHANNEL_ITEMS,
     CONVENTION_ITEMS,
+    ENGINE_LAYERS_ITEMS,
     EXTENSION_ITEMS,
     INTERPOLATION_ITEMS,
     RAYS_ITEMS,
@@ -150,6 +151,12 @@ class ParallaxMaterialSettings(bpy.types.PropertyGroup):
         "(a silhouette); Object or World units and a layered method",
     )
     rays: EnumProperty(name="Rays", description="Which rays trace the relief", items=RAYS_ITEMS, default="ALL")
+    engine_layers: EnumProperty(
+        name="Engine Layers",
+        description="How adaptive layers reach each engine (with a Repeat Zone loop)",
+        items=ENGINE_LAYERS_ITEMS,
+        default="SAME",
+    )
     shadow: EnumProperty(
         name="Shadow",
         description="Self-shadowing: trace the relief's shadow toward a Sun and darken the surface by it "
@@ -267,9 +274,18 @@ def api_kwargs(material):
     """Everything api.apply and api.update take, from the material's settings."""
     s = material.parallax
     out = dict(spec_kwargs(material), scale=s.scale, reference=s.reference, clip_edges=s.clip_edges, rays=s.rays)
+    out["engine_layers"] = engine_layers(material)
     if s.shadow != "NONE":  # the shadow's values, which api.update refuses without a shadow
         out.update(shadow_softness=s.shadow_softness, light=s.shadow_light)
     return out
+
+
+def engine_layers(material):
+    """The panel's Engine Layers where the panel shows it (adaptive layers of a layered method in a
+    Repeat Zone, Blender 5.0+), else SAME: so a choice left on does not block other settings."""
+    s = material.parallax
+    shown = s.method in node_groups.LAYERED and s.adaptive and s.loop == "ZONE" and api.zones_supported()
+    return s.engine_layers if shown else "SAME"
 
 
 def adopt_applied(material):
@@ -303,13 +319,13 @@ def pending_changes(material):
     except api.ParallaxError as err:
         return str(err)
     s = material.parallax
-    values = {k: applied.pop(k) for k in ("scale", "reference", "midlevel", "clip_edges", "uv_map", "rays")}
+    keys = ("scale", "reference", "midlevel", "clip_edges", "uv_map", "rays", "engine_layers")
+    values = {k: applied.pop(k) for k in keys}
     applied.pop("true_displacement")  # a switch of its own (the True Displacement button), not a setting
     applied.pop("dicing_rate")  # belongs to that switch too
     applied.pop("unrouted")  # a report about the material, not a setting
     applied.pop("traced_bumps")  # a report too
     applied.pop("lod_distance")  # set through the API (lod_distance=), not from the panel
-    applied.pop("engine_layers")  # likewise (engine_layers=): Update keeps it
     softness, light = applied.pop("shadow_softness"), applied.pop("light")
     wanted.pop("uv_map")  # settings() reports the map the material reads, whatever the units
     wanted.setdefault("shading_normal", False)  # canonical() leaves these out when off
@@ -327,6 +343,7 @@ def pending_changes(material):
         and abs(values["reference"] - s.reference) < 1e-6
         and values["clip_edges"] == s.clip_edges
         and values["rays"] == s.rays
+        and values["engine_layers"] == engine_layers(material)
         and values["uv_map"] == s.uv_map
     )
     return not same

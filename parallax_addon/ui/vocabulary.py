@@ -34,6 +34,7 @@ LOOP_ITEMS = enum_items(
     }
 )
 DEFAULT_LOOP = "ZONE" if _ZONES else "UNROLL"
+ENGINE_LAYERS_ITEMS = enum_items(_spec.ENGINE_LAYERS_INFO)
 LAYERED = _spec.LAYERED
 REFINED = _spec.REFINED
 PHYSICAL = _spec.PHYSICAL

@@ -49,3 +49,36 @@ def test_export_is_in_the_file_menu_and_the_panel(scene):
         layout = draw(panels.PARALLAX_PT_material, bpy.context)
     assert layout.operators("parallax.export_library")
     assert library_export.parallax_materials() == [scene["mat"]]
+
+
+def _repeat_zones(path):
+    """How many repeat zones the node groups of the library file at `path` hold."""
+    with bpy.data.libraries.load(str(path)) as (found, wanted):
+        wanted.node_groups = list(found.node_groups)
+    count = sum(n.bl_idname == "GeometryNodeRepeatInput" for g in wanted.node_groups for n in g.nodes)
+    for group in wanted.node_groups:
+        bpy.data.node_groups.remove(group)
+    return count
+
+
+@pytest.mark.skipif(not api.zones_supported(), reason="a 4.x target differs from this Blender's own in 5.0 only")
+def test_export_for_a_target_blender(scene, tmp_path):
+    """Target Blender 4.5 writes the library with unrolled groups (the file's own stay zones); 4.2, which
+    cannot open a file 5.0 writes, is refused with the library command's reason, before anything is written."""
+    assert [item[0] for item in export.TARGET_ITEMS] == [export.THIS_BLENDER, *library_export.options.TARGET_VERSIONS]
+    assert "cannot open files written by Blender 5.0" in dict((i[0], i[2]) for i in export.TARGET_ITEMS)["4.2"]
+    with override(scene):
+        bpy.ops.parallax.apply()
+    group = api.parallax_node(scene["mat"]).node_tree
+    assert api.group_spec(group).loop == "ZONE"
+    with override(scene):
+        assert bpy.ops.parallax.export_library(directory=str(tmp_path / "own"), preview="none") == {"FINISHED"}
+        assert bpy.ops.parallax.export_library(
+            directory=str(tmp_path / "lib45"), preview="none", target_blender="4.5"
+        ) == {"FINISHED"}
+    assert _repeat_zones(tmp_path / "own" / "untitled.blend") > 0
+    assert _repeat_zones(tmp_path / "lib45" / "untitled.blend") == 0
+    assert api.group_spec(group).loop == "ZONE", "the open file keeps its zone group"
+    with override(scene), pytest.raises(RuntimeError, match="cannot open files written by Blender 5.0"):
+        bpy.ops.parallax.export_library(directory=str(tmp_path / "lib42"), preview="none", target_blender="4.2")
+    assert not (tmp_path / "lib42").exists()

@@ -390,3 +390,27 @@ def test_loop_setting_in_the_panel_and_update(scene):
         mat.parallax.method = "parallax"
         layout = draw(panels.PARALLAX_PT_material, bpy.context)
         assert "loop" not in {name for _, name in layout.props()}
+
+
+@pytest.mark.skipif(not api.zones_supported(), reason="per-pixel zone counts need Blender 5.0")
+def test_engine_layers_in_the_panel(scene):
+    """Engine Layers shows with adaptive layers in a Repeat Zone; Per Engine applies the EEVEE output,
+    going back to Same is a pending change that Update applies; hidden, it counts as Same."""
+    mat = scene["mat"]
+    s = mat.parallax
+    with override(scene):
+        s.adaptive, s.min_layers, s.max_layers, s.loop = True, 4, 16, "ZONE"
+        assert "engine_layers" in {name for _, name in draw(panels.PARALLAX_PT_material, bpy.context).props()}
+        s.engine_layers = "DYNAMIC"
+        assert bpy.ops.parallax.apply() == {"FINISHED"}
+        assert api.settings(mat)["engine_layers"] == "DYNAMIC" and not properties.pending_changes(mat)
+        targets = sorted(n.target for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+        assert targets == ["CYCLES", "EEVEE"]
+        s.engine_layers = "SAME"
+        assert properties.pending_changes(mat) is True
+        assert bpy.ops.parallax.update() == {"FINISHED"}
+        assert api.settings(mat)["engine_layers"] == "SAME" and not properties.pending_changes(mat)
+        s.engine_layers, s.adaptive = "DYNAMIC", False  # hidden with fixed layers: Update keeps SAME
+        assert "engine_layers" not in {name for _, name in draw(panels.PARALLAX_PT_material, bpy.context).props()}
+        assert bpy.ops.parallax.update() == {"FINISHED"}
+        assert api.settings(mat)["engine_layers"] == "SAME" and not properties.pending_changes(mat)
