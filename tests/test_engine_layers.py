@@ -298,3 +298,23 @@ def test_batch_and_library_carry_it(fresh, tmp_path):
     api.apply_spec(mat, spec)
     assert api.settings(mat)["engine_layers"] == "DYNAMIC"
     assert _outputs(mat) == {"Material Output": "CYCLES", engines.PREFIX + " Output": "EEVEE"}
+
+
+def test_for_a_4x_target_both_outputs_run_the_max_count(fresh):
+    """rebuild_for_target("4.5") (what batch and library do for a 4.x target) rebuilds the EEVEE copy's
+    group unrolled at the constant count, like the first one; remove() still restores the material."""
+    plane = scenes.plane()
+    mat = _uv_material()
+    plane.data.materials.append(mat)
+    height = scenes.float_image("h", steep_field(16))
+    before = api.snapshot(mat)
+    api.apply(mat, height=height, engine_layers="DYNAMIC", **KW)
+    nt = mat.node_tree
+    rebuilt = api.rebuild_for_target("4.5")
+    assert len(rebuilt) == 2
+    for name in (api.NODE_NAME, engines.PREFIX):
+        spec = api.group_spec(nt.nodes[name].node_tree)
+        assert spec.loop == "UNROLL" and not spec.dynamic
+        assert not any(n.bl_idname == "GeometryNodeRepeatInput" for n in nt.nodes[name].node_tree.nodes)
+    api.remove(mat)
+    assert api.snapshot(mat) == before

@@ -81,7 +81,9 @@ def add(tree, node, state, value):
         return
     out = output_node(tree)
     spec = node_groups.spec_of(node.node_tree)
-    dynamic = groups.build(dataclasses.replace(spec, dynamic=True))
+    dynamic = node.node_tree  # a 5.0 file in 4.x (groups rebuilt unrolled): EEVEE runs the max count too
+    if groups.zones_supported() and not node_groups.spec.dynamic_problem(spec, ""):
+        dynamic = groups.build(dataclasses.replace(spec, dynamic=True))
     added = []
     new = twins.node_maker(tree, PREFIX, added)
     second, shader = twins.twin(tree, node, out, new, group=dynamic, dy=-900)

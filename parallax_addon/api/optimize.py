@@ -185,6 +185,7 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
             refine_steps=best["refine_steps"],
             adaptive=False,
             lod_distance=report["lod_distance"],
+            engine_layers="SAME",  # a fixed count: nothing per pixel for EEVEE to save
         )
     return report
 
