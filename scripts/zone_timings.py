@@ -1,7 +1,8 @@
 """Repeat zones against unrolled chunks: EEVEE compile, Cycles render time, and a per-pixel layer
 count in EEVEE, on the bench's close-up (bricks, read through channel L, as the bench does).
 
-    .venv/bin/python scripts/zone_timings.py [eevee] [cycles] [dynamic]   (default: all three)
+    .venv/bin/python scripts/zone_timings.py [eevee] [cycles] [dynamic] [dynamic-closeup]
+    (default: the first three)
 
 Prints:
 - EEVEE compile (s, median of 3): the material with the trace compiled away (Parallax 0), then POM 128,
@@ -10,10 +11,11 @@ Prints:
   off (MESA_SHADER_CACHE_DISABLE=true). Here that is llvmpipe (software OpenGL), no GPU.
 - Cycles render time (256 px, 8 samples, median of 5, the two loops interleaved) of POM 8/32/128/256:
   wall clock and this process's CPU time.
-- EEVEE render time (256 px, 16 samples, median of 3, after compiling) of adaptive POM 8-64 as a zone
-  with the constant count (64, what the API builds) and with a per-pixel count (min(ceil(n) + 1, 64),
-  which this script links in: the API never builds it, since Cycles runs 0 iterations for any count
-  that does not fold to a constant), and the largest UV difference between the two in EEVEE.
+- EEVEE render time, CPU and wall (192x108 px, 4 samples, median of 5 renders interleaved, after compiling) of
+  adaptive POM 8-32 and 8-128 on the bench's grazing floor, with engine_layers SAME (the constant max
+  count), DYNAMIC (EEVEE's own output runs min(ceil(n) + 1, max) steps per pixel) and a control (the
+  DYNAMIC layout with the constant count); the spread of the per-pixel count over the frame, and the
+  UV difference between SAME and DYNAMIC in EEVEE.
 """
 
 import os
@@ -34,7 +36,6 @@ from parallax_addon.bench import setups  # noqa: E402
 
 def main():
     scene, obj, mat, height = setups.closeup("bricks")
-    scene_def = setups.SCENES["closeup"]
 
     def compile_s(material):
         # Once per shader: EEVEE reuses a compiled shader for any material with the same code, so a
@@ -47,8 +48,10 @@ def main():
         _compile_times(mat, compile_s)
     if "cycles" in parts:
         _cycles_times(scene, mat, obj)
-    if "dynamic" in parts:
-        _dynamic_count(scene, scene_def, mat, obj)
+    if "dynamic" in parts:  # last: it builds its own scene
+        _dynamic_count()
+    if "dynamic-closeup" in parts:  # the close-up at 35 degrees: about half the max count per pixel
+        _dynamic_count("closeup", size=(128, 128))
 
 
 def _compile_times(mat, compile_s):
@@ -91,70 +94,111 @@ def _cycles_times(scene, mat, obj):
     scene.cycles.samples = 1
 
 
-def _dynamic_count(scene, scene_def, mat, obj):
-    api.update(mat, method="pom", adaptive=True, min_layers=8, max_layers=64, loop="ZONE")
-    fixed, dynamic = mat.copy(), mat.copy()
-    node = dynamic.node_tree.nodes[api.NODE_NAME]
-    node.node_tree = node.node_tree.copy()
-    _link_per_pixel_count(node.node_tree, 64)
-    uvs = {}
-    for label, m in (("constant count 64", fixed), ("per-pixel count", dynamic)):
-        print(f"EEVEE render, adaptive pom 8-64 zone, {label}: {_eevee_render_s(scene, m, obj):.3f} s", flush=True)
-        render.configure(scene, engine="EEVEE", resolution=(64, 64))
-        uvs[label] = bench._render_exact(scene, scenes.uv_probe(m), obj)
-        render.configure(scene, engine="CYCLES", resolution=scene_def.resolution)
-    a, b = uvs["constant count 64"], uvs["per-pixel count"]
-    both = (a[..., 3] > 0.5) & (b[..., 3] > 0.5)
-    print(f"EEVEE UV, per-pixel against constant count: max difference {np.abs(a - b)[..., :2][both].max():.2e}")
+def _dynamic_count(scene_name="floor", layer_counts=(32, 128), size=(192, 108), samples=4, rounds=5):
+    """EEVEE frame time of adaptive POM 8-N on a bench scene (the grazing floor): engine_layers SAME
+    (every pixel runs N steps) against DYNAMIC (EEVEE's output runs min(ceil(n) + 1, N) per pixel), and
+    a control with DYNAMIC's two outputs and copy but the constant count. One material copy each, compiled first,
+    then rendered in turn `rounds` times (EEVEE keeps each copy's shader), medians reported."""
+    scene_def = setups.SCENES[scene_name]
+    scene, obj = setups.build(scene_def, size)
+    mat, _ = setups.asset_material("Dynamic", "bricks", scene_def)
+    obj.data.materials.append(mat)
+    cos = _view_cos(scene, obj)
+    for layers in layer_counts:
+        f = np.maximum(cos, 0.0)
+        counts = np.minimum(np.ceil(layers * (1.0 - f) + 8 * f) + 1, layers)
+        print(
+            f"{scene_name} {size[0]}x{size[1]}, adaptive pom 8-{layers}: per-pixel steps min {counts.min():.0f}, "
+            f"median {np.median(counts):.0f}, mean {counts.mean():.1f}, max {counts.max():.0f}",
+            flush=True,
+        )
+        api.update(mat, method="pom", adaptive=True, min_layers=8, max_layers=layers, loop="ZONE")
+        copies = {}
+        for mode in ("SAME", "DYNAMIC", "control"):
+            api.update(mat, engine_layers="SAME" if mode == "SAME" else "DYNAMIC")
+            copies[mode] = mat.copy()
+            if mode == "control":  # the copy's second group node reads the constant-count group
+                nodes = copies[mode].node_tree.nodes
+                nodes["Parallax EEVEE"].node_tree = nodes[api.NODE_NAME].node_tree
+        api.update(mat, engine_layers="SAME")
+        wall, cpu = _eevee_render_times(scene, obj, copies, size, samples, rounds)
+        for mode, label in (
+            ("SAME", "engine_layers SAME"),
+            ("DYNAMIC", "engine_layers DYNAMIC"),
+            ("control", "DYNAMIC's outputs, constant count (control)"),
+        ):
+            print(
+                f"EEVEE render ({samples} samples), {label}: CPU median {statistics.median(cpu[mode]):.3f} s "
+                f"(of {', '.join(f'{t:.2f}' for t in cpu[mode])}); wall median {statistics.median(wall[mode]):.3f} s",
+                flush=True,
+            )
+        render.configure(scene, engine="EEVEE", resolution=size)
+        uvs = {mode: bench._render_exact(scene, _eevee_uv_probe(copies[mode]), obj) for mode in ("SAME", "DYNAMIC")}
+        render.configure(scene, engine="CYCLES", resolution=size)
+        a, b = uvs["SAME"], uvs["DYNAMIC"]
+        both = (a[..., 3] > 0.5) & (b[..., 3] > 0.5)
+        diff = np.abs(a - b)[..., :2][both]
+        print(
+            f"EEVEE UV (half-float readback: steps of 2^-6 at the floor's UVs, up to 20), DYNAMIC against SAME: "
+            f"max difference {diff.max():.2e}, pixels that differ {(diff.max(axis=1) > 0).mean():.4f}",
+            flush=True,
+        )
+        for copy in copies.values():
+            bpy.data.materials.remove(copy)
 
 
-def _eevee_render_s(scene, material, obj, size=(256, 256), samples=16):
+def _eevee_render_times(scene, obj, materials, size, samples, rounds):
+    """({label: [wall s]}, {label: [CPU s]}) of EEVEE renders of each material on `obj`, compiled
+    first, then in turn. CPU: this process's, llvmpipe's threads included (other jobs on a shared
+    machine disturb it less than the wall clock)."""
     render.configure(scene, engine="EEVEE", resolution=size, samples=samples, exact=False)
-    before = list(obj.data.materials)
-    obj.data.materials.clear()
-    obj.data.materials.append(material)
+    times = {label: [] for label in materials}
+    cpu = {label: [] for label in materials}
     try:
-        bpy.ops.render.render(write_still=False, scene=scene.name)  # compiles
-        times = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            bpy.ops.render.render(write_still=False, scene=scene.name)
-            times.append(time.perf_counter() - t0)
+        for k in range(rounds + 1):
+            for label, material in materials.items():
+                obj.data.materials.clear()
+                obj.data.materials.append(material)
+                t0, c0 = time.perf_counter(), time.process_time()
+                bpy.ops.render.render(write_still=False, scene=scene.name)
+                if k:  # the first round compiles
+                    times[label].append(time.perf_counter() - t0)
+                    cpu[label].append(time.process_time() - c0)
     finally:
-        render.configure(scene, engine="CYCLES", resolution=setups.SCENES["closeup"].resolution)
+        render.configure(scene, engine="CYCLES", resolution=size)
         scene.render.film_transparent = True
         obj.data.materials.clear()
-        for m in before:
-            obj.data.materials.append(m)
-    return statistics.median(times)
+    return times, cpu
 
 
-def _link_per_pixel_count(group, max_layers):
-    """Feed the layer zone's Iterations with min(ceil(n) + 1, max): n is the layer count the group
-    divides 1 by (ld = 1 / n); the steps after ceil(n) are no-ops, the + 1 covers rounding in T."""
-    divide = next(
-        n
-        for n in group.nodes
-        if n.bl_idname == "ShaderNodeMath"
-        and n.operation == "DIVIDE"
-        and n.inputs[1].is_linked
-        and not n.inputs[0].is_linked
-        and n.inputs[0].default_value == 1.0
-    )
-    n_socket = divide.inputs[1].links[0].from_socket
-    zone = next(n for n in group.nodes if n.bl_idname == "GeometryNodeRepeatInput")
-    ceil = group.nodes.new("ShaderNodeMath")
-    ceil.operation = "CEIL"
-    group.links.new(n_socket, ceil.inputs[0])
-    plus = group.nodes.new("ShaderNodeMath")
-    plus.operation = "ADD"
-    plus.inputs[1].default_value = 1.0
-    group.links.new(ceil.outputs[0], plus.inputs[0])
-    cap = group.nodes.new("ShaderNodeMath")
-    cap.operation = "MINIMUM"
-    cap.inputs[1].default_value = float(max_layers)
-    group.links.new(plus.outputs[0], cap.inputs[0])
-    group.links.new(cap.outputs[0], zone.inputs["Iterations"])
+def _eevee_uv_probe(material):
+    """scenes.uv_probe for what EEVEE shows: the UV of the group node its output reads (with DYNAMIC,
+    the EEVEE output's own, "Parallax EEVEE")."""
+    probe = scenes.uv_probe(material)
+    nt = probe.node_tree
+    out = next((n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.target == "EEVEE"), None)
+    if out is not None:
+        emit = nt.nodes.new("ShaderNodeEmission")
+        nt.links.new(nt.nodes["Parallax EEVEE"].outputs["UV"], emit.inputs["Color"])
+        nt.links.new(emit.outputs[0], out.inputs["Surface"])
+    return probe
+
+
+def _view_cos(scene, obj):
+    """cos(view, normal) per covered pixel (Geometry Incoming . Normal, exact Cycles readback)."""
+
+    def connect(tree):
+        geometry = tree.nodes.new("ShaderNodeNewGeometry")
+        dot = tree.nodes.new("ShaderNodeVectorMath")
+        dot.operation = "DOT_PRODUCT"
+        tree.links.new(geometry.outputs["Incoming"], dot.inputs[0])
+        tree.links.new(geometry.outputs["Normal"], dot.inputs[1])
+        return dot.outputs["Value"]
+
+    probe = scenes.emission_material("cos probe", connect)
+    px = bench._render_exact(scene, probe, obj)
+    bpy.data.materials.remove(probe)
+    return px[..., 0][px[..., 3] > 0.5]
 
 
 if __name__ == "__main__":
