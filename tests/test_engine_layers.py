@@ -16,7 +16,7 @@ from parallax_addon import numpy_parallax as npx
 from parallax_addon.api import engine_layers as engines
 from parallax_addon.api import groups
 
-pytestmark = pytest.mark.skipif(not api.zones_supported(), reason="per-pixel zone counts need Blender 5.0")
+needs_zones = pytest.mark.skipif(not api.zones_supported(), reason="per-pixel zone counts need Blender 5.0")
 SCALE = 0.06
 REF = 0.5
 KW = dict(method="pom", adaptive=True, min_layers=4, max_layers=24, interpolation="Closest", loop="ZONE")
@@ -98,6 +98,7 @@ def test_numpy_dynamic_count_changes_nothing_and_fewer_steps_would():
         npx.trace("pom", uv, view, field, 0.08, layers=16, dynamic=True)
 
 
+@needs_zones
 def test_material_layout(rig):
     """The first output targets Cycles and reads the constant-count group; the EEVEE output reads a copy
     of the Emission fed by a second group node with the dynamic group; settings() says DYNAMIC."""
@@ -122,6 +123,7 @@ def test_material_layout(rig):
     assert api.parallax_node(rig.mat) == node
 
 
+@needs_zones
 def test_cycles_renders_the_max_count(rig):
     """Cycles renders the material through its own output at the constant max count, as numpy's
     fixed-max adaptive trace; the dynamic group on its own runs 0 steps there (the reason for the split)."""
@@ -139,6 +141,7 @@ def test_cycles_renders_the_max_count(rig):
     assert np.abs(marched[rig.cover] - start).max(axis=1).mean() > 0.01
 
 
+@needs_zones
 @pytest.mark.eevee
 def test_eevee_renders_the_per_pixel_count(rig):
     """EEVEE renders the EEVEE output's copy (a change to its group node alone shows there), and it
@@ -158,6 +161,7 @@ def test_eevee_renders_the_per_pixel_count(rig):
     assert np.abs(flat[inside] - rig.uv[rig.cover][inside]).max() <= 2 * HALF_UV
 
 
+@needs_zones
 def test_refused_where_it_cannot_run_and_nothing_changes(fresh, monkeypatch):
     plane = scenes.plane()
     mat = _uv_material()
@@ -202,6 +206,7 @@ def test_refused_where_it_cannot_run_and_nothing_changes(fresh, monkeypatch):
     assert _outputs(mat) == {"Material Output": "ALL"} and api.settings(mat)["engine_layers"] == "SAME"
 
 
+@needs_zones
 def test_update_remove_and_true_displacement_keep_it_consistent(fresh):
     """With clip edges, camera-only rays and a shadow: every update rebuilds EEVEE's copy from the
     network as it is (and the Light of both group nodes follows the Sun), true displacement reaches both
@@ -238,6 +243,7 @@ def test_update_remove_and_true_displacement_keep_it_consistent(fresh):
     assert not [g for g in bpy.data.node_groups if g.get("px_kind")], "unused groups are purged"
 
 
+@needs_zones
 def test_saved_and_reopened_it_keeps_working(fresh, tmp_path):
     """A saved file keeps both outputs and renders the same in Cycles after reopening; the reopened
     material updates and removes as before."""
@@ -264,6 +270,7 @@ def test_saved_and_reopened_it_keeps_working(fresh, tmp_path):
     assert api.snapshot(mat) == before
 
 
+@needs_zones
 def test_batch_and_library_carry_it(fresh, tmp_path):
     """batch --engine-layers DYNAMIC applies it (a second run changes nothing), the library's JSON
     records it and apply_spec brings it back; it is bad usage (exit 2) with --loop UNROLL or a 4.x target."""
@@ -300,6 +307,7 @@ def test_batch_and_library_carry_it(fresh, tmp_path):
     assert _outputs(mat) == {"Material Output": "CYCLES", engines.PREFIX + " Output": "EEVEE"}
 
 
+@needs_zones
 def test_for_a_4x_target_both_outputs_run_the_max_count(fresh):
     """rebuild_for_target("4.5") (what batch and library do for a 4.x target) rebuilds the EEVEE copy's
     group unrolled at the constant count, like the first one; remove() still restores the material."""
@@ -318,3 +326,17 @@ def test_for_a_4x_target_both_outputs_run_the_max_count(fresh):
         assert not any(n.bl_idname == "GeometryNodeRepeatInput" for n in nt.nodes[name].node_tree.nodes)
     api.remove(mat)
     assert api.snapshot(mat) == before
+
+
+@pytest.mark.smoke
+def test_refused_in_4x_and_with_unrolled_loops(fresh):
+    """On every Blender: in 4.x DYNAMIC is refused as needing 5.0, in 5.0 with an unrolled loop as
+    needing ZONE; nothing changes either way."""
+    mat = _uv_material()
+    height = scenes.float_image("h", steep_field(16))
+    before = api.snapshot(mat)
+    kw = dict(KW, loop="UNROLL", engine_layers="DYNAMIC")
+    message = "needs loop='ZONE'" if api.zones_supported() else "needs Blender 5.0 or later"
+    with pytest.raises(api.ParallaxError, match=message):
+        api.apply(mat, height=height, **kw)
+    assert api.snapshot(mat) == before and not api.has_record(mat)
