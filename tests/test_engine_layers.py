@@ -202,8 +202,11 @@ def test_refused_where_it_cannot_run_and_nothing_changes(fresh, monkeypatch):
     with pytest.raises(api.ParallaxError, match="needs loop='ZONE'"):
         api.update(mat, loop="UNROLL")
     assert api.snapshot(mat) == applied
+    mat.node_tree.nodes["Material Output"].name = "Out"  # renamed by hand: still found as the first output
+    api.update(mat, max_layers=32)
+    assert _outputs(mat) == {"Out": "CYCLES", engines.PREFIX + " Output": "EEVEE"}
     api.update(mat, loop="UNROLL", engine_layers="SAME")
-    assert _outputs(mat) == {"Material Output": "ALL"} and api.settings(mat)["engine_layers"] == "SAME"
+    assert _outputs(mat) == {"Out": "ALL"} and api.settings(mat)["engine_layers"] == "SAME"
 
 
 @needs_zones

@@ -53,7 +53,7 @@ def check(tree, spec, value, readers, state=None):
         raise ParallaxError(problem)
     own = (state or {}).get("engine_layers") or {}
     out = output_node(tree)
-    target = own["target"] if own.get("output") == out.name else out.target
+    target = own["target"] if own and out == _first_output(tree, own) else out.target
     if target != "ALL":
         raise ParallaxError(
             "{} splits a Material Output that targets All into Cycles and EEVEE; {!r} targets {}: "
@@ -114,9 +114,26 @@ def take_out(tree, state):
     second = tree.nodes.get(wired["nodes"][0])  # twin() makes the group node first
     dropped = groups.used_groups([second.node_tree] if second is not None and second.node_tree else [])
     record.remove_nodes(tree, wired["nodes"])
-    out = tree.nodes.get(wired["output"])
+    out = _first_output(tree, wired)
     if out is not None:
         out.target = wired["target"]
         out.is_active_output = wired["active"]
     groups.purge(dropped)
     return wired["mode"]
+
+
+def _first_output(tree, wired):
+    """The Material Output add() retargeted to Cycles: by its recorded name, else (renamed by hand) the
+    output that targets Cycles and is not the add-on's."""
+    named = tree.nodes.get(wired["output"])
+    if named is not None and named.bl_idname == "ShaderNodeOutputMaterial":
+        return named
+    mine = set(wired.get("nodes", ()))
+    return next(
+        (
+            n
+            for n in tree.nodes
+            if n.bl_idname == "ShaderNodeOutputMaterial" and n.target == "CYCLES" and n.name not in mine
+        ),
+        None,
+    )
