@@ -274,6 +274,27 @@ def test_saved_and_reopened_it_keeps_working(fresh, tmp_path):
 
 
 @needs_zones
+@pytest.mark.eevee
+def test_saved_file_renders_the_same_in_eevee(fresh, tmp_path):
+    """EEVEE renders the reopened file's EEVEE output as it rendered it before saving."""
+    import blendfiles
+
+    rig = Rig(elevation=20, resolution=32, engine="EEVEE")
+    height = blendfiles.height_image(tmp_path, "steep", steep_field(32))
+    mat = _uv_material()
+    rig.plane.data.materials.append(mat)
+    api.apply(mat, height=height, scale=SCALE, engine_layers="DYNAMIC", **KW)
+    px, _ = render.render_array(rig.scene)
+    path = str(tmp_path / "dynamic.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
+    again, _ = render.render_array(bpy.context.scene)
+    shown = px[..., 3] > 0.5
+    assert shown.mean() > 0.3 and px[..., :2][shown].max() > 0.05, "EEVEE rendered nothing"
+    assert np.array_equal(px, again)
+
+
+@needs_zones
 def test_batch_and_library_carry_it(fresh, tmp_path):
     """batch --engine-layers DYNAMIC applies it (a second run changes nothing), the library's JSON
     records it and apply_spec brings it back; it is bad usage (exit 2) with --loop UNROLL or a 4.x target."""
