@@ -157,6 +157,7 @@ def remove(material):
     node = record.find_node(tree, state)
     record.sync_node_name(state, node)
     dropped = groups.used_groups([node.node_tree] if node is not None and node.bl_idname == "ShaderNodeGroup" else [])
+    dropped += groups.used_groups(switch.band_groups(tree, state))
     switch.take_out(tree, state)
     engines.take_out(tree, state)
     if state.get("displacement"):
@@ -203,6 +204,7 @@ def settings(material):
         rays=switch.mode(state),
         lod_distance=switch.lod(state),
         engine_layers=engines.mode(state),
+        band=switch.band(state),
         traced_bumps=bumps.traced(material.node_tree, node),
         shadow=spec.shadow or None,
         shadow_steps=spec.shadow_steps,
@@ -225,6 +227,7 @@ def update(
     uv_map=None,
     rays=None,
     lod_distance=...,
+    band=...,
     shadow_softness=None,
     light=None,
     engine_layers=None,
@@ -239,7 +242,11 @@ def update(
     is rebuilt from the network as it is now (rays=... switches the mode; lod_distance=None or 0
     turns the distance switch off, leaving it out keeps it). With engine_layers="DYNAMIC" the EEVEE
     output's copy is rebuilt likewise (engine_layers=... switches; a change that makes the per-pixel
-    count impossible, such as fixed layers, is refused unless it also passes engine_layers="SAME")."""
+    count impossible, such as fixed layers, is refused unless it also passes engine_layers="SAME").
+    band={"distance": d, "side": "near" or "far", "method": ..., "layers": n, "refine_steps": k}
+    traces that config (the same group otherwise) on one side of view distance d, up to lod_distance
+    (a hard switch on Camera Data > View Distance, api/rays.py); band=None turns it off, leaving it
+    out keeps it."""
     record.editable_tree(material)
     node = _require_node(material)
     tree = material.node_tree
@@ -254,7 +261,8 @@ def update(
     rays = switch.mode(state) if rays is None else switch.check_mode(rays)
     readers = [link.to_node for sock in node.outputs for link in sock.links]
     lod_distance = switch.lod(state) if lod_distance is ... else switch.check_lod(lod_distance)
-    switch.check_can_twin(tree, readers, rays, lod_distance)
+    band = switch.check_band(switch.band(state) if band is ... else band, lod_distance)
+    switch.check_can_twin(tree, readers, rays, lod_distance, band)
     output = clip.surface_output(tree) if clip_edges and not state.get("clip") else None
     # A group recorded by image name only is re-keyed by the image's tag on this write (as a changed
     # setting would be), so that true displacement and later calls read the image it samples.
@@ -280,8 +288,14 @@ def update(
     else:  # other changes keep the Light input current where its Sun still exists
         sun = shadows.sun_of(light_name, bpy.context.scene) if mode else None
 
+    band_spec = None
+    if band is not None:  # the node's settings (and any changed here) with the band's method and layers
+        band_changes = {k: band[k] for k in ("method", "layers", "refine_steps")}
+        band_spec = merged_spec(node, state, {**changes, **band_changes, "adaptive": False})
+
     # Validated; now change things. The flat copy comes out first and is rebuilt last, from the
     # network as the other changes leave it; so does EEVEE's.
+    dropped = groups.used_groups(switch.band_groups(tree, state))
     switch.take_out(tree, state)
     engines.take_out(tree, state)
     groups.upgrade_groups()
@@ -322,7 +336,12 @@ def update(
     if displaced:
         displacement.switch_on(material, tree, node, state, displaced.get("dicing_rate"))
     engines.add(tree, node, state, engine_layers)
-    switch.add(tree, node, state, rays, lod_distance)
+    band_group = None
+    if band_spec is not None:
+        spec = groups.tagged(*band_spec)
+        band_group = node_groups.find(spec) or groups.build(spec)
+    switch.add(tree, node, state, rays, lod_distance, band, band_group)
+    groups.purge(dropped)
     record.save(material, state)
     return node
 

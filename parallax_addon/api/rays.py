@@ -9,9 +9,13 @@ unchanged, Depth 0, Mask 1), and a Mix Shader picks the traced side for the rays
 relief (Light Path: camera rays; with CAMERA_GLOSSY also glossy and transmission rays; and, with a
 lod_distance, only nearer than that: Camera Data > View Distance < lod_distance, which is 0 or 1 too,
 so each shading point still runs one side only) and the flat side for the others (diffuse bounces,
-shadow rays, the far surface). Nodes that do not depend on the traced UV stay
-shared. Everything added is recorded in the change record under state["rays"], and taken out again
-before any other change to the material (update, remove), so the twin never goes stale.
+shadow rays, the far surface). Nodes that do not depend on the traced UV stay shared. A distance
+band (`band`: another config on one side of `band["distance"]`) adds a second traced twin, which
+reads an instance of the band's group, behind a second switch on View Distance: on the band's side
+its twin, on the other the original network, beyond lod_distance the flat one; each factor is 0 or
+1, so each shading point runs one of the three. Everything added is recorded in the change record
+under state["rays"], and taken out again before any other change to the material (update, remove),
+so the twin never goes stale.
 """
 
 import bpy
@@ -30,6 +34,9 @@ MODE_INFO = {
 }
 MODES = tuple(MODE_INFO)
 PREFIX = "Parallax Flat"
+BAND_PREFIX = "Parallax Band"
+BAND_KEYS = ("distance", "side", "method", "layers", "refine_steps")
+BAND_SIDES = ("near", "far")  # the band's config nearer than its distance, or from it to lod_distance
 _RAY_OUTPUTS = {
     "CAMERA": ("Is Camera Ray",),
     "CAMERA_GLOSSY": ("Is Camera Ray", "Is Glossy Ray", "Is Transmission Ray"),
@@ -64,12 +71,60 @@ def check_lod(lod_distance):
     return value
 
 
-def check_can_twin(tree, readers, rays, lod_distance=None):
+def band(state):
+    """The distance band ({distance, side, method, layers, refine_steps}), or None."""
+    return (state.get("rays") or {}).get("band")
+
+
+def check_band(value, lod_distance=None):
+    """None, False or {}: no band; else a dict: distance (scene units, above 0 and nearer than
+    lod_distance), side ("near": the band's config nearer than distance; "far", the default: from
+    distance on), method, layers, refine_steps. Returns it complete."""
+    if not value:
+        return None
+    if not isinstance(value, dict) or "distance" not in value or "method" not in value:
+        raise ParallaxError(
+            "band must be None or a dict with distance, method, layers and refine_steps, got {!r}".format(value)
+        )
+    unknown = sorted(set(value) - set(BAND_KEYS))
+    if unknown:
+        raise ParallaxError("band has no setting {}; use {}".format(", ".join(unknown), ", ".join(BAND_KEYS)))
+    distance = finite("band distance", value["distance"])
+    if distance <= 0:
+        raise ParallaxError("the band's distance must be above 0 (scene units), got {}".format(distance))
+    if lod_distance is not None and distance >= lod_distance:
+        raise ParallaxError(
+            "the band starts at {} but the surface is flat from lod_distance {} on; start it nearer".format(
+                distance, lod_distance
+            )
+        )
+    side = value.get("side", "far")
+    if side not in BAND_SIDES:
+        raise ParallaxError("the band's side must be 'near' or 'far', got {!r}".format(side))
+    return {
+        "distance": distance,
+        "side": side,
+        "method": value["method"],
+        "layers": int(value.get("layers") or 1),
+        "refine_steps": int(value.get("refine_steps") or 0),
+    }
+
+
+def band_groups(tree, state):
+    """The group the band's traced twin reads (a list, for groups.purge), or []."""
+    wired = state.get("rays") or {}
+    name = wired.get("band_node")
+    node = tree.nodes.get(name) if name else None
+    return [node.node_tree] if node is not None and node.node_tree is not None else []
+
+
+def check_can_twin(tree, readers, rays, lod_distance=None, band=None):
     """Everything that would be twinned (`readers`, the nodes that read the traced UV, and what they
     feed on the way to the Surface) can be copied, and there is a surface to switch."""
-    if rays == "ALL" and lod_distance is None:
+    if rays == "ALL" and lod_distance is None and band is None:
         return
-    check_copyable(tree, readers, "rays={!r}".format(rays), "rays='ALL'", "a flat copy")
+    what, instead = ("rays={!r}".format(rays), "rays='ALL'") if band is None else ("band", "band=None")
+    check_copyable(tree, readers, what, instead, "a copy")
 
 
 def check_copyable(tree, readers, what, instead, copy="a copy"):
@@ -87,16 +142,37 @@ def check_copyable(tree, readers, what, instead, copy="a copy"):
         )
 
 
-def add(tree, node, state, rays, lod_distance=None):
+def add(tree, node, state, rays, lod_distance=None, band=None, band_group=None):
     """Build the flat twin and the switch for `rays` and `lod_distance` (nothing for ALL and no
-    distance); record it in state."""
+    distance), and with `band` (check_band) the band's twin reading `band_group`; record it in state."""
     state.pop("rays", None)
-    if rays == "ALL" and lod_distance is None:
+    if rays == "ALL" and lod_distance is None and band is None:
         return
     out = output_node(tree)
     surface = out.inputs["Surface"]
     shader = surface.links[0].from_socket
     added = []
+    traced, band_node = shader, None
+    if band is not None:  # the band's side reads the band's twin, the other side the original network
+        new_band = node_maker(tree, BAND_PREFIX, added)
+        band_node, band_shader = twin(tree, node, out, new_band, group=band_group, dy=-1200)
+        camera = new_band("ShaderNodeCameraData", "Camera", (out.location.x - 600, out.location.y + 900))
+        near = new_band("ShaderNodeMath", "Near", (out.location.x - 400, out.location.y + 900))
+        near.operation = "LESS_THAN"
+        tree.links.new(camera.outputs["View Distance"], near.inputs[0])
+        near.inputs[1].default_value = band["distance"]
+        inner = new_band("ShaderNodeMixShader", "Switch", (out.location.x - 350, out.location.y + 200))
+        tree.links.new(near.outputs[0], inner.inputs["Fac"])
+        nearer, farther = (band_shader, shader) if band["side"] == "near" else (shader, band_shader)
+        tree.links.new(farther, inner.inputs[1])  # factor 0: from the band's distance on
+        tree.links.new(nearer, inner.inputs[2])  # factor 1: nearer than it
+        traced = inner.outputs[0]
+    if rays == "ALL" and lod_distance is None:
+        link = record.link_record(surface, shader)
+        tree.links.new(traced, surface)
+        state["rays"] = {"mode": rays, "lod_distance": None, "nodes": added, "link": link}
+        state["rays"].update(band=band, band_node=band_node.name)
+        return
     new = node_maker(tree, PREFIX, added)
     # Parallax 0: Cycles folds the trace away (UV through, Depth 0, Mask 1)
     _, flat_shader = twin(tree, node, out, new, parallax=0.0, dy=-600)
@@ -129,10 +205,12 @@ def add(tree, node, state, rays, lod_distance=None):
             factor = both.outputs[0]
     tree.links.new(factor, switch.inputs["Fac"])
     tree.links.new(flat_shader, switch.inputs[1])  # factor 0: the flat twin
-    tree.links.new(shader, switch.inputs[2])  # factor 1: the traced network
+    tree.links.new(traced, switch.inputs[2])  # factor 1: the traced network (or the band's switch)
     link = record.link_record(surface, shader)
     tree.links.new(switch.outputs[0], surface)
     state["rays"] = {"mode": rays, "lod_distance": lod_distance, "nodes": added, "link": link}
+    if band is not None:
+        state["rays"].update(band=band, band_node=band_node.name)
 
 
 def twin(tree, node, out, new, group=None, parallax=None, dy=-600):
