@@ -1,14 +1,14 @@
 """Distance bands (update(band=...)): a cheaper config from a view distance on, up to the distance
 switch. Hard switches, so every pixel is exactly one of the three renders: the full config nearer than
-the band, the band's config from there to lod_distance, flat beyond; remove() restores the material."""
+the band, the band's config from there to lod_distance (or the other way round: side "near"), flat
+beyond; turning them off or remove() restores the material."""
 
 import bpy
 import numpy as np
 import pytest
+from test_lod import _distance, _floor
 
 from parallax_addon import api, render, scenes, snapshot
-
-from test_lod import _distance, _floor
 
 
 def test_three_bands_each_pixel_exactly_its_config(fresh):
@@ -26,15 +26,17 @@ def test_three_bands_each_pixel_exactly_its_config(fresh):
     plain = snapshot.snapshot(mat)
     threshold = api.lod_distance(mat, 0.5)
     near = 0.5 * (dist[covered].min() + threshold)  # pixels on each side of both switches
-    band = {"distance": near, "method": "pom", "layers": 2, "refine_steps": 0}
-    api.update(mat, lod_distance=threshold, band=band)
-    assert api.settings(mat)["band"] == band
-    got = render.render_array(scene)[0][..., :2]
+    band = {"distance": near, "side": "far", "method": "pom", "layers": 2, "refine_steps": 0}
     differ = covered & ~(full == cheap).all(axis=-1) & ~(full == flat).all(axis=-1) & ~(cheap == flat).all(axis=-1)
-    for lo, hi, want in ((0.0, near, full), (near, threshold, cheap), (threshold, np.inf, flat)):
-        inside = differ & (dist > lo * 1.001) & (dist < hi * 0.999)
-        assert inside.sum() > 20, (lo, hi, inside.sum())
-        assert (got == want).all(axis=-1)[inside].all(), "a pixel is not its band's config: the switch is not hard"
+    for side, first, second in (("far", full, cheap), ("near", cheap, full)):
+        band["side"] = side
+        api.update(mat, lod_distance=threshold, band=band)
+        assert api.settings(mat)["band"] == band
+        got = render.render_array(scene)[0][..., :2]
+        for lo, hi, want in ((0.0, near, first), (near, threshold, second), (threshold, np.inf, flat)):
+            inside = differ & (dist > lo * 1.001) & (dist < hi * 0.999)
+            assert inside.sum() > 20, (lo, hi, inside.sum())
+            assert (got == want).all(axis=-1)[inside].all(), "a pixel is not its band's config: the switch is not hard"
     # One group per config, the band's reading the same image; a change of the full config keeps the band.
     api.update(mat, layers=12)
     assert api.settings(mat)["band"] == band and api.settings(mat)["layers"] == 12
@@ -63,6 +65,7 @@ def test_bad_bands_refused_before_anything_changes(fresh):
         ({"distance": 1.0, "method": "pom", "layers": 2, "steps": 3}, "no setting steps"),
         ("far", "dict"),
         ({"distance": 1.0, "method": "cone", "layers": 2}, "cone"),
+        ({"distance": 1.0, "side": "middle", "method": "pom", "layers": 2}, "side"),
     ):
         with pytest.raises(api.ParallaxError, match=match):
             api.update(mat, band=band)

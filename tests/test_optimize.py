@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from parallax_addon import api, render, scenes
+from parallax_addon.api import prediction
 
 BUDGET = 0.5
 
@@ -71,3 +72,61 @@ def test_the_far_material_renders_flat(fresh):
     api.optimize(scene, budget_texels=BUDGET)
     np.testing.assert_array_equal(render.render_array(scene)[0], flat)
     assert np.abs(traced - flat).max() < 0.05, "and flat was already within the budget there"
+
+
+def _long_floor():
+    """A floor from 2 m to about 26 m ahead of a camera 1.7 m up, one material (UV emission), POM 64."""
+    scene = scenes.reset()
+    render.configure(scene, resolution=(96, 96))
+    floor = scenes.plane("Floor", size=24.0, location=(0.0, 14.0, 0.0), uv_corners=[(0, 0), (6, 0), (6, 6), (0, 6)])
+    cam = scenes.camera(elevation=8.0, azimuth=0.0, distance=12.0, target=(0.0, 10.0, 0.0), lens=35)
+    cam.data.clip_end = 200
+    mat = bpy.data.materials.new("Floor")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    emit = nt.nodes.new("ShaderNodeEmission")
+    nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], emit.inputs["Color"])
+    nt.links.new(emit.outputs[0], nt.nodes.new("ShaderNodeOutputMaterial").inputs["Surface"])
+    floor.data.materials.append(mat)
+    y, x = (np.mgrid[0:128, 0:128] + 0.5) / 128
+    walls = ((x * 4) % 1.0 > 0.2) & ((y * 4) % 1.0 > 0.2)
+    height = scenes.float_image("height", np.where(walls, 0.9, 0.15))
+    api.apply(mat, height=height, method="pom", layers=64, units="WORLD", scale=0.04)
+    return scene, mat
+
+
+def test_optimize_gives_far_points_a_cheaper_band(fresh):
+    """The far part of one material gets a cheaper config than the near part, behind a hard switch:
+    each pixel renders exactly as its band's config alone renders it; the prediction says both meet
+    the budget and the time saved is predicted in seconds."""
+    from test_lod import _distance
+
+    scene, mat = _long_floor()
+    (report,) = api.optimize(scene, budget_texels=BUDGET)
+    band, lod = report["band"], report["lod_distance"]
+    assert band is not None and 0 < band["distance"] < lod
+    assert report["band_reads"] < report["reads_after"] < report["reads_before"]
+    got = api.settings(mat)
+    assert got["band"] == band and got["lod_distance"] == pytest.approx(lod)
+    assert report["p95"] <= BUDGET and report["band_p95"] <= BUDGET
+    cameras = [o for o in scene.objects if o.type == "CAMERA"]
+    s, height = prediction.applied(mat)
+    s.method, s.layers, s.refine_steps = band["method"], band["layers"], band["refine_steps"]
+    own = (0.0, band["distance"]) if band["side"] == "near" else (band["distance"], lod)
+    assert prediction.predict(mat, s, height, cameras, scene, within=own).p95 <= BUDGET
+    assert report["seconds_saved"] > 0
+    banded = render.render_array(scene)[0][..., :2]
+    api.update(mat, band=None, lod_distance=0)
+    dist = _distance(scene, mat)  # without the twins: their Emission nodes would take the probe's link
+    near = render.render_array(scene)[0][..., :2]
+    api.update(mat, **{k: band[k] for k in ("method", "layers", "refine_steps")})
+    far = render.render_array(scene)[0][..., :2]
+    covered = dist > 0
+    differ = covered & ~(near == far).all(axis=-1)
+    sides = (far, near) if band["side"] == "near" else (near, far)
+    for lo, hi, want in ((0.0, band["distance"], sides[0]), (band["distance"], lod, sides[1])):
+        inside = differ & (dist > lo * 1.001) & (dist < hi * 0.999)
+        assert inside.sum() > 10, (lo, hi)
+        assert (banded == want).all(axis=-1)[inside].all(), "a pixel is not its band's config"

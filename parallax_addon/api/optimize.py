@@ -3,24 +3,44 @@ predicted error meets a texel budget from every camera over the frame range, and
 
 The error comes from the numpy prediction (api/prediction.py: the material's own pixels as each camera
 sees them, traced by numpy_parallax against the exact hit). The candidates are the cheapest of each
-kind: plain parallax (one read), POM (n + 1 reads) and secant with its 3 steps (n + 4); the fewest
+kind: plain parallax (one read), POM (n + 1 reads) and secant with 1, 2 or 3 steps (n + 2 to n + 4); the fewest
 layers that meet the budget at every sampled frame are found for each, and the fewest reads win. With
 physical units the distance switch (api.lod_distance) is set too, and a material whose every point
 stays beyond it for every camera and frame is switched to flat entirely (parallax off: it never
 shows at a size that matters). Identical settings already share one group.
+
+Distance bands: where the budget allows, the points on one side of a band distance d1 (nearer than d1,
+or from d1 up to the distance switch) get a cheaper config of their own (update(band=...): a hard
+switch on View Distance). The error budget is in texels, so what decides is the view angle: on a floor
+the near points are seen steeper and need fewer layers. d1 is tried at the quartiles of the sampled
+points' distances, both sides; the band that saves the most reads over the sampled points wins, its
+config found as above over its own points only.
+
+Time saved: the reads saved per shading point, over the render camera's pixels of the material (each
+at its distance: the near config, the band's or none beyond the switch), times the scene's samples and
+READ_COST_S, the measured cost of one height read (with its layer's arithmetic) per shading point.
 """
 
 import math
 from types import SimpleNamespace
 
 import bpy
+import numpy as np
 
 from .._deps import node_groups
 from . import consumers, lod, prediction, record
 from . import materials as materials_api  # the parameter is called materials
 from .errors import ParallaxError, finite
 
-CANDIDATES = ("parallax", "pom", "secant")
+# (method, refine steps): secant with fewer steps than its default 3 is the cheapest on smooth maps
+# and in far bands (the bench's close-up: secant 2+1 is within p95 0.06 texel on bricks).
+CANDIDATES = (("parallax", 0), ("pom", 0), ("secant", 1), ("secant", 2), ("secant", 3))
+BAND_QUANTILES = (0.25, 0.5, 0.75)  # where a band may start, among the sampled points' distances
+# CPU seconds one height read (a POM layer: the read and its step's arithmetic) costs per million
+# shading points (pixel-samples) in Cycles, measured with `.venv/bin/python scripts/layer_cost.py`
+# (the close-up, POM 36 against POM 4 interleaved, CPU time of the render process: 23.2 ms per layer
+# at 8 samples over 35943 pixels; Cycles CPU, AMD EPYC, 2 shared cores).
+READ_COST_S = 0.0807
 FRAMES = 5  # frames sampled over the scene's range (first and last included)
 _FAR_OFF = 1e-6  # lod_distance that makes every point flat: the switch's way of turning parallax off
 
@@ -52,17 +72,18 @@ def _nearest(material, cameras):
     return best
 
 
-def _candidate(material, s, height, method, budget, cameras, scene, frames):
+def _candidate(material, s, height, method, refine, budget, cameras, scene, frames, within=None):
     """(layers, worst p95) for `method` over the frames, or None if it cannot meet the budget; or the
-    string reason when no camera sees the material at any frame."""
+    string reason when no camera sees the material at any frame. `within` = (lo, hi): over the points
+    lo to hi (excluded) from their camera only."""
     trial = SimpleNamespace(**vars(s))
     trial.method, trial.adaptive = method, False
-    trial.refine_steps = node_groups.DEFAULT_REFINE.get(method, 0)
+    trial.refine_steps = refine
     need, seen = 1, False
     for f in frames:
         scene.frame_set(f)
         if method in node_groups.LAYERED:
-            n, p, met = prediction.smallest_layers(material, trial, height, budget, cameras, scene)
+            n, p, met = prediction.smallest_layers(material, trial, height, budget, cameras, scene, within=within)
             if not p.ok:
                 continue
             seen = True
@@ -70,7 +91,7 @@ def _candidate(material, s, height, method, budget, cameras, scene, frames):
                 return None
             need = max(need, n)
         else:
-            p = prediction.predict(material, trial, height, cameras, scene)
+            p = prediction.predict(material, trial, height, cameras, scene, within=within)
             if not p.ok:
                 continue
             seen = True
@@ -82,7 +103,7 @@ def _candidate(material, s, height, method, budget, cameras, scene, frames):
     worst = 0.0
     for f in frames:  # the chosen count at every frame (smallest_layers found each frame's own)
         scene.frame_set(f)
-        p = prediction.predict(material, trial, height, cameras, scene)
+        p = prediction.predict(material, trial, height, cameras, scene, within=within)
         if p.ok:
             worst = max(worst, p.p95)
     return need, worst
@@ -134,6 +155,15 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
         "reads_before": _reads(s.method, before_layers, s.refine_steps),
         "changed": False,
     }
+    before_band = getattr(s, "band", None)
+    before = {
+        "reads": report["reads_before"],
+        "lod_distance": s.lod_distance,
+        "band": before_band,
+        "band_reads": _reads(before_band["method"], before_band["layers"], before_band["refine_steps"])
+        if before_band
+        else None,
+    }
     distance = off = None
     if s.units != "UV":  # first: a material that never comes near enough needs no prediction
         distance = lod.lod_distance(mat, budget_px, scene)
@@ -141,28 +171,19 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
     if off:
         report.update(after=None, reads_after=0, lod_distance=_FAR_OFF, parallax_off=True, changed=True)
         report["reads_saved"] = report["reads_before"]
+        report["seconds_saved"] = predicted_seconds(mat, scene, before, s, frames)
         if apply:
             materials_api.update(mat, lod_distance=_FAR_OFF)
         return report
     reason = prediction.quick_reason(height, cameras)
     if reason:
         return dict(report, reason=reason)
-    best, unseen = None, False
-    for method in CANDIDATES:
-        got = _candidate(mat, s, height, method, budget, cameras, scene, frames)
-        if isinstance(got, str):
-            unseen = True
-            break
-        if got is None:
-            continue
-        refine = node_groups.DEFAULT_REFINE.get(method, 0)
-        reads = _reads(method, got[0], refine)
-        if best is None or reads < best["reads"]:
-            best = {"method": method, "layers": got[0], "refine_steps": refine, "p95": got[1], "reads": reads}
-    if unseen:  # the prediction leaves out points within 3 degrees of grazing too
+    best = _cheapest(mat, s, height, budget, cameras, scene, frames)
+    if best == "unseen":  # the prediction leaves out points within 3 degrees of grazing too
         return dict(report, reason="no camera sees it, or only near grazing, at the sampled frames; left as it is")
     if best is None:
         return dict(report, reason="no candidate meets the budget; left as it is")
+    band = _band(mat, s, height, best, budget, cameras, scene, frames, distance) if distance else None
     report.update(
         # as settings() gives them: 0 layers for the single-tap methods
         after=dict(
@@ -173,10 +194,18 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
         p95=best["p95"],
         reads_after=best["reads"],
         lod_distance=distance,
+        band=band and {k: band[k] for k in ("distance", "side", "method", "layers", "refine_steps")},
+        band_p95=band["p95"] if band else None,
+        band_reads=band["reads"] if band else None,
         parallax_off=False,
         changed=True,
     )
     report["reads_saved"] = report["reads_before"] - report["reads_after"]
+    after = dict(report["band"] and {"band_reads": band["reads"]} or {}, reads=best["reads"], band=report["band"])
+    after["lod_distance"] = distance
+    report["seconds_saved"] = predicted_seconds(mat, scene, before, s, frames) - predicted_seconds(
+        mat, scene, after, s, frames
+    )
     if apply:
         materials_api.update(
             mat,
@@ -186,8 +215,93 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
             adaptive=False,
             lod_distance=report["lod_distance"],
             engine_layers="SAME",  # a fixed count: nothing per pixel for EEVEE to save
+            band=report["band"],
         )
     return report
+
+
+def _cheapest(mat, s, height, budget, cameras, scene, frames, within=None):
+    """The candidate with the fewest reads that meets the budget ({method, layers, refine_steps, p95,
+    reads}), None if none does, "unseen" if no camera sees the points (`within`: as _candidate's)."""
+    best = None
+    for method, refine in CANDIDATES:
+        got = _candidate(mat, s, height, method, refine, budget, cameras, scene, frames, within)
+        if isinstance(got, str):
+            return "unseen"
+        if got is None:
+            continue
+        reads = _reads(method, got[0], refine)
+        if best is None or reads < best["reads"]:
+            best = {"method": method, "layers": got[0], "refine_steps": refine, "p95": got[1], "reads": reads}
+    return best
+
+
+def _band(mat, s, height, best, budget, cameras, scene, frames, lod_distance):
+    """The distance band that saves the most reads over the sampled points: {distance, side, method,
+    layers, refine_steps, p95, reads} (side "near": the band's config nearer than distance, as on a
+    floor, whose near points are seen steeper; "far": from distance to lod_distance), or None where no
+    cheaper config meets the budget on either side of any quartile."""
+    dist = []
+    for f in frames:
+        scene.frame_set(f)
+        for cam in cameras:
+            dist.append(prediction.coverage(mat, cam, scene, s.uv_map, s.units)[1])
+    dist = np.concatenate(dist) if dist else np.zeros(0)
+    dist = dist[dist < lod_distance]
+    if best["reads"] <= 1 or len(dist) < 8:
+        return None
+    chosen, saved = None, 0.0
+    for d1 in sorted({float(np.quantile(dist, q)) for q in BAND_QUANTILES}):
+        for side, within, share in (
+            ("near", (0.0, d1), np.mean(dist < d1)),
+            ("far", (d1, lod_distance), np.mean(dist >= d1)),
+        ):
+            cheap = _cheapest(mat, s, height, budget, cameras, scene, frames, within)
+            if not isinstance(cheap, dict) or cheap["reads"] >= best["reads"]:
+                continue
+            gain = (best["reads"] - cheap["reads"]) * float(share)
+            if gain > saved:
+                chosen, saved = dict(cheap, distance=d1, side=side), gain
+    if chosen is not None:
+        chosen["layers"] = max(chosen["layers"], 1)
+    return chosen
+
+
+def reads_at(config, distances):
+    """Height reads per shading point at each of `distances` for a report's settings (`config`: reads,
+    lod_distance, band and band_reads as optimize reports them)."""
+    reads = np.full(len(distances), float(config["reads"]))
+    band = config.get("band")
+    if band:
+        near = distances < band["distance"]
+        reads[near if band.get("side") == "near" else ~near] = config["band_reads"]
+    if config.get("lod_distance"):
+        reads[distances >= config["lod_distance"]] = 0.0
+    return reads
+
+
+def predicted_seconds(material, scene, config, s=None, frames=None):
+    """Predicted Cycles CPU seconds per rendered frame that the height reads of `config` cost on
+    `material` (reads_at over the render camera's pixels of it, times the scene's samples and
+    READ_COST_S), averaged over the frames (default: the current one). `s`: the material's settings
+    as prediction.applied gives them (default: read them). 0 without an active camera."""
+    cam = scene.camera
+    if cam is None:
+        return 0.0
+    if s is None:
+        s, _ = prediction.applied(material)
+    samples = scene.cycles.samples if hasattr(scene, "cycles") else 1
+    current = scene.frame_current
+    total = []
+    try:
+        for f in frames or [current]:
+            scene.frame_set(f)
+            pixels, dist = prediction.coverage(material, cam, scene, s.uv_map, s.units)
+            mean_reads = float(np.mean(reads_at(config, dist))) if len(dist) else 0.0
+            total.append(pixels * samples * mean_reads * READ_COST_S / 1e6)
+    finally:
+        scene.frame_set(current)
+    return float(np.mean(total))
 
 
 def _near_at(mat, cameras, scene, frame):

@@ -216,12 +216,14 @@ def _rays(cam, scene, fx, fy):
     return origins, _unit(dirs)
 
 
-def cast(material, cam, scene, fx, fy, uv_map="", units="UV"):
+def cast(material, cam, scene, fx, fy, uv_map="", units="UV", distances=False):
     """(uv (N, 2), view (N, 3), cos (N,), index (N,)) where the rays through camera-frame coordinates
     fx, fy (0..1) first hit the material; index says which ray each hit belongs to. view is the group's:
     the tangent-space view for UV units, the surface view for OBJECT / WORLD; cos is the cosine between
-    the direction to the camera and the face normal (what adaptive layer counts use)."""
+    the direction to the camera and the face normal (what adaptive layer counts use). With distances,
+    a fifth array: each hit's distance from the camera (Camera Data > View Distance)."""
     nothing = np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, int)
+    nothing += (np.zeros(0),) if distances else ()
     _, geo = _geometry(material, scene, uv_map)
     if geo is None:
         return nothing
@@ -238,7 +240,8 @@ def cast(material, cam, scene, fx, fy, uv_map="", units="UV"):
     if not hits:
         return nothing
     tris, index = np.array(tris), np.array(index)
-    uv = _barycentric_uv(p[tris], t_uv[tris], np.array(hits, np.float64))
+    hits = np.array(hits, np.float64)
+    uv = _barycentric_uv(p[tris], t_uv[tris], hits)
     incoming = -dirs[index]  # toward the camera
     normal = frames[tris, 2]
     cos = np.sum(incoming * normal, axis=1)
@@ -247,6 +250,8 @@ def cast(material, cam, scene, fx, fy, uv_map="", units="UV"):
     else:
         w = directions[tris, 0 if units == "WORLD" else 1]
         view = npx.surface_view(incoming, grads[tris, 0], grads[tris, 1], normal, w)
+    if distances:
+        return uv, view, cos, index, np.linalg.norm(hits - origins[index], axis=1)
     return uv, view, cos, index
 
 
@@ -254,10 +259,17 @@ def view_samples(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0,
     """(key, samples): samples is (uv (N, 2), view (N, 3), cos (N,)) as cast() gives them, at up to
     max_points of the material's pixels that `cam` sees (jittered grid over the frame), or None; key
     names them in the cache."""
+    key, samples = view_samples_far(material, cam, scene, uv_map, max_points, seed, units)
+    return key, None if samples is None else samples[:3]
+
+
+def view_samples_far(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0, units="UV"):
+    """view_samples with two more: each sample's distance from the camera (N,), and how many pixels
+    of the render the material covers (hits over rays times the frame area the grid spans)."""
     key, geo = _geometry(material, scene, uv_map)
     if geo is None:
         return key, None
-    full_key = ("samples", key, _camera_key(scene, cam), max_points, seed, units)
+    full_key = ("samples", key, _camera_key(scene, cam), max_points, seed, units, scene.render.resolution_percentage)
 
     def compute():
         p, mine = geo[0], geo[5]
@@ -277,13 +289,16 @@ def view_samples(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0,
         gx, gy = np.meshgrid(np.arange(nx), np.arange(ny))
         fx = lo[0] + (gx.ravel() + rng.random(gx.size)) / nx * (hi[0] - lo[0])
         fy = lo[1] + (gy.ravel() + rng.random(gy.size)) / ny * (hi[1] - lo[1])
-        uv, view, cos, _ = cast(material, cam, scene, fx, fy, uv_map, units)
+        uv, view, cos, _, dist = cast(material, cam, scene, fx, fy, uv_map, units, distances=True)
+        r = scene.render
+        frame_px = r.resolution_x * r.resolution_y * (r.resolution_percentage / 100.0) ** 2
+        pixels = len(uv) / len(fx) * float(np.prod(hi - lo)) * frame_px
         keep = cos >= MIN_VIEW_Z
-        uv, view, cos = uv[keep], view[keep], cos[keep]
+        uv, view, cos, dist = uv[keep], view[keep], cos[keep], dist[keep]
         if len(uv) > max_points:
             pick = np.sort(rng.choice(len(uv), max_points, replace=False))
-            uv, view, cos = uv[pick], view[pick], cos[pick]
-        return (uv, view, cos) if len(uv) else None
+            uv, view, cos, dist = uv[pick], view[pick], cos[pick], dist[pick]
+        return (uv, view, cos, dist, pixels) if len(uv) else None
 
     return full_key, _memo(full_key, compute)
 
@@ -336,7 +351,7 @@ def _inputs(material, s, height, cameras, scene, max_points):
         return reason
     cameras = [c for c in cameras if c is not None and c.type == "CAMERA"]
     per_camera = max(64, max_points // len(cameras))
-    keyed = [view_samples(material, c, scene, s.uv_map, per_camera, units=s.units) for c in cameras]
+    keyed = [view_samples_far(material, c, scene, s.uv_map, per_camera, units=s.units) for c in cameras]
     keys = tuple(k for k, x in keyed if x is not None)
     samples = [x for _, x in keyed if x is not None]
     if not samples:
@@ -344,6 +359,7 @@ def _inputs(material, s, height, cameras, scene, max_points):
     uv = np.concatenate([x[0] for x in samples])
     view = np.concatenate([x[1] for x in samples])
     cos = np.concatenate([x[2] for x in samples])
+    dist = np.concatenate([x[3] for x in samples])
     field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension)
     exact_key = (
         "exact",
@@ -360,11 +376,24 @@ def _inputs(material, s, height, cameras, scene, max_points):
         s.reference,
     )
     exact = _memo(exact_key, lambda: npx.exact_hit(uv, view, field, s.scale, s.reference)[0])
-    return uv, view, cos, field, exact, exact_key
+    return uv, view, cos, field, exact, dist, exact_key
+
+
+def _within(inputs, within):
+    """The inputs of the samples whose distance from their camera is in [lo, hi) for within = (lo, hi)
+    (None: all of them), or a reason string when there are none."""
+    if within is None or isinstance(inputs, str):
+        return inputs
+    uv, view, cos, field, exact, dist, key = inputs
+    lo, hi = within
+    keep = (dist >= lo) & (dist < hi)
+    if not keep.any():
+        return "no point of the material is between {:.3g} and {:.3g} from a camera".format(lo, hi)
+    return uv[keep], view[keep], cos[keep], field, exact[keep], dist[keep], key + (("within", lo, hi),)
 
 
 def _error(inputs, method, layers, min_layers, max_layers, refine_steps, adaptive, scale, reference):
-    uv, view, cos, field, exact, _ = inputs
+    uv, view, cos, field, exact = inputs[:5]
     result = npx.trace(
         method,
         uv,
@@ -381,12 +410,13 @@ def _error(inputs, method, layers, min_layers, max_layers, refine_steps, adaptiv
     return npx.error_summary(npx.texel_error(result.uv, exact, field.size))
 
 
-def predict(material, s, height, cameras=None, scene=None, max_points=MAX_POINTS):
+def predict(material, s, height, cameras=None, scene=None, max_points=MAX_POINTS, within=None):
     """Prediction for the settings `s` and height source as the cameras (default: the scene camera) see
-    the material."""
+    the material; with `within` = (lo, hi), over the points lo to hi (excluded) from their camera only."""
     t0 = time.perf_counter()
     scene = scene or bpy.context.scene
     inputs = _inputs(material, s, height, [scene.camera] if cameras is None else cameras, scene, max_points)
+    inputs = _within(inputs, within)
     if isinstance(inputs, str):
         return Prediction(reason=inputs)
     settings = (s.method, s.layers, s.min_layers, s.max_layers, s.refine_steps, s.adaptive, s.scale, s.reference)
@@ -394,13 +424,14 @@ def predict(material, s, height, cameras=None, scene=None, max_points=MAX_POINTS
     return Prediction(summary, seconds=time.perf_counter() - t0)
 
 
-def smallest_layers(material, s, height, budget, cameras=None, scene=None, max_points=MAX_POINTS):
+def smallest_layers(material, s, height, budget, cameras=None, scene=None, max_points=MAX_POINTS, within=None):
     """(layers, Prediction, met): the fewest layers (max layers when adaptive) whose predicted p95 error is
-    within `budget` texels; 256 with met=False if none is."""
+    within `budget` texels; 256 with met=False if none is. `within`: as predict's."""
     scene = scene or bpy.context.scene
     if s.method not in LAYERED:
         return None, Prediction(reason="{} has no layers".format(s.method)), False
     inputs = _inputs(material, s, height, [scene.camera] if cameras is None else cameras, scene, max_points)
+    inputs = _within(inputs, within)
     if isinstance(inputs, str):
         return None, Prediction(reason=inputs), False
 
@@ -440,6 +471,15 @@ def applied(material):
     h = a.pop("height")
     s = SimpleNamespace(**a, **{k: h[k] for k in ("channel", "convention", "invert", "interpolation", "extension")})
     return s, groups.height_datablock(node_groups.HeightSource(**h))
+
+
+def coverage(material, cam, scene, uv_map="", units="UV", max_points=MAX_POINTS):
+    """(pixels, distances): how many pixels of `cam`'s render the material covers, and the distances
+    of up to max_points samples of them from the camera; (0, empty) where the camera does not see it."""
+    _, samples = view_samples_far(material, cam, scene, uv_map, max_points, units=units)
+    if samples is None:
+        return 0.0, np.zeros(0)
+    return samples[4], samples[3]
 
 
 def predict_error(material, cameras=None, scene=None, max_points=MAX_POINTS):

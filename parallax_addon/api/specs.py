@@ -59,12 +59,14 @@ def apply_spec(material, spec, height=None):
         lod_distance=spec.get("lod_distance"),
         **options,
     )
-    if spec.get("true_displacement"):
-        try:
+    try:
+        if spec.get("band"):  # specs written before bands have none
+            materials.update(material, band=spec["band"])
+        if spec.get("true_displacement"):
             materials.use_true_displacement(material, True, dicing_rate=spec.get("dicing_rate"))
-        except ParallaxError:
-            materials.remove(material)  # all or nothing
-            raise
+    except ParallaxError:
+        materials.remove(material)  # all or nothing
+        raise
     return node
 
 
