@@ -10,8 +10,9 @@ Variants: the material with the trace compiled away (Parallax 0), 1 px displacem
 removed, as timing probes (results wrong, work per layer not): the image read (the UV fed to the
 flip instead), the convention flip and clamp, the Prev mix; and one-read parallax with its two Bump
 nodes (the surface view's UV gradients) cut. Then the configs given (default: the cheapest within
-p95 0.5 texel on the close-up per bench, for the map). Prints READ_COST_S for api/optimize.py: CPU
-seconds per layer per million shading points (the covered pixels times the samples).
+p95 0.5 texel on the close-up per bench, for the map). Prints READ_COST_S and TRACE_COST_S for
+api/optimize.py: CPU seconds per layer, and of a one-read trace, per million shading points (the
+covered pixels times the samples).
 """
 
 import argparse
@@ -163,6 +164,8 @@ def main():
     covered = _covered(scene, mat, obj)
     points = covered * SAMPLES / 1e6
     print(f"covered pixels {covered}; READ_COST_S = {c / 1e3 / points:.4f} (CPU s per read per 1e6 shading points)")
+    trace = (med["parallax"][1] - med["no trace (Parallax 0)"][1]) / points
+    print(f"TRACE_COST_S = {trace:.3f} (parallax against no trace, CPU s per 1e6 shading points)")
 
 
 def _covered(scene, mat, obj):

@@ -16,9 +16,10 @@ the near points are seen steeper and need fewer layers. d1 is tried at the quart
 points' distances, both sides; the band that saves the most reads over the sampled points wins, its
 config found as above over its own points only.
 
-Time saved: the reads saved per shading point, over the render camera's pixels of the material (each
-at its distance: the near config, the band's or none beyond the switch), times the scene's samples and
-READ_COST_S, the measured cost of one height read (with its layer's arithmetic) per shading point.
+Time saved: a cost model over the render camera's pixels of the material, each at its distance (the
+config, the band's, or flat beyond the switch): a traced shading point costs TRACE_COST_S (the view,
+the offset and one read) plus READ_COST_S per further read (a layer or refinement step), a flat one
+nothing; times the scene's samples. Both constants were measured once (CPU seconds of Cycles).
 """
 
 import math
@@ -41,6 +42,9 @@ BAND_QUANTILES = (0.25, 0.5, 0.75)  # where a band may start, among the sampled 
 # (the close-up, POM 36 against POM 4 interleaved, CPU time of the render process: 23.2 ms per layer
 # at 8 samples over 35943 pixels; Cycles CPU, AMD EPYC, 2 shared cores).
 READ_COST_S = 0.0807
+# CPU seconds of a traced shading point with one read (plain parallax against the trace compiled
+# away, same command and run: 160 ms at 8 samples over 35943 pixels), per million shading points.
+TRACE_COST_S = 0.557
 FRAMES = 5  # frames sampled over the scene's range (first and last included)
 _FAR_OFF = 1e-6  # lod_distance that makes every point flat: the switch's way of turning parallax off
 
@@ -267,24 +271,25 @@ def _band(mat, s, height, best, budget, cameras, scene, frames, lod_distance):
     return chosen
 
 
-def reads_at(config, distances):
-    """Height reads per shading point at each of `distances` for a report's settings (`config`: reads,
-    lod_distance, band and band_reads as optimize reports them)."""
+def cost_at(config, distances):
+    """Predicted CPU seconds per million shading points at each of `distances` for a report's settings
+    (`config`: reads, lod_distance, band and band_reads as optimize reports them): 0 where flat."""
     reads = np.full(len(distances), float(config["reads"]))
     band = config.get("band")
     if band:
         near = distances < band["distance"]
         reads[near if band.get("side") == "near" else ~near] = config["band_reads"]
+    cost = TRACE_COST_S + (reads - 1.0) * READ_COST_S
     if config.get("lod_distance"):
-        reads[distances >= config["lod_distance"]] = 0.0
-    return reads
+        cost[distances >= config["lod_distance"]] = 0.0
+    return np.where(reads > 0, cost, 0.0)
 
 
 def predicted_seconds(material, scene, config, s=None, frames=None):
-    """Predicted Cycles CPU seconds per rendered frame that the height reads of `config` cost on
-    `material` (reads_at over the render camera's pixels of it, times the scene's samples and
-    READ_COST_S), averaged over the frames (default: the current one). `s`: the material's settings
-    as prediction.applied gives them (default: read them). 0 without an active camera."""
+    """Predicted Cycles CPU seconds per rendered frame that the trace of `config` costs on `material`
+    (cost_at over the render camera's pixels of it, times the scene's samples), averaged over the
+    frames (default: the current one). `s`: the material's settings as prediction.applied gives them
+    (default: read them). 0 without an active camera."""
     cam = scene.camera
     if cam is None:
         return 0.0
@@ -297,8 +302,8 @@ def predicted_seconds(material, scene, config, s=None, frames=None):
         for f in frames or [current]:
             scene.frame_set(f)
             pixels, dist = prediction.coverage(material, cam, scene, s.uv_map, s.units)
-            mean_reads = float(np.mean(reads_at(config, dist))) if len(dist) else 0.0
-            total.append(pixels * samples * mean_reads * READ_COST_S / 1e6)
+            mean_cost = float(np.mean(cost_at(config, dist))) if len(dist) else 0.0
+            total.append(pixels * samples * mean_cost / 1e6)
     finally:
         scene.frame_set(current)
     return float(np.mean(total))

@@ -3,9 +3,11 @@ materials at different distances.
 
 Five 4 m floor tiles in a row away from a camera 1.7 m up (nearest 2 m, farthest about 40 m), each with
 its own copy of the bench's lit bricks material, all at POM 64 in Object units (4 cm); a sun, no
-bounces, 256 x 144 px, 8 samples. Renders with every material at POM 64 and with what api.optimize
-(0.5 texel, 0.5 px) chose, in turns over `repeats` rounds (medians). The error is the prediction's
-(the report's p95 per material, against the exact numpy hit).
+bounces, 256 x 144 px, 8 samples. Renders with every material at POM 64, with what api.optimize
+(0.5 texel, 0.5 px) chose but without its distance bands, and with them, in turns over `repeats`
+rounds (medians of wall and CPU time). The error is the prediction's (the report's p95 per material,
+against the exact numpy hit). The time saved optimize predicts (CPU seconds, its cost model) is set
+beside the CPU time measured.
 """
 
 import json
@@ -55,7 +57,7 @@ def run(out="out/bench", samples=8, repeats=3):
     optimize_s = time.perf_counter() - t0
     after = {m.name: api.settings(m) for m in mats}
 
-    def use(settings):
+    def use(settings, bands=True):
         for m in mats:
             s = settings[m.name]
             api.update(
@@ -64,25 +66,33 @@ def run(out="out/bench", samples=8, repeats=3):
                 layers=max(s["layers"], 1),
                 refine_steps=s["refine_steps"],
                 lod_distance=s["lod_distance"] or 0,
+                band=s["band"] if bands else None,
             )
 
-    times = {"POM 64": [], "optimized": []}
+    runs = (("POM 64", before, True), ("optimized, no bands", after, False), ("optimized", after, True))
+    times = {label: [] for label, _, _ in runs}
+    cpu = {label: [] for label, _, _ in runs}
     bpy.ops.render.render(write_still=False, scene=scene.name)  # warm-up
     for _ in range(repeats):
-        for label, settings in (("POM 64", before), ("optimized", after)):
-            use(settings)
-            t = time.perf_counter()
+        for label, settings, bands in runs:
+            use(settings, bands)
+            t, c = time.perf_counter(), time.process_time()
             bpy.ops.render.render(write_still=False, scene=scene.name)
             times[label].append(time.perf_counter() - t)
+            cpu[label].append(time.process_time() - c)
     medians = {k: statistics.median(v) for k, v in times.items()}
+    cpu_medians = {k: statistics.median(v) for k, v in cpu.items()}
+    predicted = sum(r.get("seconds_saved", 0.0) for r in reports)
+    measured = cpu_medians["POM 64"] - cpu_medians["optimized"]
     lines = [
-        "| material | before | after | predicted p95 (tx) | distance switch (m) | reads saved |",
-        "|---|---|---|---|---|---|",
+        "| material | before | after | band | predicted p95 (tx) | distance switch (m) | reads saved "
+        "| predicted CPU s saved |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in reports:
         a = r.get("after", {})
         lines.append(
-            "| {} | {} {} | {} | {} | {} | {} |".format(
+            "| {} | {} {} | {} | {} | {} | {} | {} | {} |".format(
                 r["material"],
                 r["before"]["method"],
                 r["before"]["layers"],
@@ -91,20 +101,42 @@ def run(out="out/bench", samples=8, repeats=3):
                 else "{} {}".format(a["method"], a["layers"])
                 if a
                 else "unchanged: {}".format(r.get("reason", "")),
+                _band_text(r.get("band"), r.get("band_p95")),
                 "{:.3f}".format(r["p95"]) if "p95" in r else "-",
                 "{:.1f}".format(r["lod_distance"]) if r.get("lod_distance") and not r.get("parallax_off") else "-",
                 r.get("reads_saved", 0),
+                "{:.3f}".format(r.get("seconds_saved", 0.0)),
             )
         )
     lines.append("")
+    for label in medians:
+        lines.append(
+            "render {}: {:.2f} s wall ({:.2f}x), {:.2f} s CPU ({:.2f}x)".format(
+                label,
+                medians[label],
+                medians[label] / medians["POM 64"],
+                cpu_medians[label],
+                cpu_medians[label] / cpu_medians["POM 64"],
+            )
+        )
     lines.append(
-        "render: POM 64 {:.2f} s, optimized {:.2f} s ({:.2f}x); optimize took {:.1f} s".format(
-            medians["POM 64"], medians["optimized"], medians["optimized"] / medians["POM 64"], optimize_s
+        "CPU seconds saved: predicted {:.2f}, measured {:.2f} ({:.0%} of measured); optimize took {:.1f} s".format(
+            predicted, measured, predicted / measured if measured else float("nan"), optimize_s
         )
     )
     print("\n".join(lines))
-    print(json.dumps(times), file=sys.stderr)
+    print(json.dumps({"wall": times, "cpu": cpu}), file=sys.stderr)
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "optimize.json"), "w") as f:
-        json.dump({"reports": reports, "times": times, "optimize_s": optimize_s}, f, indent=1)
+        json.dump({"reports": reports, "times": times, "cpu": cpu, "optimize_s": optimize_s}, f, indent=1)
     return medians
+
+
+def _band_text(band, p95):
+    """The band column: its config, which side of which distance, its predicted p95."""
+    if not band:
+        return "-"
+    where = "nearer than" if band["side"] == "near" else "from"
+    refine = "+{}".format(band["refine_steps"]) if band["refine_steps"] else ""
+    config = "{} {}{}".format(band["method"], band["layers"], refine)
+    return "{} {} {:.1f} m (p95 {:.3f})".format(config, where, band["distance"], p95)
