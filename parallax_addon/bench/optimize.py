@@ -98,7 +98,7 @@ def run(out="out/bench", samples=8, repeats=3):
                 r["before"]["layers"],
                 "flat (parallax off)"
                 if r.get("parallax_off")
-                else "{} {}".format(a["method"], a["layers"])
+                else "{} {}{}".format(a["method"], a["layers"], "+{}".format(a["refine_steps"]) if a["refine_steps"] else "")
                 if a
                 else "unchanged: {}".format(r.get("reason", "")),
                 _band_text(r.get("band"), r.get("band_p95")),

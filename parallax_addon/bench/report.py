@@ -12,6 +12,7 @@ from .. import numpy_parallax as npx
 from .. import render
 
 TARGET_P95 = 0.5  # texels
+CLOSEUP_RATIO = 0.6  # the issue's goal: the close-up's cheapest config within budget against 1 px displacement
 
 
 def machine():
@@ -48,8 +49,8 @@ def write(out, rows, columns, targets, machine):
 
 def targets(rows):
     """Per scene and height: the cheapest parallax config with UV p95 <= 0.5 texel, against the
-    issue's bars (floor: <= 1/2 the time and <= 1/4 the memory of 0.5 px displacement; close-up: no
-    slower than 1 px displacement)."""
+    issue's bars (floor: <= 1/2 the time and <= 1/4 the memory of 0.5 px displacement; close-up: at
+    most CLOSEUP_RATIO the time of 1 px displacement)."""
     found = []
     for key in sorted({(r["scene"], r["height"]) for r in rows}):
         group = [r for r in rows if (r["scene"], r["height"]) == key]
@@ -83,8 +84,8 @@ def _target(key, group, ref, coarse, column):
         t["bar"] = "time <= 0.5x and memory <= 0.25x of 0.5 px displacement"
         t["met"] = bool(best) and t["time_vs_0.5px"] <= 0.5 and (t["mem_vs_0.5px"] or 0) <= 0.25
     elif key[0] == "closeup":
-        t["bar"] = "no slower than 1 px displacement"
-        t["met"] = bool(best) and t["time_vs_1px"] <= 1.0
+        t["bar"] = "at most {:g}x the time of 1 px displacement".format(CLOSEUP_RATIO)
+        t["met"] = bool(best) and t["time_vs_1px"] <= CLOSEUP_RATIO
     else:
         t["bar"] = (
             "none (curved surfaces; the issue's goal, p95 0.5 on bricks and 1.0 on toybox, is read off the table)"

@@ -35,7 +35,8 @@ FULL_CONFIGS = (
     + [("pom", n, 0) for n in (2, 3, 4, 6, 8, 12, 16, 24, 32, 64, 128)]
     + [("relief", 4, 3), ("relief", 8, 6), ("relief", 16, 6), ("relief", 32, 6)]
     # the cheapest layered configs: the close-up's fastest config within budget is among them
-    + [("secant", 2, 1), ("secant", 2, 2), ("secant", 3, 1), ("secant", 3, 2), ("secant", 4, 2), ("secant", 6, 2)]
+    + [("secant", 1, 1), ("secant", 1, 2), ("secant", 2, 1), ("secant", 2, 2), ("secant", 3, 1), ("secant", 3, 2)]
+    + [("secant", 4, 2), ("secant", 6, 2)]
     + [("secant", n, 3) for n in (4, 8, 12, 16, 32)]
 )
 # Options as label suffixes: N lights the material with the group's Normal output instead of the
