@@ -98,7 +98,7 @@ def run(out="out/bench", samples=8, repeats=3):
                 r["before"]["layers"],
                 "flat (parallax off)"
                 if r.get("parallax_off")
-                else "{} {}{}".format(a["method"], a["layers"], "+{}".format(a["refine_steps"]) if a["refine_steps"] else "")
+                else _config_text(a)
                 if a
                 else "unchanged: {}".format(r.get("reason", "")),
                 _band_text(r.get("band"), r.get("band_p95")),
@@ -132,11 +132,15 @@ def run(out="out/bench", samples=8, repeats=3):
     return medians
 
 
+def _config_text(settings):
+    refine = "+{}".format(settings["refine_steps"]) if settings["refine_steps"] else ""
+    return "{} {}{}".format(settings["method"], settings["layers"], refine)
+
+
 def _band_text(band, p95):
     """The band column: its config, which side of which distance, its predicted p95."""
     if not band:
         return "-"
     where = "nearer than" if band["side"] == "near" else "from"
-    refine = "+{}".format(band["refine_steps"]) if band["refine_steps"] else ""
-    config = "{} {}{}".format(band["method"], band["layers"], refine)
+    config = _config_text(band)
     return "{} {} {:.1f} m (p95 {:.3f})".format(config, where, band["distance"], p95)
