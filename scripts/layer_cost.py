@@ -29,7 +29,7 @@ from parallax_addon import api, render  # noqa: E402
 from parallax_addon.bench import setups  # noqa: E402
 
 # The cheapest configs within p95 0.5 texel of the 0.5 px render on the close-up (bench, this branch).
-CHEAPEST = {"bricks": ["pom 3", "secant 2+1", "pom 4"], "toybox": ["secant 3+1", "secant 2+2", "pom 4"]}
+CHEAPEST = {"bricks": ["secant 1+1", "secant 1+2", "pom 3"], "toybox": ["secant 1+2", "secant 2+2", "pom 4"]}
 SAMPLES = 8
 
 

@@ -79,6 +79,7 @@ def _target(key, group, ref, coarse, column):
         "time_vs_0.5px": best["render_s"] / ref["render_s"] if best else None,
         "mem_vs_0.5px": best["cycles_mem_mb"] / ref["cycles_mem_mb"] if best and ref["cycles_mem_mb"] else None,
         "time_vs_1px": best["render_s"] / coarse["render_s"] if best else None,
+        "cpu_vs_1px": best["render_cpu_s"] / coarse["render_cpu_s"] if best else None,
     }
     if key[0] == "floor":
         t["bar"] = "time <= 0.5x and memory <= 0.25x of 0.5 px displacement"
@@ -114,7 +115,8 @@ def print_targets(found):
         print(
             f"  {t['scene']:8} {t['height']:7} {against}: {t['config']:14} p95 {t['uv_p95']:.3f}: "
             f"time {t['time_vs_0.5px']:.2f}x of 0.5 px, "
-            f"{t['time_vs_1px']:.2f}x of 1 px; memory {mem} of 0.5 px  [{verdict}: {t['bar']}]"
+            f"{t['time_vs_1px']:.2f}x of 1 px (CPU {t['cpu_vs_1px']:.2f}x); memory {mem} of 0.5 px  "
+            f"[{verdict}: {t['bar']}]"
         )
 
 
@@ -236,14 +238,15 @@ def markdown(out, rows, found, machine, configs=README_CONFIGS):
     lines += [
         "",
         "| scene | height | against | cheapest config with p95 <= 0.5 tx | time vs 0.5 px | time vs 1 px "
-        "| memory vs 0.5 px | bar | met |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| CPU time vs 1 px | memory vs 0.5 px | bar | met |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for t in found:
         lines.append(
             f"| {t['scene']} | {t['height']} | {'0.5 px render' if t['against'] == 'uv_p95' else 'exact hit'} "
             f"| {t['config'] or 'none'} | {f(t['time_vs_0.5px'], '.2f')} | {f(t['time_vs_1px'], '.2f')} "
-            f"| {f(t['mem_vs_0.5px'], '.3f')} | {t['bar']} | {({True: 'yes', False: 'no', None: '-'})[t['met']]} |"
+            f"| {f(t['cpu_vs_1px'], '.2f')} | {f(t['mem_vs_0.5px'], '.3f')} | {t['bar']} "
+            f"| {({True: 'yes', False: 'no', None: '-'})[t['met']]} |"
         )
     with open(os.path.join(out, "bench.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")

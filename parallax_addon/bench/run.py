@@ -81,6 +81,7 @@ COLUMNS = [
     "shaded_psnr_db",
     "shadow_bound_psnr_db",
     "render_s",
+    "render_cpu_s",
     "render_s_all",
     "cycles_mem_mb",
     "nodes",
@@ -121,22 +122,27 @@ def _render_exact(scene, material, obj):
     return px
 
 
-def _timed(scene, material, obj, samples, repeats):
-    """Median wall time of full renders (sync, tessellation, BVH and shading) and Cycles' peak memory."""
+def _timed(scene, material, obj, samples, repeats, cpu=None):
+    """Median wall time of full renders (sync, tessellation, BVH and shading) and Cycles' peak memory.
+    `cpu`: a list that gets the median CPU time of this process (Cycles' threads included), which
+    load from other jobs on a shared machine disturbs less than the wall clock."""
     obj.data.materials.clear()
     obj.data.materials.append(material)
     scene.cycles.samples = samples
     stats = Stats()
     bpy.app.handlers.render_stats.append(stats)
-    times = []
+    times, cpu_times = [], []
     try:
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             bpy.ops.render.render(write_still=False, scene=scene.name)
             times.append(time.perf_counter() - t0)
+            cpu_times.append(time.process_time() - c0)
     finally:
         bpy.app.handlers.render_stats.remove(stats)
         scene.cycles.samples = 1
+    if cpu is not None:
+        cpu.append(statistics.median(cpu_times))
     return statistics.median(times), times, stats.peak_mb
 
 
@@ -296,7 +302,8 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
         probe = scenes.uv_probe(mat)
         uv = _render_exact(scene, probe, obj)
         bpy.data.materials.remove(probe)
-        t, times, mem = _timed(scene, mat, obj, samples, repeats)
+        cpu = []
+        t, times, mem = _timed(scene, mat, obj, samples, repeats, cpu)
         spec = None if dicing else api.group_spec(api.parallax_node(mat).node_tree)
         return (
             dict(
@@ -312,6 +319,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
                 shadow_steps=0,
                 dicing_px=dicing,
                 render_s=t,
+                render_cpu_s=cpu[0],
                 render_s_all=";".join(f"{x:.3f}" for x in times),
                 cycles_mem_mb=mem,
                 nodes=_material_nodes(mat),
