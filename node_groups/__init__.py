@@ -84,7 +84,8 @@ def sampler_source(group):
 
     if group is None or group.get(trees.KIND_PROP) != "height_sampler" or trees.SETTINGS_PROP not in group:
         return None
-    return HeightSource(**json.loads(group[trees.SETTINGS_PROP]))
+    settings = json.loads(group[trees.SETTINGS_PROP])  # the march's sampler has a "clamp" too
+    return HeightSource(**{k: v for k, v in settings.items() if k in HeightSource.__dataclass_fields__})
 
 
 def is_current(group):

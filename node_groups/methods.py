@@ -18,10 +18,16 @@ SHELL_OUTPUT = ("Shell", "FLOAT", None)  # with GroupSpec.curvature only: 0 wher
 def build(spec: GroupSpec, group=None):
     """Get or build the group for `spec`. With `group`, rebuild that group in place for `spec`."""
     spec.validate()
-    sampler = parts.height_sampler(spec.height)
+    # The flat layer march reads unclamped and clamps what it ends with (parts.height_sampler); the
+    # clamped sampler serves every other read, and is built only where one is made (no orphan group).
+    flat_march = spec.method in LAYERED and not spec.curvature
+    march = parts.height_sampler(spec.height, clamp=False) if flat_march else None
+    other_reads = not flat_march or spec.shading_normal or spec.shadow
+    other_reads = other_reads or (spec.method in REFINED and spec.refine_steps)
+    sampler = parts.height_sampler(spec.height) if other_reads else None
     view = parts.tangent_view(spec.uv_map) if spec.units == "UV" else parts.surface_view(spec.units)
     unrolled = spec.loop_used == "UNROLL"  # else zones.py builds the loops, from the same step nodes
-    step = parts.layer_step(sampler) if spec.method in LAYERED and not spec.curvature and unrolled else None
+    step = parts.layer_step(march) if march is not None and unrolled else None
     chunks = {}
     if step is not None:
         full, rest = divmod(spec.steps, parts.CHUNK)
@@ -35,7 +41,7 @@ def build(spec: GroupSpec, group=None):
     shade = shadow.shadow_step(sampler) if spec.shadow else None
 
     def fill(t):
-        _build_top(t, spec, sampler, view, chunks, refiner, normal, bent, shade)
+        _build_top(t, spec, sampler, view, chunks, refiner, normal, bent, shade, march)
 
     outputs = OUTPUTS + ([NORMAL_OUTPUT] if normal else []) + ([SHELL_OUTPUT] if bent else [])
     inputs = INPUTS + ([shadow.LIGHT_INPUT, shadow.SOFTNESS_INPUT] if shade else [])
@@ -55,7 +61,7 @@ def _normal_parts(spec, sampler):
     return frame, parts.relief_normal(sampler, parts.normal_step(spec.height))
 
 
-def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, shade=None):
+def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, shade=None, march=None):
     uv0, scale, ref = t.i("UV"), t.i("Scale"), t.i("Reference")
 
     def end(col, uv, depth, inside=None):  # every branch ends here: edge mask, Normal, Shadow, Parallax switch
@@ -114,7 +120,7 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, 
     t.at(4, 0)
     ld = t.math("DIVIDE", 1.0, n)
     neg_delta = t.vmath("SCALE", t.vmath("DIVIDE", p, n), scale=-1.0)
-    d0 = t.group(sampler, start).outputs[0]
+    d0 = t.group(march, start).outputs[0]
     t.end_frame()
 
     t.begin_frame(f"Layers ({spec.steps})")
@@ -126,7 +132,7 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, 
         if spec.dynamic:  # per pixel, for EEVEE: enough steps to pass depth 1 (+1 for float32 rounding)
             t.at(4, 2)
             count = t.math("MINIMUM", t.math("ADD", t.math("CEIL", n), 1.0), float(spec.steps))
-        state = zones.march(t.at(col, 0), sampler, state, count, ld, neg_delta)
+        state = zones.march(t.at(col, 0), march, state, count, ld, neg_delta)
         col, remaining = t.col, 0
     while remaining:
         count = parts.CHUNK if remaining >= parts.CHUNK else remaining
@@ -142,6 +148,9 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, 
     if spec.method == "steep":
         end(col, uv, depth_t)
         return
+    t.at(col, 2)
+    d, prev = parts.clamp_depth(t, d), parts.clamp_depth(t, prev)
+    col += 1
 
     if spec.method == "pom":
         t.begin_frame("Occlusion interpolation")

@@ -237,11 +237,12 @@ def relief_normal(sampler, step):
     )
 
 
-def read_height(t, height, uv, top=0.0):
+def read_height(t, height, uv, top=0.0, clamp=True):
     """Add the nodes that read one height sample at `uv` (a socket or None: the node's own default)
     to the tree `t` writes; return the output socket. The one place a map is read:
     top=0.0 gives the normalised depth the trace uses (0 = top of the relief), top=1.0 the height a
-    Displacement node takes (1 = top), both clamped to [0, 1] like the numpy HeightField."""
+    Displacement node takes (1 = top), both clamped to [0, 1] like the numpy HeightField; clamp=False
+    leaves the clamp out (HeightField.unclamped), for the layer march (see height_sampler)."""
     flip = (height.convention == "HEIGHT") != bool(height.invert)  # raw 1 is the top: depth = 1 - raw
     a, b = (-1.0, 1.0) if flip else (1.0, 0.0)
     if top:
@@ -271,17 +272,23 @@ def read_height(t, height, uv, top=0.0):
             raise SpecError("height node group {!r} does not exist; create it or pick another".format(height.group))
         raw = t.group(source, uv).outputs[0]
     t.at(col + 2, 0)
-    return t.math("MULTIPLY_ADD", raw, a, b, clamp=True)
+    return t.math("MULTIPLY_ADD", raw, a, b, clamp=clamp)
 
 
-def height_sampler(height):
-    """UV -> depth for an image or a procedural group (read_height as a group)."""
+def height_sampler(height, clamp=True):
+    """UV -> depth for an image or a procedural group (read_height as a group). clamp=False: the
+    layer march's sampler. Its only use of a depth is `T < D` with T in [0, 1), which the clamp to
+    [0, 1] cannot change, so the march reads unclamped and clamps the D and Prev it ends with
+    (clamp_depth): one node fewer per layer (Cycles runs a Math node's clamp as a node of its own;
+    about 6% of a layer, scripts/layer_cost.py), the same results bit for bit while T stays below 1."""
 
     def build(t):
         t.at(0, 0)
-        t.output(3, Depth=read_height(t, height, t.i("UV")))
+        t.output(3, Depth=read_height(t, height, t.i("UV"), clamp=clamp))
 
     settings = {k: getattr(height, k) for k in height.__dataclass_fields__}
+    if not clamp:  # the clamped sampler's key stays what it was
+        settings["clamp"] = False
     return trees.ensure_group(
         "height_sampler",
         settings,
@@ -290,6 +297,15 @@ def height_sampler(height):
         outputs=[("Depth", "FLOAT", None)],
         build=build,
     )
+
+
+def clamp_depth(t, depth):
+    """A depth the unclamped sampler read, clamped to [0, 1] as read_height clamps it."""
+    node = t.add("ShaderNodeClamp", clamp_type="MINMAX")
+    t.set(node.inputs["Value"], depth)
+    node.inputs["Min"].default_value = 0.0
+    node.inputs["Max"].default_value = 1.0
+    return node.outputs[0]
 
 
 _STEP_IO = [("UV", "VECTOR", None), ("T", "FLOAT", 0.0), ("D", "FLOAT", 0.0), ("Prev", "FLOAT", 0.0)]

@@ -120,8 +120,17 @@ class HeightField:
         return np.array([w, h], dtype=np.float64)
 
     def __call__(self, uv):
+        return clamp_depth(self.unclamped(uv))
+
+    def unclamped(self, uv):
+        """The depth before the clamp to [0, 1], as the layer march's sampler reads it."""
         raw = sample_image(self.values, uv, self.interpolation, self.extension)
-        return np.clip(raw * self.a + self.b, F32(0.0), F32(1.0)).astype(F32)
+        return (raw * self.a + self.b).astype(F32)
+
+
+def clamp_depth(depth):
+    """A depth clamped to [0, 1] (node_groups.parts.clamp_depth)."""
+    return np.clip(depth, F32(0.0), F32(1.0)).astype(F32)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -213,13 +222,15 @@ def _march(depth_at, uv_start, p, n_layers, steps, read_last=True, counts=None):
 
     Each step is active while the current layer is above the surface (t < d); an inactive step leaves
     the state unchanged, so the loop behaves as if it had stopped. `counts` (N,): each point runs only
-    its own number of steps (a dynamic group's per-pixel loop), the rest inactive.
+    its own number of steps (a dynamic group's per-pixel loop), the rest inactive. It reads unclamped
+    depths (a HeightField's `unclamped`, as the groups' march does) and clamps the d and prev it returns.
     """
+    read = getattr(depth_at, "unclamped", depth_at)
     ld = (F32(1.0) / n_layers).astype(F32)
     neg_delta = (-(p / n_layers[:, None])).astype(F32)
     uv = uv_start.copy()
     t = np.zeros_like(ld)
-    d = depth_at(uv)
+    d = read(uv)
     prev = np.zeros_like(ld)
     reads = 1
     for k in range(steps):
@@ -228,9 +239,9 @@ def _march(depth_at, uv_start, p, n_layers, steps, read_last=True, counts=None):
         uv = (neg_delta * active[:, None] + uv).astype(F32)
         t = (ld * active + t).astype(F32)
         if read_last or k < steps - 1:
-            d = depth_at(uv)
+            d = read(uv)
             reads += 1
-    return uv, t, d, prev, ld, neg_delta, reads
+    return uv, t, clamp_depth(d), clamp_depth(prev), ld, neg_delta, reads
 
 
 def _refine(depth_at, uv_start, p, t_a, g_a, t_b, g_b, steps, kind):

@@ -5,14 +5,15 @@ jobs on the machine hits them alike; medians over the rounds, wall clock and thi
 
     .venv/bin/python scripts/layer_cost.py [--map bricks|toybox] [--rounds 5] [--configs "pom 3" ...]
 
-Variants: the material with the trace compiled away (Parallax 0), 1 px displacement, POM 4 and POM 36
-(their difference over 32 layers is the cost of a layer), and POM 36 with one part of every layer
-removed, as timing probes (results wrong, work per layer not): the image read (the UV fed to the
-flip instead), the convention flip and clamp, the Prev mix; and one-read parallax with its two Bump
-nodes (the surface view's UV gradients) cut. Then the configs given (default: the cheapest within
-p95 0.5 texel on the close-up per bench, for the map). Prints READ_COST_S and TRACE_COST_S for
-api/optimize.py: CPU seconds per layer, and of a one-read trace, per million shading points (the
-covered pixels times the samples).
+Variants: the material with the trace compiled away (Parallax 0), 1 px displacement, POM 4 and POM
+36 (their difference over 32 layers is the cost of a layer; both again with the clamp on every read,
+as the march was before it read unclamped), and POM 36 with one part of every layer removed, as
+probes (results wrong, work per layer not): the image read (the UV fed to the flip instead), the
+convention flip and clamp, the Prev mix; and one-read parallax with its two Bump nodes (the surface
+view's UV gradients) cut. Then the configs given (default: the cheapest within p95 0.5 texel on the
+close-up per bench, for the map). Prints READ_COST_S and TRACE_COST_S for api/optimize.py: CPU
+seconds per layer, and of a one-read trace, per million shading points (the covered pixels times the
+samples).
 """
 
 import argparse
@@ -68,6 +69,14 @@ def _no_flip(top):
         g.links.new(tex.outputs["Color"], _ends(g)[1].inputs[0])
 
 
+def _clamp_each_read(top):
+    """The march as it was before its sampler dropped the clamp (parts.height_sampler)."""
+    for g in _inner(top, ".PX Height"):
+        for n in g.nodes:
+            if n.bl_idname == "ShaderNodeMath":
+                n.use_clamp = True
+
+
 def _no_prev(top):
     for g in _inner(top, ".PX Layer Step"):
         given, out = _ends(g)
@@ -119,6 +128,8 @@ def main():
         variant("pom 4", "pom", 4, loop="UNROLL"),
         variant("pom 36", "pom", 36, loop="UNROLL"),
         variant("pom 36 zone", "pom", 36, loop="ZONE"),
+        variant("pom 4, clamp per read (before)", "pom", 4, probe=_clamp_each_read, loop="UNROLL"),
+        variant("pom 36, clamp per read (before)", "pom", 36, probe=_clamp_each_read, loop="UNROLL"),
         variant("pom 36, no image read (probe)", "pom", 36, probe=_no_read, loop="UNROLL"),
         variant("pom 36, no flip/clamp (probe)", "pom", 36, probe=_no_flip, loop="UNROLL"),
         variant("pom 36, no Prev mix (probe)", "pom", 36, probe=_no_prev, loop="UNROLL"),
@@ -155,7 +166,8 @@ def main():
         return ((med[b][0] - med[a][0]) / layers * 1e3, (med[b][1] - med[a][1]) / layers * 1e3)
 
     w, c = per_layer("pom 4", "pom 36", 32)
-    print(f"per layer: {w:.1f} ms wall, {c:.1f} ms CPU")
+    wb, cb = per_layer("pom 4, clamp per read (before)", "pom 36, clamp per read (before)", 32)
+    print(f"per layer: {w:.1f} ms wall, {c:.1f} ms CPU; with the clamp per read as before: {wb:.1f} / {cb:.1f}")
     for probe in ("no image read", "no flip/clamp", "no Prev mix"):
         label = f"pom 36, {probe} (probe)"
         saved = (med["pom 36"][1] - med[label][1]) / 36 * 1e3

@@ -131,3 +131,21 @@ def test_per_point_scale_and_reference_equal_one_call_each(field):
             "secant", uv[i : i + 1], view[i : i + 1], field, scale[i], layers=8, refine_steps=3, reference=ref[i]
         )
         assert (both.uv[i] == one.uv[0]).all() and both.depth[i] == one.depth[0]
+
+
+@pytest.mark.parametrize("method", ["steep", "pom", "relief", "secant"])
+def test_the_unclamped_march_equals_the_clamped_one(method):
+    """The march reads unclamped depths and clamps what it ends with (parts.height_sampler): with a
+    fixed layer count T stays below 1, so even a float map far outside [0, 1] traces bit for bit as
+    a march that clamps every read (the bound __call__ has no `unclamped`)."""
+    rng = np.random.default_rng(3)
+    for convention in ("HEIGHT", "DEPTH"):
+        field = npx.HeightField((rng.random((24, 24)) * 3.0 - 1.0).astype(F), convention=convention)
+        assert (field.unclamped(rng.random((64, 2))) > 1).any() and (field.unclamped(rng.random((64, 2))) < 0).any()
+        uv = rng.random((4000, 2)).astype(F)
+        view = np.column_stack([rng.normal(size=(4000, 2)), rng.uniform(0.05, 1.0, 4000)]).astype(F)
+        for layers in (1, 3, 8, 32):
+            a = npx.trace(method, uv, view, field, 0.1, layers=layers, refine_steps=3)
+            b = npx.trace(method, uv, view, field.__call__, 0.1, layers=layers, refine_steps=3)
+            np.testing.assert_array_equal(a.uv, b.uv)
+            np.testing.assert_array_equal(a.depth, b.depth)
