@@ -413,10 +413,12 @@ class PARALLAX_OT_optimize_scene(bpy.types.Operator):
             s.layers = r["after"]["layers"] or s.layers  # 0: a single-tap method has none
             s.refine_steps = r["after"]["refine_steps"]
         saved = sum(r["reads_saved"] for r in changed)
+        seconds = sum(r.get("seconds_saved", 0.0) for r in changed)
         self.report(
             {"INFO"},
-            "Optimize for Scene: {} of {} materials changed, {} height reads per shading point saved".format(
-                len(changed), len(reports), saved
+            "Optimize for Scene: {} of {} materials changed, {} height reads per shading point saved, "
+            "about {:.2f} s of Cycles CPU time per frame (predicted)".format(
+                len(changed), len(reports), saved, seconds
             ),
         )
         return {"FINISHED"}
