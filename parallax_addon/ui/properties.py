@@ -326,6 +326,7 @@ def pending_changes(material):
     applied.pop("unrouted")  # a report about the material, not a setting
     applied.pop("traced_bumps")  # a report too
     applied.pop("lod_distance")  # set through the API (lod_distance=), not from the panel
+    applied.pop("band")  # likewise (band=, or Optimize for Scene)
     softness, light = applied.pop("shadow_softness"), applied.pop("light")
     wanted.pop("uv_map")  # settings() reports the map the material reads, whatever the units
     wanted.setdefault("shading_normal", False)  # canonical() leaves these out when off
