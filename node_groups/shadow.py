@@ -11,10 +11,10 @@ exceeds SHADOW_BIAS (falloff 1). SOFT: 1 - Softness x it, clamped, with a fallof
 first step to 1/steps at the last (Tatarchuk 2006)."""
 
 from . import parts, trees
-from .spec import MIN_VIEW_Z, SHADOW_BIAS
+from .spec import DEFAULT_SHADOW_SOFTNESS, MIN_VIEW_Z, SHADOW_BIAS
 
 LIGHT_INPUT = ("Light", "VECTOR", (0.0, 0.0, 1.0))  # world space, toward the light; the API keeps it current
-SOFTNESS_INPUT = ("Shadow Softness", "FLOAT", 20.0)  # SOFT: how dark one unit of normalised height above the ray is
+SOFTNESS_INPUT = ("Shadow Softness", "FLOAT", DEFAULT_SHADOW_SOFTNESS)
 SHADOW_OUTPUT = ("Shadow", "FLOAT", None)
 _STATE = [("UV", "VECTOR", None), ("T", "FLOAT", 0.0), ("Occ", "FLOAT", 0.0), ("F", "FLOAT", 1.0)]
 _CONST = [("Delta", "VECTOR", None), ("LD", "FLOAT", 0.0), ("FD", "FLOAT", 0.0)]

@@ -106,12 +106,16 @@ SHADOW_INFO = {
     ),
 }
 SHADOWS = tuple(SHADOW_INFO)
-MAX_SHADOW_STEPS = 64
+# Cycles compiles the unrolled shadow ray into its shader stack: above about 56 steps it runs out of
+# SVM stack space and the material renders black (measured, Blender 5.0: 58 steps with parallax, 60 with
+# secant 8+3 fail; 56 with a Normal output still renders). 48 keeps a margin.
+MAX_SHADOW_STEPS = 48
 DEFAULT_SHADOW_STEPS = 8
 # The hard shadow's bias, in normalised depth: a sample shadows only where the relief rises more than
 # this above the ray, so hits on the one-texel bilinear slope of a wall's rim do not shadow themselves
 # (shadow acne). Toybox close-up, 128 px, 8 steps: 0.01 cost 0.8 dB against no shadow, 0.05 gained 0.2.
 SHADOW_BIAS = 0.05
+DEFAULT_SHADOW_SOFTNESS = 20.0  # SOFT: how dark one unit of normalised height above the ray is
 # The difference step of a procedural height (no texel size to take it from), in UV units.
 PROCEDURAL_NORMAL_STEP = 1.0 / 1024.0
 

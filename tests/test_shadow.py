@@ -269,3 +269,45 @@ def test_shadow_output_in_eevee():
     err = np.abs(shade[cover] - expected)
     assert cover.mean() > 0.5 and (expected < 1.0).mean() > 0.05
     assert np.percentile(err, 95) < 0.01, np.percentile(err, 95)  # measured: p95 0, p99 0.002 (a few hits flip)
+
+
+def test_a_shadow_turned_on_by_update_has_the_default_softness(fresh):
+    """update() rebuilds the group in place, which gives the node its new Shadow Softness socket at 0,
+    not at the interface's default: a SOFT shadow would then never darken anything."""
+    plane = scenes.plane()
+    scenes.sun()
+    mat = principled_material("Later")
+    plane.data.materials.append(mat)
+    image = scenes.float_image("height", steep_field(16))
+    api.apply(mat, height=image, method="pom", layers=8)
+    api.update(mat, shadow="SOFT")
+    default = api.settings(mat)["shadow_softness"]
+    assert default == pytest.approx(20.0), "the interface's default, as apply(shadow='SOFT') gives"
+    api.update(mat, shadow_softness=5.0)
+    api.update(mat, shadow=None)
+    api.update(mat, shadow="HARD")  # turned on again: the default, not the value before it went
+    assert api.settings(mat)["shadow_softness"] == pytest.approx(20.0)
+
+
+def test_the_most_shadow_steps_still_render_in_cycles(fresh):
+    """MAX_SHADOW_STEPS, with the Normal output, still compiles in Cycles (above about 56 steps its
+    shader runs out of SVM stack space and renders black): the lit pixels are as bright as without
+    the shadow wherever the shadow is 1."""
+    from node_groups import spec
+
+    scene = fresh
+    render.configure(scene, resolution=(32, 32))
+    plane = scenes.plane()
+    scenes.camera(elevation=40, azimuth=15, distance=2.5, lens=50)
+    scenes.sun(elevation=30, azimuth=200)
+    mat = principled_material("Steps")
+    plane.data.materials.append(mat)
+    image = scenes.float_image("height", steep_field(16))
+    api.apply(mat, height=image, method="secant", layers=8, units="OBJECT", scale=0.05, shading_normal=True)
+    plain, _ = render.render_array(scene)
+    api.update(mat, shadow="HARD", shadow_steps=spec.MAX_SHADOW_STEPS)
+    shaded, _ = render.render_array(scene)
+    cover = plain[..., 3] > 0.5
+    lit = cover & (np.abs(shaded[..., :3] - plain[..., :3]).max(axis=-1) < 1e-5)
+    assert lit.sum() > 0.5 * cover.sum(), "most of the surface is lit, as it renders without the shadow"
+    assert (shaded[..., :3][cover].max(axis=-1) < 1e-6).sum() > 10, "and some of it is shadowed"

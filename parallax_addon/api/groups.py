@@ -108,7 +108,7 @@ def build_group(method="pom", layers=32, height=None, scale=None, **options):
     shadow: "HARD" or "SOFT" adds a Shadow output (1 lit, 0 shadowed: the relief's shadow along the
         Light input, a world-space vector toward the light) and the inputs Light and Shadow Softness
         (SOFT: how dark one unit of normalised height above the ray is); shadow_steps (default 8,
-        1-64) height reads along the shadow ray. Not with curvature.
+        1-48) height reads along the shadow ray. Not with curvature.
     loop: how the layer march and the refinement are built. "ZONE": one Repeat Zone each (Blender 5.0+;
         the same UVs, Cycles speed, a tree of the same size at any layer count, EEVEE compiles it
         in about a second). "UNROLL": chains of step groups, the only kind Blender 4.2-4.5 run.

@@ -465,8 +465,10 @@ def _add_shadow(tree, node, state, light, sun, shadow_softness):
     state["nodes"] += added
     state["shadow"] = {"nodes": added, "link": state["links"][-1], "light": light.name if light is not None else ""}
     shadows.write_light(node, sun)
-    if shadow_softness is not None:
-        node.inputs["Shadow Softness"].default_value = shadow_softness
+    # A group rebuilt in place gives the node its new sockets at 0, not at the interface's default:
+    # without this, a shadow turned on by update() would be SOFT with Softness 0 (never dark).
+    default = node_groups.spec.DEFAULT_SHADOW_SOFTNESS
+    node.inputs["Shadow Softness"].default_value = default if shadow_softness is None else shadow_softness
 
 
 def has_displacement_node(material):
