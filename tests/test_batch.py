@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from parallax_addon import api, render, scenes
+from parallax_addon.tools import batch as batch_tool
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -367,3 +368,69 @@ def test_optimize_after_applying(files, tmp_path):
     assert (got["method"], got["layers"]) == (probe["after"]["method"], probe["after"]["layers"])
     code, err = batch(files["a"], "--out", out, "--optimize", "0", "--force")
     assert code == 2 and "--optimize" in err
+
+
+def test_shadow_options(fresh, tmp_path, capsys):
+    """--shadow / --shadow-steps / --shadow-softness / --light: bad usage exits 2 before any work; a file
+    with Suns gets the shadow on the named one (in the report, idempotent, OFF takes it away); a file
+    with no Sun fails per material with the fix, the rest still runs (exit 1)."""
+    src = tmp_path / "in"
+    src.mkdir()
+    blendfiles.scene_with_camera()
+    blendfiles.with_unlinked_height("Lit", blendfiles.height_image(src, "lit_h", blendfiles.field(5)), scenes.plane())
+    key = scenes.sun(elevation=25, azimuth=200, energy=1.0)
+    key.name = "KeySun"
+    scenes.sun(elevation=60, azimuth=0, energy=5.0)  # the strongest: --light must win over it
+    sunny = blendfiles.save(src / "sunny.blend")
+    blendfiles.scene_with_camera()
+    blendfiles.with_unlinked_height("Dark", blendfiles.height_image(src, "dark_h", blendfiles.field(6)), scenes.plane())
+    dark = blendfiles.save(src / "dark.blend")
+    out = tmp_path / "out"
+    for bad, says in (
+        (["--shadow-steps", "8"], "needs --shadow HARD or SOFT"),
+        (["--shadow", "OFF", "--light", "KeySun"], "not OFF"),
+        (["--shadow", "HARD", "--shadow-steps", "0"], "shadow_steps"),
+        (["--shadow", "HARD", "--shadow-steps", "49"], "shadow_steps"),
+        (["--shadow", "SOFT", "--shadow-softness", "-1"], "negative"),
+    ):
+        code = batch_tool.main([sunny, "--out", str(out), *bad])  # in this process: it stops before any work
+        err = capsys.readouterr().err
+        assert code == 2 and says in err, (bad, err)
+    assert batch(sunny, "--out", out, "--shadow", "DIM")[0] == 2
+    assert not out.exists(), "nothing written"
+
+    options = ("--shadow", "SOFT", "--shadow-steps", "6", "--light", "KeySun", "--layers", "8")
+    code, err = batch(sunny, dark, "--out", out, *options)
+    assert code == 1, err
+    report = json.loads((out / "report.json").read_text())
+    assert report["settings"]["shadow"] == "SOFT" and report["settings"]["light"] == "KeySun"
+    lit = report["files"][0]["materials"][0]
+    assert lit["status"] == "applied", lit
+    assert {k: lit["settings"][k] for k in ("shadow", "shadow_steps", "shadow_softness", "light")} == {
+        "shadow": "SOFT",
+        "shadow_steps": 6,
+        "shadow_softness": 20.0,
+        "light": "KeySun",
+    }
+    assert lit["reads"] == 9 + 6, "the shadow's reads are counted"
+    failed = report["files"][1]["materials"][0]
+    assert failed["status"] == "failed" and "--light 'KeySun': this file has no object" in failed["reason"]
+    code, err = batch(dark, "--out", tmp_path / "strongest", "--shadow", "HARD")
+    report = json.loads((tmp_path / "strongest" / "report.json").read_text())
+    reason = report["files"][0]["materials"][0]["reason"]
+    assert code == 1 and "shadow needs a Sun lamp" in reason and "add a Sun" in reason
+
+    bpy.ops.wm.open_mainfile(filepath=str(out / "sunny.blend"), load_ui=False, use_scripts=False)
+    node = api.parallax_node(bpy.data.materials["Lit"])
+    toward = bpy.data.objects["KeySun"].matrix_world.to_3x3().col[2]
+    assert np.allclose(node.inputs["Light"].default_value, toward, atol=1e-6), "the named Sun, not the strongest"
+    again = tmp_path / "again"
+    code, _ = batch(out / "sunny.blend", "--out", again, *options)
+    assert code == 0 and statuses(json.loads((again / "report.json").read_text()), "sunny") == {"Lit": "skipped"}
+    code, _ = batch(out / "sunny.blend", "--out", tmp_path / "off", "--shadow", "OFF")
+    report = json.loads((tmp_path / "off" / "report.json").read_text())
+    assert code == 0 and statuses(report, "sunny") == {"Lit": "updated"}
+    assert "shadow" not in report["files"][0]["materials"][0]["settings"]
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "off" / "sunny.blend"), load_ui=False, use_scripts=False)
+    assert api.settings(bpy.data.materials["Lit"])["shadow"] is None
+    assert "Parallax Shadow" not in bpy.data.materials["Lit"].node_tree.nodes

@@ -9,8 +9,9 @@ from .._deps import node_groups
 from . import materials, record
 from .errors import ParallaxError
 
-# Settings that are values on the group node (or clip nodes, or the material's outputs), not part of the group.
-_VALUES = ("scale", "reference", "midlevel", "clip_edges", "uv_map", "engine_layers")
+# Settings that are values on the group node (or clip nodes, the material's outputs, or the shadow's
+# record), not part of the group.
+_VALUES = ("scale", "reference", "midlevel", "clip_edges", "uv_map", "engine_layers", "shadow_softness", "light")
 # What apply(from_displacement=True) reads from the Displacement node; given explicitly, they win.
 _FROM_NODE = ("channel", "units", "scale", "midlevel")
 
@@ -60,6 +61,8 @@ def differences(material, settings):
         if key not in settings or settings[key] is None:
             continue
         have, want = current[key], settings[key]
+        if key == "light":  # a Sun object; the record keeps its name ("" follows the strongest)
+            want = getattr(want, "name", want)
         if isinstance(have, float):
             try:
                 same = math.isclose(float(want), have, rel_tol=1e-6, abs_tol=1e-7)
@@ -68,7 +71,7 @@ def differences(material, settings):
         else:
             same = want == have
         if not same:
-            changed[key] = want
+            changed[key] = settings[key]
     spec_keys = {k: v for k, v in settings.items() if k not in _VALUES and v is not None}
     if spec_keys and _same(materials.merged_spec(node, state, spec_keys)[0]) != _same(
         node_groups.spec_of(node.node_tree)

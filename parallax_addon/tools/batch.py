@@ -134,9 +134,9 @@ def _check_settings(settings, args):
         raise Usage("--optimize takes an error budget in texels above 0, e.g. 0.5")
     if args.optimize is not None and args.auto_layers is not None:
         raise Usage("--optimize chooses the method and layers itself; drop --auto-layers")
-    target = options.target_problem(args)
-    if target:
-        raise Usage(target)
+    problem = options.target_problem(args) or options.shadow_problem(args)
+    if problem:
+        raise Usage(problem)
 
 
 def _frames(text):
@@ -316,6 +316,7 @@ class Batch:
             result["library"] = material.library.filepath
         settings = dict(self.plan["settings"])
         try:
+            settings = options.resolve_light(settings)  # --light: that Sun of this file
             if not api.has_record(material):
                 found = api.find_height(material, fallback)
                 result["height_found"] = found.how
@@ -352,6 +353,8 @@ class Batch:
         }
         result["settings"]["scale"] = float("{:.6g}".format(applied["scale"]))  # as typed, not float32's tail
         result["settings"]["height"] = applied["height"]["image"] or applied["height"]["group"]
+        if applied["shadow"]:  # its Sun: "" follows the scene's strongest
+            result["settings"].update({k: applied[k] for k in ("shadow", "shadow_steps", "shadow_softness", "light")})
         result["reads"] = _reads(applied)
         if applied["unrouted"]:
             result["unrouted"] = applied["unrouted"]
@@ -432,7 +435,8 @@ def _reads(applied):
 
     keys = ("method", "layers", "adaptive", "min_layers", "max_layers", "refine_steps")
     options = {k: bool(applied.get(k)) for k in ("shading_normal", "curvature")}  # their reads too
-    return node_groups.GroupSpec(**{k: applied[k] for k in keys}, **options).reads
+    shadow = {"shadow": applied["shadow"], "shadow_steps": applied["shadow_steps"]} if applied.get("shadow") else {}
+    return node_groups.GroupSpec(**{k: applied[k] for k in keys}, **options, **shadow).reads
 
 
 def _prediction(p):

@@ -137,9 +137,9 @@ def _usage_problem(args):
         return "--out {} is a file; give a folder".format(args.out)
     if args.preview_size < 128 or args.preview_size > 1024:
         return "--preview-size {} is out of range; use 128 to 1024".format(args.preview_size)
-    target = options.target_problem(args)
-    if target:
-        return target
+    problem = options.target_problem(args) or options.shadow_problem(args)
+    if problem:
+        return problem
     if getattr(args, "auto_layers", None) is not None:
         return "--auto-layers needs the batch command (it predicts per camera); run batch first, then library"
     return ""
@@ -173,6 +173,7 @@ def _apply_options(entry, settings, height_name):
     if not settings and not height_name:
         return
     fallback = api.resolve_image(height_name) if height_name else None
+    settings = options.resolve_light(settings)  # --light: that Sun of this file (else the file fails)
     for material in bpy.data.materials:
         if material.library is not None or material.node_tree is None or material.users == 0:
             continue

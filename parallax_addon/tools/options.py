@@ -72,6 +72,21 @@ OPTIONS = [
         ),
     ),
     (
+        "--shadow",
+        "shadow",
+        dict(
+            choices=("OFF",) + _spec.SHADOWS,
+            help="self-shadowing toward a Sun: HARD or SOFT (OFF takes it away); the file needs a Sun lamp",
+        ),
+    ),
+    ("--shadow-steps", "shadow_steps", dict(type=int, help="with --shadow: height reads along the shadow ray")),
+    ("--shadow-softness", "shadow_softness", dict(type=float, help="with --shadow SOFT: how dark the penumbra is")),
+    (
+        "--light",
+        "light",
+        dict(metavar="NAME", help="with --shadow: the Sun lamp object the shadow follows (default: the strongest)"),
+    ),
+    (
         "--height",
         "height",
         dict(
@@ -106,6 +121,8 @@ def settings_from_args(args):
         value = getattr(args, dest, None)
         if value is not None and dest not in NOT_SETTINGS:
             out[dest] = value
+    if out.get("shadow") == "OFF":
+        out["shadow"] = ""  # api: off
     if "min_layers" in out or "max_layers" in out:
         out["adaptive"] = True
     elif "layers" in out:
@@ -148,6 +165,51 @@ def target_problem(args):
 def target_blender_problem(target):
     """target_problem() for --target-blender alone (the export operator's check), or ""."""
     return target_problem(argparse.Namespace(target_blender=target, loop=None, engine_layers=None))
+
+
+def shadow_problem(args):
+    """Why the shadow options cannot be used as given (a usage error, before any work), or "": the
+    API's own checks (steps 1-48, softness not negative), and the options that need a shadow need
+    --shadow HARD or SOFT (--light is checked per file, where its Sun is)."""
+    from ..api import errors
+
+    shadow = getattr(args, "shadow", None)
+    given = [
+        flag
+        for flag, dest in (
+            ("--shadow-steps", "shadow_steps"),
+            ("--shadow-softness", "shadow_softness"),
+            ("--light", "light"),
+        )
+        if getattr(args, dest, None) is not None
+    ]
+    if given and shadow in (None, "OFF"):
+        return "{} needs --shadow HARD or SOFT{}".format(", ".join(given), "" if shadow is None else ", not OFF")
+    try:
+        errors.softness(getattr(args, "shadow_softness", None))
+        steps = getattr(args, "shadow_steps", None)
+        if steps is not None:
+            node_groups.GroupSpec(
+                shadow=shadow, shadow_steps=steps, height=node_groups.HeightSource(image="check")
+            ).validate()
+    except (errors.ParallaxError, node_groups.SpecError) as err:
+        return "--shadow-steps / --shadow-softness: {}".format(err)
+    return ""
+
+
+def resolve_light(settings):
+    """`settings` with --light's object name replaced by that object of the open file; ParallaxError
+    naming the fix when the file has none of that name (api.apply checks that it is a Sun)."""
+    name = settings.get("light")
+    if name is None:
+        return settings
+    obj = bpy.data.objects.get(name)
+    if obj is None:
+        raise api.ParallaxError(
+            "--light {!r}: this file has no object of that name; give the name of one of its Sun lamps "
+            "or leave --light out (the scene's strongest Sun)".format(name)
+        )
+    return dict(settings, light=obj)
 
 
 def prepare_for_target(args):
