@@ -14,8 +14,21 @@ Displacement node's direction, so that Scale is the Displacement node's. numpy_p
 settings is compared with numpy_parallax.exact_hit on the height image's pixels; the result is the texel
 error's mean and 95th percentile.
 
-Evaluated with the base meshes (modifiers are not applied), flat face normals (smooth shading bends
-the frames the group sees a little) and at most MAX_POINTS points, so one
+Curved meshes (physical units): the displaced shell curves away from the tangent plane, so the flat
+exact hit would promise an accuracy that no flat trace reaches there. Where the smooth normals bend
+(their surface gradient per face, from the mesh's corner normals, as node_groups.curved measures it),
+the reference is instead the hit under the curved surface (numpy_parallax.trace with bend, relief with
+REFERENCE_LAYERS layers and REFERENCE_STEPS bisections: the second-order model that the curved trace
+follows, converged), and the settings are traced flat or, with curvature, curved; Prediction.curved
+says which reference was used. In UV units curvature is not modelled (the flat hit is the reference).
+
+Shadow: the settings' shadow (numpy_parallax.shadow from the traced hit, toward the Sun the settings
+follow) against the exact shadow ray from the exact hit (numpy_parallax.exact_shadow): Prediction.shadow
+is the mean difference (for HARD, the fraction of points lit where they should be dark or the reverse),
+and Prediction.reads counts the shadow's reads per point, as the Normal output's.
+
+Evaluated with the base meshes (modifiers are not applied), flat face normals for the frames (smooth
+shading bends the frames the group sees a little) and at most MAX_POINTS points, so one
 prediction takes well under a second. Results are cached until the inputs change.
 """
 
@@ -30,25 +43,36 @@ from mathutils.bvhtree import BVHTree
 from .. import numpy_parallax as npx
 from .. import scenes
 from .._deps import node_groups
+from . import shadow as shadows
 
 LAYERED = node_groups.LAYERED
 
 MAX_POINTS = 1024
+REFERENCE_LAYERS = 256  # the curved reference: relief under the curved surface, converged
+REFERENCE_STEPS = 12
+FLAT_BEND = 1e-9  # |K| and |M| (per unit of Scale) below this everywhere: a flat surface
 MIN_VIEW_Z = 0.05  # points seen within ~3 degrees of grazing are left out: no parallax method holds there
 LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256)
 _cache = {}
 
 
 class Prediction:
-    """mean / p95 texel error over n points, or the reason nothing could be predicted."""
+    """mean / p95 texel error over n points, or the reason nothing could be predicted; reads: height
+    reads per shading point (trace, Normal output, shadow); curved: the reference was the hit under the
+    mesh's curved surface (not the flat one); shadow: the mean shadow difference from the exact shadow
+    ray (NaN without a shadow); note: what the prediction leaves out, or ""."""
 
-    def __init__(self, summary=None, reason="", seconds=0.0):
+    def __init__(self, summary=None, reason="", seconds=0.0, reads=0, curved=False, shadow=float("nan"), note=""):
         summary = summary or {}
         self.mean = summary.get("mean", float("nan"))
         self.p95 = summary.get("p95", float("nan"))
         self.n = summary.get("n", 0)
         self.reason = reason
         self.seconds = seconds
+        self.reads = reads
+        self.curved = curved
+        self.shadow = shadow
+        self.note = note
 
     @property
     def ok(self):
@@ -88,7 +112,8 @@ def _uv_layer(mesh, uv_map):
 def _triangles(obj, material, uv_map):
     """World positions (T, 3, 3), UVs (T, 3, 2), frames (T, 3, 3: tangent, bitangent, normal), surface
     gradients of u and v (T, 2, 3), displacement directions per unit of Scale (T, 2, 3: World, Object
-    space) and a mask of the triangles that use `material`, for one mesh object."""
+    space), a mask of the triangles that use `material` and the world corner normals (T, 3, 3: the
+    smooth normals the curvature comes from), for one mesh object."""
     mesh = obj.data
     if len(mesh.loop_triangles) == 0 and len(mesh.polygons):
         mesh.calc_loop_triangles()
@@ -98,6 +123,8 @@ def _triangles(obj, material, uv_map):
         return None
     verts, loops = np.empty(n * 3, np.int32), np.empty(n * 3, np.int32)
     normals, mat_index = np.empty(n * 3, np.float32), np.empty(n, np.int32)
+    corner = np.empty(n * 9, np.float32)
+    mesh.loop_triangles.foreach_get("split_normals", corner)
     mesh.loop_triangles.foreach_get("vertices", verts)
     mesh.loop_triangles.foreach_get("loops", loops)
     mesh.loop_triangles.foreach_get("normal", normals)
@@ -112,6 +139,7 @@ def _triangles(obj, material, uv_map):
     p = world[verts].reshape(n, 3, 3)
     t_uv = uv.reshape(-1, 2)[loops].reshape(n, 3, 2).astype(np.float64)
     normal = _unit(normals.reshape(n, 3) @ np.linalg.inv(m[:3, :3]))  # normals transform by M^-T
+    smooth = _unit(corner.reshape(n, 3, 3).astype(np.float64) @ np.linalg.inv(m[:3, :3]))  # per corner
     e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
     d1, d2 = t_uv[:, 1] - t_uv[:, 0], t_uv[:, 2] - t_uv[:, 0]
     det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
@@ -132,7 +160,7 @@ def _triangles(obj, material, uv_map):
     slots = [s.material for s in obj.material_slots]
     ours = np.array([i < len(slots) and slots[i] == material for i in range(max(len(slots), 1))])
     mine = ours[np.clip(mat_index, 0, len(ours) - 1)] & ok
-    return p, t_uv, frames, grads, directions, mine
+    return p, t_uv, frames, grads, directions, mine, smooth
 
 
 def _unit(v):
@@ -152,10 +180,10 @@ def _geometry(material, scene, uv_map):
         parts = [t for t in (_triangles(o, material, uv_map) for o in objects) if t is not None]
         if not parts:
             return None
-        p, t_uv, frames, grads, directions, mine = (np.concatenate(x) for x in zip(*parts))
+        p, t_uv, frames, grads, directions, mine, smooth = (np.concatenate(x) for x in zip(*parts))
         flat = p.reshape(-1, 3)
         bvh = BVHTree.FromPolygons(flat.tolist(), np.arange(len(flat)).reshape(-1, 3).tolist(), all_triangles=True)
-        return p, t_uv, frames, grads, directions, mine, bvh
+        return p, t_uv, frames, grads, directions, mine, smooth, bvh
 
     return key, _memo(key, compute)
 
@@ -221,11 +249,22 @@ def cast(material, cam, scene, fx, fy, uv_map="", units="UV"):
     fx, fy (0..1) first hit the material; index says which ray each hit belongs to. view is the group's:
     the tangent-space view for UV units, the surface view for OBJECT / WORLD; cos is the cosine between
     the direction to the camera and the face normal (what adaptive layer counts use)."""
-    nothing = np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, int)
+    hits = _cast(material, cam, scene, fx, fy, uv_map, units)
+    return hits["uv"], hits["view"], hits["cos"], hits["index"]
+
+
+def _cast(material, cam, scene, fx, fy, uv_map, units):
+    """cast() as a dict, with per hit `frame` (N, 3, 3: the rows that take a world vector into the
+    trace's frame, view = frame @ incoming; for the light) and `bend` (K, M per unit of Scale, (N,)
+    each, numpy_parallax.surface_bend from the smooth normals' gradient; None in UV units)."""
+    nothing = dict(
+        uv=np.zeros((0, 2)), view=np.zeros((0, 3)), cos=np.zeros(0), index=np.zeros(0, int), frame=np.zeros((0, 3, 3))
+    )
+    nothing["bend"] = None if units == "UV" else (np.zeros(0), np.zeros(0))
     _, geo = _geometry(material, scene, uv_map)
     if geo is None:
         return nothing
-    p, t_uv, frames, grads, directions, mine, bvh = geo
+    p, t_uv, frames, grads, directions, mine, smooth, bvh = geo
     origins, dirs = _rays(cam, scene, np.asarray(fx, np.float64), np.asarray(fy, np.float64))
     hits, tris, index = [], [], []
     far = cam.data.clip_end
@@ -243,17 +282,46 @@ def cast(material, cam, scene, fx, fy, uv_map="", units="UV"):
     normal = frames[tris, 2]
     cos = np.sum(incoming * normal, axis=1)
     if units == "UV":
-        view = np.einsum("nij,nj->ni", frames[tris], incoming)  # in the face's tangent frame
+        frame = frames[tris]
+        view = np.einsum("nij,nj->ni", frame, incoming)  # in the face's tangent frame
+        bend = None
     else:
         w = directions[tris, 0 if units == "WORLD" else 1]
         view = npx.surface_view(incoming, grads[tris, 0], grads[tris, 1], normal, w)
-    return uv, view, cos, index
+        frame = np.stack(npx.surface_frame(grads[tris, 0], grads[tris, 1], normal, w), axis=1)
+        jacobian = _normal_gradient(p[tris], smooth[tris], np.array(hits, np.float64))
+        bend = npx.surface_bend(incoming, normal, w, jacobian)[:2]
+    return dict(uv=uv, view=view, cos=cos, index=index, frame=frame, bend=bend)
+
+
+def _normal_gradient(tri, corner, points):
+    """(N, 3, 3): the surface gradients (rows) of the components of the unit smooth normal at `points`
+    on triangles `tri` (N, 3, 3) whose corner normals are `corner` (N, 3, 3), interpolated linearly as
+    renderers do before normalising."""
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    face = _unit(np.cross(e1, e2))
+    dual = np.linalg.inv(np.stack([e1, e2, face], axis=2))[:, :2]  # rows: gradients of the barycentrics
+    raw = np.einsum("nk,nj->nkj", corner[:, 1] - corner[:, 0], dual[:, 0]) + np.einsum(
+        "nk,nj->nkj", corner[:, 2] - corner[:, 0], dual[:, 1]
+    )
+    bary = np.einsum("nij,nj->ni", dual, points - tri[:, 0])
+    n = corner[:, 0] * (1 - bary.sum(axis=1))[:, None] + corner[:, 1] * bary[:, :1] + corner[:, 2] * bary[:, 1:]
+    length = np.linalg.norm(n, axis=1)
+    unit = n / length[:, None]
+    project = np.eye(3)[None] - np.einsum("ni,nj->nij", unit, unit)
+    return np.einsum("nij,njk->nik", project, raw) / length[:, None, None]
 
 
 def view_samples(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0, units="UV"):
     """(key, samples): samples is (uv (N, 2), view (N, 3), cos (N,)) as cast() gives them, at up to
     max_points of the material's pixels that `cam` sees (jittered grid over the frame), or None; key
     names them in the cache."""
+    key, got = samples(material, cam, scene, uv_map, max_points, seed, units)
+    return key, None if got is None else (got["uv"], got["view"], got["cos"])
+
+
+def samples(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0, units="UV"):
+    """(key, samples) as view_samples, samples a dict with _cast()'s keys (uv, view, cos, frame, bend)."""
     key, geo = _geometry(material, scene, uv_map)
     if geo is None:
         return key, None
@@ -277,13 +345,15 @@ def view_samples(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0,
         gx, gy = np.meshgrid(np.arange(nx), np.arange(ny))
         fx = lo[0] + (gx.ravel() + rng.random(gx.size)) / nx * (hi[0] - lo[0])
         fy = lo[1] + (gy.ravel() + rng.random(gy.size)) / ny * (hi[1] - lo[1])
-        uv, view, cos, _ = cast(material, cam, scene, fx, fy, uv_map, units)
-        keep = cos >= MIN_VIEW_Z
-        uv, view, cos = uv[keep], view[keep], cos[keep]
-        if len(uv) > max_points:
-            pick = np.sort(rng.choice(len(uv), max_points, replace=False))
-            uv, view, cos = uv[pick], view[pick], cos[pick]
-        return (uv, view, cos) if len(uv) else None
+        hits = _cast(material, cam, scene, fx, fy, uv_map, units)
+        keep = np.flatnonzero(hits["cos"] >= MIN_VIEW_Z)
+        if len(keep) > max_points:
+            keep = keep[np.sort(rng.choice(len(keep), max_points, replace=False))]
+        if not len(keep):
+            return None
+        out = {k: hits[k][keep] for k in ("uv", "view", "cos", "frame")}
+        out["bend"] = None if hits["bend"] is None else tuple(x[keep] for x in hits["bend"])
+        return out
 
     return full_key, _memo(full_key, compute)
 
@@ -330,20 +400,24 @@ def quick_reason(height, cameras):
 
 
 def _inputs(material, s, height, cameras, scene, max_points):
-    """(uv, view, cos, field, exact uv, cache key) for the material and cameras, or a reason string."""
+    """The points the cameras see and their reference hits, or a reason string: a dict with uv, view,
+    cos, frame, bend ((K, M) or None), field, exact (uv), exact_depth, inside (points the reference
+    ray does not leave the curved shell at), curved (the reference is the curved one) and key."""
     reason = quick_reason(height, cameras)
     if reason:
         return reason
     cameras = [c for c in cameras if c is not None and c.type == "CAMERA"]
     per_camera = max(64, max_points // len(cameras))
-    keyed = [view_samples(material, c, scene, s.uv_map, per_camera, units=s.units) for c in cameras]
+    keyed = [samples(material, c, scene, s.uv_map, per_camera, units=s.units) for c in cameras]
     keys = tuple(k for k, x in keyed if x is not None)
-    samples = [x for _, x in keyed if x is not None]
-    if not samples:
+    found = [x for _, x in keyed if x is not None]
+    if not found:
         return "no camera sees the material"
-    uv = np.concatenate([x[0] for x in samples])
-    view = np.concatenate([x[1] for x in samples])
-    cos = np.concatenate([x[2] for x in samples])
+    got = {k: np.concatenate([x[k] for x in found]) for k in ("uv", "view", "cos", "frame")}
+    bend = None
+    if all(x["bend"] is not None for x in found):
+        bend = tuple(np.concatenate([x["bend"][i] for x in found]) for i in (0, 1))
+    curved = bend is not None and max(float(np.max(np.abs(b), initial=0.0)) for b in bend) > FLAT_BEND
     field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension)
     exact_key = (
         "exact",
@@ -358,27 +432,141 @@ def _inputs(material, s, height, cameras, scene, max_points):
         s.extension,
         s.scale,
         s.reference,
+        curved,
     )
-    exact = _memo(exact_key, lambda: npx.exact_hit(uv, view, field, s.scale, s.reference)[0])
-    return uv, view, cos, field, exact, exact_key
+
+    def reference():
+        uv, view = got["uv"], got["view"]
+        if not curved:
+            hit, depth = npx.exact_hit(uv, view, field, s.scale, s.reference)
+            return hit, depth, np.ones(len(uv), bool)
+        r = npx.trace(
+            "relief",
+            uv,
+            view,
+            field,
+            s.scale,
+            layers=REFERENCE_LAYERS,
+            refine_steps=REFERENCE_STEPS,
+            reference=s.reference,
+            bend=bend,
+        )
+        return r.uv, r.depth, r.inside > 0.5  # rays that leave the shell: displacement shows no relief there
+
+    exact, depth, inside = _memo(exact_key, reference)
+    got.update(bend=bend, curved=curved, field=field, exact=exact, exact_depth=depth, inside=inside, key=exact_key)
+    return got
 
 
-def _error(inputs, method, layers, min_layers, max_layers, refine_steps, adaptive, scale, reference):
-    uv, view, cos, field, exact, _ = inputs
-    result = npx.trace(
+def _trace(inputs, method, layers, min_layers, max_layers, refine_steps, adaptive, scale, reference, curvature):
+    """numpy_parallax.trace of the settings over the points (under the curved surface with curvature)."""
+    return npx.trace(
         method,
-        uv,
-        view,
-        field,
+        inputs["uv"],
+        inputs["view"],
+        inputs["field"],
         scale,
         layers=None if adaptive else layers,
         min_layers=min_layers if adaptive else None,
         max_layers=max_layers if adaptive else None,
         refine_steps=refine_steps,
         reference=reference,
-        cos=cos,
+        cos=inputs["cos"],
+        bend=inputs["bend"] if curvature and inputs["bend"] is not None else None,
     )
-    return npx.error_summary(npx.texel_error(result.uv, exact, field.size))
+
+
+def _error(inputs, *settings):
+    result = _trace(inputs, *settings)
+    ok = inputs["inside"]
+    return npx.error_summary(npx.texel_error(result.uv[ok], inputs["exact"][ok], inputs["field"].size))
+
+
+def _shadow_mode(s):
+    mode = getattr(s, "shadow", None)
+    return None if mode in (None, "", "NONE") else mode
+
+
+def _curved_trace(s):
+    """Whether the settings trace under the curved surface (as GroupSpec: physical units, layered)."""
+    return bool(getattr(s, "curvature", False)) and s.units != "UV" and s.method in LAYERED
+
+
+def reads(s):
+    """Height reads per shading point of the settings `s`: the trace's, the Normal output's and the
+    shadow's (GroupSpec.reads)."""
+    mode = _shadow_mode(s)
+    return node_groups.GroupSpec(
+        method=s.method,
+        layers=s.layers,
+        adaptive=s.adaptive,
+        min_layers=s.min_layers,
+        max_layers=s.max_layers,
+        refine_steps=s.refine_steps,
+        shading_normal=bool(getattr(s, "shading_normal", False)),
+        curvature=_curved_trace(s),
+        shadow=mode or "",
+        shadow_steps=s.shadow_steps if mode else 0,
+    ).reads
+
+
+def _sun(s, scene):
+    """The Sun the settings' shadow follows: the panel's object, or the applied settings' name (""
+    is the scene's strongest)."""
+    light = getattr(s, "shadow_light", None)
+    if light is not None:
+        return light if light.type == "LIGHT" and light.data.type == "SUN" else None
+    return shadows.sun_of(getattr(s, "light", "") or "", scene)
+
+
+def _shadow(inputs, s, scene, settings):
+    """(mean |shadow - exact shadow| over the points, note): the settings' shadow from the traced hit
+    against the exact shadow ray from the reference hit, toward the Sun the settings follow."""
+    mode = _shadow_mode(s)
+    if not mode:
+        return float("nan"), ""
+    sun = _sun(s, scene)
+    if sun is None:
+        return float("nan"), "no Sun to shadow toward: the shadow is not predicted"
+    light = tuple(round(x, 6) for x in shadows.direction(sun))
+    softness = getattr(s, "shadow_softness", None)
+    softness = node_groups.spec.DEFAULT_SHADOW_SOFTNESS if softness is None else float(softness)
+    field, scale = inputs["field"], s.scale
+
+    def compute():
+        lv = np.einsum("nij,j->ni", inputs["frame"], np.asarray(light, np.float64))
+        result = _trace(inputs, *settings)
+        got = npx.shadow(result.uv, result.depth, lv, field, scale, s.shadow_steps, mode, softness)
+        want = npx.exact_shadow(inputs["exact"], inputs["exact_depth"], lv, field, scale, texel_size=field.size)
+        ok = inputs["inside"]
+        return float(np.mean(np.abs(got[ok] - want[ok])))
+
+    key = ("shadow", inputs["key"], settings, light, mode, s.shadow_steps, softness)
+    return _memo(key, compute), ""
+
+
+def _note(s, inputs):
+    if getattr(s, "curvature", False) and s.units == "UV":
+        return "curvature is not modelled in UV units: the prediction is for the flat trace against the flat hit"
+    if inputs["curved"] and not _curved_trace(s):
+        return "the mesh is curved and the trace flat: the error includes the tangent plane's"
+    if inputs["curved"]:  # measured on the bench cylinder: p95 0.36 texel against 0.5 px displacement
+        return "the curved trace against its own second-order model: that model's error is not included"
+    return ""
+
+
+def _settings(s):
+    return (
+        s.method,
+        s.layers,
+        s.min_layers,
+        s.max_layers,
+        s.refine_steps,
+        s.adaptive,
+        s.scale,
+        s.reference,
+        _curved_trace(s),
+    )
 
 
 def predict(material, s, height, cameras=None, scene=None, max_points=MAX_POINTS):
@@ -388,10 +576,19 @@ def predict(material, s, height, cameras=None, scene=None, max_points=MAX_POINTS
     scene = scene or bpy.context.scene
     inputs = _inputs(material, s, height, [scene.camera] if cameras is None else cameras, scene, max_points)
     if isinstance(inputs, str):
-        return Prediction(reason=inputs)
-    settings = (s.method, s.layers, s.min_layers, s.max_layers, s.refine_steps, s.adaptive, s.scale, s.reference)
-    summary = _memo(("error", inputs[-1], settings), lambda: _error(inputs, *settings))
-    return Prediction(summary, seconds=time.perf_counter() - t0)
+        return Prediction(reason=inputs, reads=reads(s))
+    settings = _settings(s)
+    summary = _memo(("error", inputs["key"], settings), lambda: _error(inputs, *settings))
+    shadow, shadow_note = _shadow(inputs, s, scene, settings)
+    note = "; ".join(x for x in (_note(s, inputs), shadow_note) if x)
+    return Prediction(
+        summary,
+        seconds=time.perf_counter() - t0,
+        reads=reads(s),
+        curved=inputs["curved"],
+        shadow=shadow,
+        note=note,
+    )
 
 
 def smallest_layers(material, s, height, budget, cameras=None, scene=None, max_points=MAX_POINTS):
@@ -403,10 +600,15 @@ def smallest_layers(material, s, height, budget, cameras=None, scene=None, max_p
     inputs = _inputs(material, s, height, [scene.camera] if cameras is None else cameras, scene, max_points)
     if isinstance(inputs, str):
         return None, Prediction(reason=inputs), False
+    curved = _curved_trace(s)
 
     def p95(n):
-        summary = _error(inputs, s.method, n, min(s.min_layers, n), n, s.refine_steps, s.adaptive, s.scale, s.reference)
+        settings = (s.method, n, min(s.min_layers, n), n, s.refine_steps, s.adaptive, s.scale, s.reference, curved)
+        summary = _error(inputs, *settings)
         return summary["p95"], summary
+
+    def found(summary):
+        return Prediction(summary, curved=inputs["curved"], note=_note(s, inputs))
 
     lower = 0
     for n in LADDER:
@@ -415,7 +617,7 @@ def smallest_layers(material, s, height, budget, cameras=None, scene=None, max_p
             break
         lower = n
     else:
-        return LADDER[-1], Prediction(summary), False
+        return LADDER[-1], found(summary), False
     upper, best = n, summary
     while upper - lower > 1:  # bisect between the last failing and the first passing rung
         mid = (lower + upper) // 2
@@ -424,7 +626,7 @@ def smallest_layers(material, s, height, budget, cameras=None, scene=None, max_p
             upper, best = mid, summary
         else:
             lower = mid
-    return upper, Prediction(best), True
+    return upper, found(best), True
 
 
 # --------------------------------------------------------------------------------------------------

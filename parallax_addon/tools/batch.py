@@ -442,7 +442,12 @@ def _reads(applied):
 def _prediction(p):
     if not p.ok:
         return {"reason": p.reason}
-    return {"mean": round(float(p.mean), 5), "p95": round(float(p.p95), 5), "points": int(p.n)}
+    out = {"mean": round(float(p.mean), 5), "p95": round(float(p.p95), 5), "points": int(p.n), "curved": p.curved}
+    if p.shadow == p.shadow:  # not NaN: a shadow, against the exact shadow ray
+        out["shadow"] = round(float(p.shadow), 5)
+    if p.note:
+        out["note"] = p.note
+    return out
 
 
 def main(argv):

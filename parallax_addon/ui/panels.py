@@ -134,6 +134,11 @@ def _draw_error(box, context, material, s):
             camera.name if camera else "-", result.mean, result.p95
         )
         box.label(text=text if current else text + " (before the last change)", icon="CAMERA_DATA")
+        if result.shadow == result.shadow:  # not NaN: the settings have a shadow
+            text = "Shadow: {:.1%} mean difference from the exact shadow ray".format(result.shadow)
+            box.label(text=text, icon="LIGHT_SUN")
+        if result.note:
+            box.label(text=result.note, icon="INFO")
     row = box.row(align=True)
     row.operator("parallax.predict_error", text="Predict", icon="VIEWZOOM")
     row.prop(s, "error_budget")

@@ -62,6 +62,11 @@ def _shown_key(material, scene):
         s.interpolation,
         s.extension,
         s.uv_map,
+        s.curvature,
+        s.shadow,
+        s.shadow_steps,
+        s.shadow_softness,
+        s.shadow_light.name if s.shadow_light else "",
     )
 
 
