@@ -29,7 +29,9 @@ def main(argv=None):
     bench.add_argument("--optimize", action="store_true", help="five materials at five distances: api.optimize")
     bench.add_argument("--bump", action="store_true", help="a Bump node on the traced height against fix_bumps")
     bench.add_argument("--height", action="append", help="bundled asset name or image path (repeatable)")
-    bench.add_argument("--scene", action="append", choices=("closeup", "floor", "cylinder", "sphere"))
+    bench.add_argument(
+        "--scene", action="append", choices=("closeup", "floor", "cylinder", "sphere", "lowsun", "sidesun")
+    )
     bench.add_argument("--samples", type=int, help="samples of the timed renders (full 8, quick 1)")
     bench.add_argument("--repeats", type=int, help="timed renders per config (full 3, quick 1)")
     bench.add_argument("--no-eevee", action="store_true", help="skip EEVEE compile times")
@@ -37,7 +39,8 @@ def main(argv=None):
         "--config",
         action="append",
         help="only this parallax config, as labelled in the table (repeatable): "
-        "'pom 16', 'secant 8+3', 'pom 16 N' (lit by the group's Normal output), 'secant 8+3 S8' (8-step shadow)",
+        "'pom 16', 'secant 8+3', 'pom 16 N' (lit by the group's Normal output), 'secant 8+3 S8' (8-step shadow), "
+        "'secant 8+3 S8 soft'",
     )
     bench.add_argument(
         "--loop",

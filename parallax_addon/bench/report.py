@@ -10,6 +10,7 @@ import numpy as np
 
 from .. import numpy_parallax as npx
 from .. import render
+from .setups import CLOSEUPS
 
 TARGET_P95 = 0.5  # texels
 
@@ -82,7 +83,7 @@ def _target(key, group, ref, coarse, column):
     if key[0] == "floor":
         t["bar"] = "time <= 0.5x and memory <= 0.25x of 0.5 px displacement"
         t["met"] = bool(best) and t["time_vs_0.5px"] <= 0.5 and (t["mem_vs_0.5px"] or 0) <= 0.25
-    elif key[0] == "closeup":
+    elif key[0] in CLOSEUPS:
         t["bar"] = "no slower than 1 px displacement"
         t["met"] = bool(best) and t["time_vs_1px"] <= 1.0
     else:
@@ -181,6 +182,31 @@ def images(out, scene_rows, images, reference, size):
     return name
 
 
+def shadow_images(out, scene_rows, images, reference):
+    """<scene>_<height>_shadow.png for a scene with shadow rows: displacement | the best shadow config
+    (by PSNR) | the same config without the shadow, above the shadow masks (green: both dark, red: only
+    displacement, blue: only the shadow) and the shadow's 4x difference. None without shadow rows."""
+    rows = [r for r in scene_rows if r.get("shadow_of") in images]
+    if not rows:
+        return None
+    best = max(rows, key=lambda r: r["shaded_psnr_db"])
+    from .run import shadow_masks
+
+    shaded, plain, ref = images[best["config"]][0], images[best["shadow_of"]][0], reference[0]
+    dark_ref, dark = shadow_masks(shaded, plain, ref)
+    masks = np.zeros_like(ref)
+    masks[..., 0], masks[..., 1], masks[..., 2] = dark_ref & ~dark, dark_ref & dark, dark & ~dark_ref
+    masks[..., 3] = 1.0
+    diff = np.abs(shaded - ref) * 4.0
+    diff[..., 3] = 1.0
+    top = np.concatenate([ref, shaded, plain], axis=1)
+    bottom = np.concatenate([masks, diff, np.zeros_like(diff)], axis=1)
+    bottom[..., 3] = 1.0
+    name = f"{best['scene']}_{best['height']}_shadow.png"
+    render.save_png(os.path.join(out, name), np.concatenate([bottom, top], axis=0))  # row 0 is the bottom
+    return name
+
+
 README_CONFIGS = (
     "displacement 0.5px",
     "displacement 1px",
@@ -244,5 +270,36 @@ def markdown(out, rows, found, machine, configs=README_CONFIGS):
             f"| {t['config'] or 'none'} | {f(t['time_vs_0.5px'], '.2f')} | {f(t['time_vs_1px'], '.2f')} "
             f"| {f(t['mem_vs_0.5px'], '.3f')} | {t['bar']} | {({True: 'yes', False: 'no', None: '-'})[t['met']]} |"
         )
+    lines += shadow_table(rows)
     with open(os.path.join(out, "bench.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
+
+
+def shadow_table(rows):
+    """The shadow rows (and their bases) as the README's self-shadowing table: shadow PSNR (the PSNR
+    against displacement on a scene where shadows matter), its gain over the same config without the
+    shadow, the perfect-shadow bound, how many of displacement's shadowed pixels the shadow darkens and
+    how many it darkens that displacement lights."""
+    shadowed = [r for r in rows if r.get("shadow_steps")]
+    if not shadowed:
+        return []
+    keys = {(r["scene"], r["height"]) for r in shadowed}
+    base = {(r["scene"], r["height"], r["config"]): r for r in rows}
+    f = lambda v, fmt: "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
+    lines = [
+        "",
+        "| scene | height | config | reads | shadow PSNR (dB) | gain (dB) | bound (dB) | shadowed px matched "
+        "| px darkened wrongly | render (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if (r["scene"], r["height"]) not in keys or r["method"] == "displacement":
+            continue
+        plain = base.get((r["scene"], r["height"], r.get("shadow_of") or r["config"]))
+        gain = r["shaded_psnr_db"] - plain["shaded_psnr_db"] if plain and r.get("shadow_steps") else float("nan")
+        lines.append(
+            f"| {r['scene']} | {r['height']} | {r['config']} | {r['reads']} | {f(r['shaded_psnr_db'], '.2f')} "
+            f"| {f(gain, '+.2f')} | {f(r['shadow_bound_psnr_db'], '.2f')} | {f(r.get('shadow_matched'), '.3f')} "
+            f"| {r.get('shadow_wrong', '-')} | {f(r['render_s'], '.3f')} |"
+        )
+    return lines

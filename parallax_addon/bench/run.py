@@ -46,10 +46,18 @@ CURVED_CONFIGS = [("pom", n, 0, "C") for n in (8, 16, 32, 64)] + [
     ("secant", 16, 3, "C"),
 ]
 # S<n>: the group's hard shadow toward the scene's sun, n steps (GroupSpec.shadow), scaling the lit
-# surface; displacement shadows itself. The step series gives the cost per shadow step.
-SHADOW_CONFIGS = [("secant", 8, 3, f"S{n}") for n in (4, 8, 16, 32)] + [("secant", 8, 3, "N S16")]
+# surface; displacement shadows itself. The step series gives the cost per shadow step. "soft": SOFT
+# with the default softness.
+SHADOW_CONFIGS = (
+    [("secant", 8, 3, f"S{n}") for n in (4, 8, 16, 32)]
+    + [("secant", 8, 3, f"S{n} soft") for n in (8, 16, 32)]
+    + [("secant", 8, 3, "N S16"), ("secant", 8, 3, "N S16 soft")]
+)
+# The shadow scenes (setups.SHADOW_SCENES) run these by default: the shadow series and its bases.
+SHADOW_SCENE_CONFIGS = [("secant", 8, 3), ("secant", 8, 3, "N")] + SHADOW_CONFIGS
 QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3), ("pom", 16, 0, "N")]
 ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS + SHADOW_CONFIGS
+SHADOW_LIT = 0.05  # shadow masks: pixels the unshadowed config lights above this fraction of its p95
 DICING = (1.0, 0.5)  # true-displacement rows, pixels; the last is the reference
 RESOLVED_TEXELS = 4.0  # micro-polygon size (texels) up to which displacement resolves a map
 COLUMNS = [
@@ -78,6 +86,8 @@ COLUMNS = [
     "shaded_rmse",
     "shaded_psnr_db",
     "shadow_bound_psnr_db",
+    "shadow_matched",
+    "shadow_wrong",
     "render_s",
     "render_s_all",
     "cycles_mem_mb",
@@ -181,11 +191,37 @@ def _shaded_error(a, b):
     return rmse, psnr
 
 
+def shadow_masks(shaded, plain, ref):
+    """(reference dark, shaded dark): the pixels below half the brightness of `plain` (the config without
+    the shadow), among those `plain` lights at all (5 % of its 95th percentile: near the terminator
+    both are black, and a ratio of two near-zero values says nothing)."""
+    lum = lambda a: a[..., :3].mean(axis=-1)
+    cover = (ref[..., 3] > 0.5) & (plain[..., 3] > 0.5)
+    base = lum(plain)
+    lit = cover & (base > SHADOW_LIT * np.percentile(base[cover], 95)) if cover.any() else cover
+    return (lum(ref) < 0.5 * base) & lit, (lum(shaded) < 0.5 * base) & lit
+
+
+def _shadow_masks(row, images, ref):
+    """For a shadow row: the fraction of the reference's shadowed pixels (shadow_masks) that the row
+    also darkens so, and the count it darkens that the reference does not."""
+    base = shadow_base(row["config"])
+    if not shadow_steps_of(row["config"]) or base not in images:
+        return {}
+    dark_ref, dark = shadow_masks(images[row["config"]][0], images[base][0], ref)
+    n = int(dark_ref.sum())
+    return {
+        "shadow_of": base,
+        "shadow_matched": float((dark & dark_ref).sum() / n) if n else float("nan"),
+        "shadow_wrong": int((dark & ~dark_ref).sum()),
+    }
+
+
 def _shadow_bound(row, images, ref):
     """For a shadow row (S<n>): the PSNR its config without the shadow would have with the reference's
     own shadowed pixels (below half the unshadowed brightness) pasted in, i.e. with a perfect shadow:
     how much PSNR shadows can give at all. NaN for other rows or when that config did not run."""
-    base = re.sub(r" ?S\d+", "", row["config"])
+    base = shadow_base(row["config"])
     if not shadow_steps_of(row["config"]) or base not in images:
         return float("nan")
     plain = images[base][0].copy()
@@ -267,6 +303,16 @@ def config_label(method, layers, refine, flags=""):
     return f"{label} {flags}" if flags else label
 
 
+def shadow_base(label):
+    """The label of a shadow config without its shadow: 'secant 8+3 N S16 soft' -> 'secant 8+3 N'."""
+    return re.sub(r" ?S\d+( soft)?", "", label)
+
+
+def shadow_mode_of(flags):
+    """HARD for an S<n> flag, SOFT with 'soft' after it, None without one."""
+    return ("SOFT" if "soft" in flags else "HARD") if shadow_steps_of(flags) else None
+
+
 def shadow_steps_of(flags):
     """The n of an S<n> flag (the shadow's steps), 0 without one."""
     found = re.search(r"S(\d+)", flags)
@@ -332,6 +378,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
         row["shadow_bound_psnr_db"] = _shadow_bound(row, images, reference[0])
         rows.append(row)
         images[row["config"]] = (shaded, uv)
+        row.update(_shadow_masks(row, images, reference[0]))
         log(row)
 
     # Reference and the coarser true-displacement row.
@@ -352,7 +399,8 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
 
     runs = [
         (config, loop)
-        for config in configs or (QUICK_CONFIGS if quick else ALL_CONFIGS)
+        for config in configs
+        or (QUICK_CONFIGS if quick else SHADOW_SCENE_CONFIGS if scene_def.name in setups.SHADOW_SCENES else ALL_CONFIGS)
         # the single-tap methods have no loop, and the curved trace is built unrolled only
         for loop in (loops if config[0] in node_groups.LAYERED and "C" not in "".join(config[3:]) else loops[:1])
     ]
@@ -371,7 +419,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
             layers=layers,
             refine_steps=refine if method in ("relief", "secant") else None,
             curvature="C" in flags,
-            shadow="HARD" if shadow_steps else None,
+            shadow=shadow_mode_of(flags),
             shadow_steps=shadow_steps or None,
             loop=loop,
         )
@@ -465,6 +513,7 @@ def run(
             )
             rows += scene_rows
             bench_report.images(out, scene_rows, images, reference, size)
+            bench_report.shadow_images(out, scene_rows, images, reference)
     # EEVEE compile times were measured once per config; copy them to that config's other rows.
     compile_s = {r["config"]: r["eevee_compile_s"] for r in rows if np.isfinite(r["eevee_compile_s"])}
     for r in rows:

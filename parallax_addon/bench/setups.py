@@ -34,10 +34,19 @@ class Scene:
     resolution: tuple  # full run; --quick uses a quarter of each side
     depth: float  # Displacement Scale, object units (metres here)
     density: tuple  # UV units per metre along u and v, for the matching normal map
+    sun: tuple = (40.0, 60.0)  # elevation, azimuth (degrees); the close-up's camera is at azimuth 20
 
 
 SCENES = {
     "closeup": Scene("closeup", "2 m plane, camera at 35 degrees", (256, 256), 0.06, (0.5, 0.5)),
+    # Self-shadows as users see them: the close-up under a low sun that grazes the relief, facing the
+    # camera (shadows fall toward the viewer) or from its side.
+    "lowsun": Scene(
+        "lowsun", "the close-up, sun 20 degrees up facing the camera", (256, 256), 0.06, (0.5, 0.5), (20.0, 200.0)
+    ),
+    "sidesun": Scene(
+        "sidesun", "the close-up, sun 20 degrees up from the side", (256, 256), 0.06, (0.5, 0.5), (20.0, 110.0)
+    ),
     "floor": Scene("floor", "40 m floor tiled 20x, camera 1.7 m up, near grazing", (384, 216), 0.04, (0.5, 0.5)),
     "cylinder": Scene(
         "cylinder",
@@ -55,6 +64,8 @@ SCENES = {
     ),
 }
 CURVED_SCENES = ("cylinder", "sphere")
+SHADOW_SCENES = ("lowsun", "sidesun")
+CLOSEUPS = ("closeup",) + SHADOW_SCENES  # the same plane and camera
 
 
 def build(scene_def, resolution):
@@ -65,8 +76,8 @@ def build(scene_def, resolution):
     world = bpy.data.worlds.new("World")
     world.color = (0.0, 0.0, 0.0)
     scene.world = world
-    scenes.sun(elevation=40, azimuth=60, energy=3.0)
-    if scene_def.name == "closeup":
+    scenes.sun(elevation=scene_def.sun[0], azimuth=scene_def.sun[1], energy=3.0)
+    if scene_def.name in CLOSEUPS:
         obj = scenes.plane("Closeup", size=2.0)
         scenes.camera(elevation=35, azimuth=20, distance=3.0, lens=50)
     elif scene_def.name == "floor":
