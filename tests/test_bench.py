@@ -69,6 +69,35 @@ def test_bench_quick_writes_the_table(tmp_path):
     assert "targets" in log
 
 
+def test_bench_shadow_scene(tmp_path):
+    """The low-sun scene (quick: 64 px): the shadow rows gain over the same config without a shadow, stay
+    under their perfect-shadow bound, match most of displacement's shadowed pixels, and the shadow table
+    and image are written."""
+    configs = ("secant 8+3", "secant 8+3 S8", "secant 8+3 S8 soft")
+    _run(
+        "--quick",
+        "--scene",
+        "lowsun",
+        "--height",
+        "toybox",
+        *(x for c in configs for x in ("--config", c)),
+        out=tmp_path,
+    )
+    with open(tmp_path / "bench.csv") as f:
+        rows = {r["config"]: r for r in csv.DictReader(f)}
+    plain = float(rows["secant 8+3"]["shaded_psnr_db"])
+    for label in configs[1:]:
+        r = rows[label]
+        assert r["shadow_steps"] == "8" and int(r["reads"]) == int(rows["secant 8+3"]["reads"]) + 8, r
+        psnr, bound = float(r["shaded_psnr_db"]), float(r["shadow_bound_psnr_db"])
+        assert psnr > plain + 3.0, (label, psnr, plain)  # measured +5.9 (hard), +5.5 (soft) at 64 px
+        assert psnr < bound and float(r["shadow_matched"]) > 0.7, r
+    assert math.isnan(float(rows["secant 8+3"]["shadow_bound_psnr_db"]))
+    table = (tmp_path / "bench.md").read_text()
+    assert "| shadow PSNR (dB) |" in table and "| lowsun | toybox | secant 8+3 S8 soft |" in table
+    assert (tmp_path / "lowsun_toybox_shadow.png").stat().st_size > 1000
+
+
 def test_bench_numpy_quick(tmp_path):
     log = _run("--numpy", "--quick", out=tmp_path)
     with open(tmp_path / "numpy_sweep.csv") as f:

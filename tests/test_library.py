@@ -361,6 +361,31 @@ def test_library_options_apply_parallax_first(tmp_path):
     assert main(["library", str(src), "--out", str(lib), "--auto-layers", "0.5"]) == 2
 
 
+def test_library_shadow_options(tmp_path, capsys):
+    """--shadow / --shadow-steps / --light as in batch: the exported settings carry the shadow on the
+    named Sun; a file without that Sun fails alone (exit 1); --shadow-steps without --shadow is bad
+    usage (exit 2, nothing written)."""
+    _scene()
+    sun = scenes.sun(elevation=25, azimuth=200)
+    sun.name = "Key"
+    height = scenes.float_image("relief", harness.smooth_field(32))
+    bpy.data.objects["Plane"].data.materials.append(_material("Lit", height, _albedo("albedo", 5)))
+    lit = tmp_path / "lit.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(lit))
+    bpy.data.objects.remove(sun)
+    dark = tmp_path / "dark.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(dark))
+    lib = tmp_path / "lib"
+    assert main(["library", str(lit), "--out", str(lib), "--shadow-steps", "6"]) == 2
+    assert "needs --shadow HARD or SOFT" in capsys.readouterr().err and not lib.exists()
+    shadow = ["--shadow", "HARD", "--shadow-steps", "6", "--light", "Key", "--preview", "none"]
+    assert main(["library", str(lit), str(dark), "--out", str(lib), *shadow]) == 1
+    report = json.loads(capsys.readouterr().out)
+    assert "error" not in report["inputs"][0] and "--light 'Key'" in report["inputs"][1]["error"]
+    spec = json.loads((lib / "engines" / "lit" / "Lit.json").read_text())["parallax"]
+    assert (spec["shadow"], spec["shadow_steps"], spec["light"]) == ("HARD", 6, "Key")
+
+
 def test_uv_density_measured_from_the_mesh(fresh):
     plane = scenes.plane(size=2.0, scale=(3, 3, 3))  # 6 m across, UVs 0..1
     mat = bpy.data.materials.new("M")
