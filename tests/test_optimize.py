@@ -71,3 +71,20 @@ def test_the_far_material_renders_flat(fresh):
     api.optimize(scene, budget_texels=BUDGET)
     np.testing.assert_array_equal(render.render_array(scene)[0], flat)
     assert np.abs(traced - flat).max() < 0.05, "and flat was already within the budget there"
+
+
+def test_optimize_counts_the_shadows_reads(fresh):
+    """A shadow's steps are reads every candidate keeps: in reads_before and reads_after alike, so the
+    saving is the trace's alone."""
+    scene, mats = _scene()
+    scenes.sun(elevation=30, azimuth=200)
+    api.update(mats["Near"], shadow="HARD", shadow_steps=12)
+    near = next(r for r in api.optimize(scene, budget_texels=BUDGET, apply=False) if r["material"] == "Near")
+    assert near["reads_before"] == 65 + 12, near
+    trace = api.build_group(
+        method=near["after"]["method"],
+        layers=near["after"]["layers"],
+        refine_steps=near["after"]["refine_steps"],
+        height=bpy.data.images["height"],
+    )
+    assert near["reads_after"] == api.group_spec(trace).reads + 12

@@ -289,6 +289,26 @@ def test_a_shadow_turned_on_by_update_has_the_default_softness(fresh):
     assert api.settings(mat)["shadow_softness"] == pytest.approx(20.0)
 
 
+def test_a_shared_group_swapped_for_a_shadowed_one_keeps_the_nodes_values(fresh):
+    """Two materials share a group; one gets a shadow (a new group with two more inputs): its Scale and
+    Reference stay (Blender matched the sockets by identifier and left Scale at 0), the other keeps its
+    own group and values."""
+    plane = scenes.plane()
+    scenes.sun()
+    image = scenes.float_image("height", steep_field(16))
+    mats = [principled_material(name) for name in ("One", "Two")]
+    for mat, scale in zip(mats, (0.05, 0.07)):
+        plane.data.materials.append(mat)
+        api.apply(mat, height=image, method="pom", layers=8, units="WORLD", scale=scale, midlevel=0.75)
+    assert api.parallax_node(mats[0]).node_tree == api.parallax_node(mats[1]).node_tree
+    api.update(mats[0], shadow="HARD")
+    one, two = (api.settings(m) for m in mats)
+    assert one["shadow"] == "HARD" and two["shadow"] is None
+    assert (one["scale"], one["midlevel"]) == pytest.approx((0.05, 0.75))
+    assert (two["scale"], two["midlevel"]) == pytest.approx((0.07, 0.75))
+    assert one["shadow_softness"] == pytest.approx(20.0)
+
+
 def test_the_most_shadow_steps_still_render_in_cycles(fresh):
     """MAX_SHADOW_STEPS, with the Normal output, still compiles in Cycles (above about 56 steps its
     shader runs out of SVM stack space and renders black): the lit pixels are as bright as without

@@ -502,7 +502,11 @@ def _uv_source(tree, uv_map):
 
 def _swap_group(node, spec):
     """Point `node` at the group for `spec`: an existing one, else this one rebuilt in place when no
-    other material uses it, else a new one (other materials keep what they had)."""
+    other material uses it, else a new one (other materials keep what they had). The node's input
+    values are kept by name, and inputs the new group adds start at its interface's defaults: Blender
+    matches sockets by identifier, and a group that gains inputs (the shadow's Light and Softness) can
+    hand Scale's identifier to another socket, leaving Scale at 0 (measured, Blender 5.0)."""
+    kept = {i.name: _value(i) for i in node.inputs if hasattr(i, "default_value")}
     dropped = groups.used_groups([node.node_tree])
     existing = node_groups.find(spec)
     if existing is not None:
@@ -511,7 +515,22 @@ def _swap_group(node, spec):
         node.node_tree = groups.build(spec)
     else:
         groups.build(spec, group=node.node_tree)
+    defaults = {i.name: i.default_value for i in node.node_tree.interface.items_tree if _is_input(i)}
+    for socket in node.inputs:
+        if hasattr(socket, "default_value"):
+            value = kept.get(socket.name, defaults.get(socket.name))
+            if value is not None:
+                socket.default_value = value
     groups.purge(dropped)
+
+
+def _value(socket):
+    value = socket.default_value
+    return tuple(value) if hasattr(value, "__len__") else value
+
+
+def _is_input(item):
+    return item.item_type == "SOCKET" and item.in_out == "INPUT" and hasattr(item, "default_value")
 
 
 def _set_uv_source(tree, node, state, uv_map):

@@ -128,10 +128,12 @@ def optimize(scene=None, budget_texels=0.5, budget_px=0.5, frames=FRAMES, apply=
 def _one(mat, scene, cameras, frames, budget, budget_px, apply):
     s, height = prediction.applied(mat)
     before_layers = s.max_layers if s.adaptive else s.layers
+    # the Normal output's and the shadow's reads, which every candidate keeps
+    extra = prediction.reads(s) - _reads(s.method, before_layers, s.refine_steps)
     report = {
         "material": mat.name,
         "before": {"method": s.method, "layers": before_layers, "refine_steps": s.refine_steps},
-        "reads_before": _reads(s.method, before_layers, s.refine_steps),
+        "reads_before": prediction.reads(s),
         "changed": False,
     }
     distance = off = None
@@ -156,7 +158,7 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
         if got is None:
             continue
         refine = node_groups.DEFAULT_REFINE.get(method, 0)
-        reads = _reads(method, got[0], refine)
+        reads = _reads(method, got[0], refine) + extra
         if best is None or reads < best["reads"]:
             best = {"method": method, "layers": got[0], "refine_steps": refine, "p95": got[1], "reads": reads}
     if unseen:  # the prediction leaves out points within 3 degrees of grazing too
