@@ -310,7 +310,10 @@ class PARALLAX_OT_predict_error(bpy.types.Operator):
         if not result.ok:
             self.report({"WARNING"}, "No error prediction: {}".format(result.reason))
         else:
-            self.report({"INFO"}, "Predicted error: mean {:.3g}, p95 {:.3g} texel".format(result.mean, result.p95))
+            text = "Predicted error: mean {:.3g}, p95 {:.3g} texel".format(result.mean, result.p95)
+            if result.shadow == result.shadow:  # not NaN: the settings have a shadow
+                text += "; shadow {:.1%} off the exact shadow ray".format(result.shadow)
+            self.report({"INFO"}, text + ("; {}".format(result.note) if result.note else ""))
         return {"FINISHED"}
 
 

@@ -92,6 +92,26 @@ def test_prediction_in_physical_units(scene):
     assert world.mean == pytest.approx(predict.predict(mat).mean, rel=1e-4)
 
 
+def test_the_panels_prediction_counts_the_shadow(scene):
+    """The panel's settings with a shadow: its reads in the cost, its difference from the exact shadow
+    ray toward the panel's Sun, and a change of its steps makes the shown prediction stale."""
+    mat = scene["mat"]
+    s = mat.parallax
+    s.units, s.scale = "OBJECT", 0.2
+    plain = predict.predict(mat)
+    assert plain.ok and plain.shadow != plain.shadow and plain.reads == 33
+    sun = scenes.sun(elevation=25, azimuth=200)
+    bpy.context.view_layer.update()
+    s.shadow, s.shadow_steps, s.shadow_light = "HARD", 12, sun
+    shadowed = predict.predict(mat)
+    assert shadowed.reads == 33 + 12 and 0 <= shadowed.shadow < 0.2 and shadowed.p95 == plain.p95
+    predict.store(mat, scene["scene"], shadowed)
+    assert predict.shown(mat, scene["scene"]) == (shadowed, True)
+    s.shadow_steps = 2
+    assert predict.shown(mat, scene["scene"])[1] is False, "the shown prediction is for other settings"
+    assert predict.predict(mat).reads == 33 + 2
+
+
 def test_prediction_reasons(scene):
     mat = scene["mat"]
     scene["scene"].camera = None
