@@ -88,3 +88,23 @@ def test_optimize_counts_the_shadows_reads(fresh):
         height=bpy.data.images["height"],
     )
     assert near["reads_after"] == api.group_spec(trace).reads + 12
+
+
+def test_optimize_keeps_a_curved_trace_layered(fresh):
+    """With curvature (which needs layers) plain parallax is no candidate, even where one read meets the
+    budget: update() would refuse it."""
+    render.configure(fresh, resolution=(64, 64))
+    scenes.camera(elevation=35, azimuth=0, distance=3.0, lens=50)
+    plane = scenes.plane("Near", size=2.0)
+    image = scenes.float_image("h", 0.5 + 0.02 * np.random.default_rng(0).random((64, 64)))  # one read does
+    mat = bpy.data.materials.new("Curved")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    mat.node_tree.nodes.new("ShaderNodeTexImage").image = image
+    plane.data.materials.append(mat)
+    api.apply(mat, height=image, method="pom", layers=32, units="WORLD", scale=0.05)
+    flat = api.optimize(fresh, budget_texels=BUDGET, apply=False)[0]
+    assert flat["after"]["method"] == "parallax", "without curvature one read is the cheapest"
+    api.update(mat, curvature=True)
+    (report,) = api.optimize(fresh, budget_texels=BUDGET)
+    assert report["after"]["method"] in ("pom", "secant") and api.settings(mat)["curvature"]

@@ -151,6 +151,8 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
         return dict(report, reason=reason)
     best, unseen = None, False
     for method in CANDIDATES:
+        if getattr(s, "curvature", False) and method not in node_groups.LAYERED:
+            continue  # the curved trace needs layers: update() would refuse a single tap
         got = _candidate(mat, s, height, method, budget, cameras, scene, frames)
         if isinstance(got, str):
             unseen = True
