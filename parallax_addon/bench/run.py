@@ -55,6 +55,7 @@ SHADOW_CONFIGS = (
 )
 # The shadow scenes (setups.SHADOW_SCENES) run these by default: the shadow series and its bases.
 SHADOW_SCENE_CONFIGS = [("secant", 8, 3), ("secant", 8, 3, "N")] + SHADOW_CONFIGS
+QUICK_SHADOW_CONFIGS = [("secant", 8, 3), ("secant", 8, 3, "S8"), ("secant", 8, 3, "S8 soft")]
 QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3), ("pom", 16, 0, "N")]
 ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS + SHADOW_CONFIGS
 SHADOW_LIT = 0.05  # shadow masks: pixels the unshadowed config lights above this fraction of its p95
@@ -399,8 +400,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
 
     runs = [
         (config, loop)
-        for config in configs
-        or (QUICK_CONFIGS if quick else SHADOW_SCENE_CONFIGS if scene_def.name in setups.SHADOW_SCENES else ALL_CONFIGS)
+        for config in configs or _default_configs(scene_def, quick)
         # the single-tap methods have no loop, and the curved trace is built unrolled only
         for loop in (loops if config[0] in node_groups.LAYERED and "C" not in "".join(config[3:]) else loops[:1])
     ]
@@ -436,6 +436,13 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
         setups.use_shell_clip(mat, False)
         setups.use_group_normal(mat, False)
     return rows, images, reference, size
+
+
+def _default_configs(scene_def, quick):
+    """The configs a scene runs without --config: the shadow series on the shadow scenes."""
+    if scene_def.name in setups.SHADOW_SCENES:
+        return QUICK_SHADOW_CONFIGS if quick else SHADOW_SCENE_CONFIGS
+    return QUICK_CONFIGS if quick else ALL_CONFIGS
 
 
 def select_configs(labels):
