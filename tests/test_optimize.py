@@ -130,3 +130,40 @@ def test_optimize_gives_far_points_a_cheaper_band(fresh):
         inside = differ & (dist > lo * 1.001) & (dist < hi * 0.999)
         assert inside.sum() > 10, (lo, hi)
         assert (banded == want).all(axis=-1)[inside].all(), "a pixel is not its band's config"
+
+
+def test_optimize_counts_the_shadows_reads(fresh):
+    """A shadow's steps are reads every candidate keeps: in reads_before and reads_after alike, so the
+    saving is the trace's alone."""
+    scene, mats = _scene()
+    scenes.sun(elevation=30, azimuth=200)
+    api.update(mats["Near"], shadow="HARD", shadow_steps=12)
+    near = next(r for r in api.optimize(scene, budget_texels=BUDGET, apply=False) if r["material"] == "Near")
+    assert near["reads_before"] == 65 + 12, near
+    trace = api.build_group(
+        method=near["after"]["method"],
+        layers=near["after"]["layers"],
+        refine_steps=near["after"]["refine_steps"],
+        height=bpy.data.images["height"],
+    )
+    assert near["reads_after"] == api.group_spec(trace).reads + 12
+
+
+def test_optimize_keeps_a_curved_trace_layered(fresh):
+    """With curvature (which needs layers) plain parallax is no candidate, even where one read meets the
+    budget: update() would refuse it."""
+    render.configure(fresh, resolution=(64, 64))
+    scenes.camera(elevation=35, azimuth=0, distance=3.0, lens=50)
+    plane = scenes.plane("Near", size=2.0)
+    image = scenes.float_image("h", 0.5 + 0.02 * np.random.default_rng(0).random((64, 64)))  # one read does
+    mat = bpy.data.materials.new("Curved")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    mat.node_tree.nodes.new("ShaderNodeTexImage").image = image
+    plane.data.materials.append(mat)
+    api.apply(mat, height=image, method="pom", layers=32, units="WORLD", scale=0.05)
+    flat = api.optimize(fresh, budget_texels=BUDGET, apply=False)[0]
+    assert flat["after"]["method"] == "parallax", "without curvature one read is the cheapest"
+    api.update(mat, curvature=True)
+    (report,) = api.optimize(fresh, budget_texels=BUDGET)
+    assert report["after"]["method"] in ("pom", "secant") and api.settings(mat)["curvature"]

@@ -484,8 +484,10 @@ def _add_shadow(tree, node, state, light, sun, shadow_softness):
     state["nodes"] += added
     state["shadow"] = {"nodes": added, "link": state["links"][-1], "light": light.name if light is not None else ""}
     shadows.write_light(node, sun)
-    if shadow_softness is not None:
-        node.inputs["Shadow Softness"].default_value = shadow_softness
+    # A group rebuilt in place gives the node its new sockets at 0, not at the interface's default:
+    # without this, a shadow turned on by update() would be SOFT with Softness 0 (never dark).
+    default = node_groups.spec.DEFAULT_SHADOW_SOFTNESS
+    node.inputs["Shadow Softness"].default_value = default if shadow_softness is None else shadow_softness
 
 
 def has_displacement_node(material):
@@ -519,7 +521,11 @@ def _uv_source(tree, uv_map):
 
 def _swap_group(node, spec):
     """Point `node` at the group for `spec`: an existing one, else this one rebuilt in place when no
-    other material uses it, else a new one (other materials keep what they had)."""
+    other material uses it, else a new one (other materials keep what they had). The node's input
+    values are kept by name, and inputs the new group adds start at its interface's defaults: Blender
+    matches sockets by identifier, and a group that gains inputs (the shadow's Light and Softness) can
+    hand Scale's identifier to another socket, leaving Scale at 0 (measured, Blender 5.0)."""
+    kept = {i.name: _value(i) for i in node.inputs if hasattr(i, "default_value")}
     dropped = groups.used_groups([node.node_tree])
     existing = node_groups.find(spec)
     if existing is not None:
@@ -528,7 +534,22 @@ def _swap_group(node, spec):
         node.node_tree = groups.build(spec)
     else:
         groups.build(spec, group=node.node_tree)
+    defaults = {i.name: i.default_value for i in node.node_tree.interface.items_tree if _is_input(i)}
+    for socket in node.inputs:
+        if hasattr(socket, "default_value"):
+            value = kept.get(socket.name, defaults.get(socket.name))
+            if value is not None:
+                socket.default_value = value
     groups.purge(dropped)
+
+
+def _value(socket):
+    value = socket.default_value
+    return tuple(value) if hasattr(value, "__len__") else value
+
+
+def _is_input(item):
+    return item.item_type == "SOCKET" and item.in_out == "INPUT" and hasattr(item, "default_value")
 
 
 def _set_uv_source(tree, node, state, uv_map):

@@ -153,10 +153,12 @@ def optimize(scene=None, budget_texels=0.5, budget_px=0.5, frames=FRAMES, apply=
 def _one(mat, scene, cameras, frames, budget, budget_px, apply):
     s, height = prediction.applied(mat)
     before_layers = s.max_layers if s.adaptive else s.layers
+    # the Normal output's and the shadow's reads, which every candidate keeps
+    extra = prediction.reads(s) - _reads(s.method, before_layers, s.refine_steps)
     report = {
         "material": mat.name,
         "before": {"method": s.method, "layers": before_layers, "refine_steps": s.refine_steps},
-        "reads_before": _reads(s.method, before_layers, s.refine_steps),
+        "reads_before": prediction.reads(s),
         "changed": False,
     }
     before_band = getattr(s, "band", None)
@@ -164,7 +166,7 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
         "reads": report["reads_before"],
         "lod_distance": s.lod_distance,
         "band": before_band,
-        "band_reads": _reads(before_band["method"], before_band["layers"], before_band["refine_steps"])
+        "band_reads": _reads(before_band["method"], before_band["layers"], before_band["refine_steps"]) + extra
         if before_band
         else None,
     }
@@ -182,7 +184,7 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
     reason = prediction.quick_reason(height, cameras)
     if reason:
         return dict(report, reason=reason)
-    best = _cheapest(mat, s, height, budget, cameras, scene, frames)
+    best = _cheapest(mat, s, height, budget, cameras, scene, frames, extra=extra)
     if best == "unseen":  # the prediction leaves out points within 3 degrees of grazing too
         return dict(report, reason="no camera sees it, or only near grazing, at the sampled frames; left as it is")
     if best is None:
@@ -224,17 +226,20 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
     return report
 
 
-def _cheapest(mat, s, height, budget, cameras, scene, frames, within=None):
+def _cheapest(mat, s, height, budget, cameras, scene, frames, within=None, extra=0):
     """The candidate with the fewest reads that meets the budget ({method, layers, refine_steps, p95,
-    reads}), None if none does, "unseen" if no camera sees the points (`within`: as _candidate's)."""
+    reads}), None if none does, "unseen" if no camera sees the points (`within`: as _candidate's).
+    `extra`: the Normal output's and the shadow's reads, which every candidate keeps."""
     best = None
     for method, refine in CANDIDATES:
+        if getattr(s, "curvature", False) and method not in node_groups.LAYERED:
+            continue  # the curved trace needs layers: update() would refuse a single tap
         got = _candidate(mat, s, height, method, refine, budget, cameras, scene, frames, within)
         if isinstance(got, str):
             return "unseen"
         if got is None:
             continue
-        reads = _reads(method, got[0], refine)
+        reads = _reads(method, got[0], refine) + extra
         if best is None or reads < best["reads"]:
             best = {"method": method, "layers": got[0], "refine_steps": refine, "p95": got[1], "reads": reads}
     return best
@@ -260,7 +265,17 @@ def _band(mat, s, height, best, budget, cameras, scene, frames, lod_distance):
             ("near", (0.0, d1), np.mean(dist < d1)),
             ("far", (d1, lod_distance), np.mean(dist >= d1)),
         ):
-            cheap = _cheapest(mat, s, height, budget, cameras, scene, frames, within)
+            cheap = _cheapest(
+                mat,
+                s,
+                height,
+                budget,
+                cameras,
+                scene,
+                frames,
+                within,
+                extra=best["reads"] - _reads(best["method"], best["layers"], best["refine_steps"]),
+            )
             if not isinstance(cheap, dict) or cheap["reads"] >= best["reads"]:
                 continue
             gain = (best["reads"] - cheap["reads"]) * float(share)
