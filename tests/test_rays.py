@@ -214,3 +214,22 @@ def test_rays_with_the_normal_output(fresh):
     assert nt.nodes["Principled BSDF"].inputs["Normal"].links[0].from_node.name == api.NODE_NAME
     api.remove(mat)
     assert api.snapshot(mat) == before
+
+
+def test_a_renamed_material_output_keeps_its_surface(fresh):
+    """The Material Output renamed by hand after apply (a user's edit): update rebuilds the switch on it
+    and remove links its Surface back to the shader it had, as an output that kept its name."""
+    plane = scenes.plane()
+    mat = _material()
+    plane.data.materials.append(mat)
+    before = api.snapshot(mat)
+    _apply(mat, "CAMERA", clip_edges=True)
+    out = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    out.name = "Hand Named Output"
+    api.update(mat, layers=16)
+    surface = out.inputs["Surface"]
+    assert surface.is_linked and surface.links[0].from_node.name.startswith(switch.PREFIX), "the switch feeds it"
+    api.remove(mat)
+    assert surface.is_linked and surface.links[0].from_node.name == "Emit"
+    out.name = "Material Output"
+    assert api.snapshot(mat) == before

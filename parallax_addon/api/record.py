@@ -73,6 +73,8 @@ def restore_link(tree, record):
     """Make the recorded input read what it read before (or nothing)."""
     to_node, to_id, from_node, from_id = record
     target = _socket(tree, to_node, to_id, "inputs")
+    if target is None and to_node not in tree.nodes and to_id in _OUTPUT_INPUTS:
+        target = _renamed_output_input(tree, to_id)
     if target is None:
         return
     for link in list(target.links):
@@ -81,6 +83,20 @@ def restore_link(tree, record):
         source = _socket(tree, from_node, from_id, "outputs")
         if source is not None:
             tree.links.new(source, target)
+
+
+# Only a Material Output has inputs with these identifiers: a recorded link into one of them whose node
+# is gone by name went into the Material Output, renamed by hand since (a user's edit)
+_OUTPUT_INPUTS = ("Surface", "Volume", "Displacement", "Thickness")
+
+
+def _renamed_output_input(tree, identifier):
+    from .reading import output_node
+
+    outputs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]
+    if not outputs:
+        return None
+    return next((s for s in output_node(tree).inputs if s.identifier == identifier), None)
 
 
 def find_node(tree, state):
