@@ -43,9 +43,29 @@ __all__ = [
     "image_of",
     "sampled_image",
     "IMAGE_UID_PROP",
+    "CONE_OF_PROP",
+    "cone_key",
+    "cone_image_of",
 ]
 
 IMAGE_UID_PROP = "px_image_uid"  # on an Image: its identity in HeightSource.image_uid
+CONE_OF_PROP = "px_cone_of"  # on a baked cone image: cone_key of the height source it was baked from
+
+
+def cone_key(height):
+    """The tag a HeightSource's cone image carries in CONE_OF_PROP: the height image's identity and the
+    settings that shape the bake (channel, convention, invert)."""
+    return "{}:{}:{}:{}".format(height.image_uid, height.channel, height.convention, bool(height.invert))
+
+
+def cone_image_of(height):
+    """The baked cone image of a HeightSource, or None (not baked yet, or its image has no tag)."""
+    import bpy
+
+    if not height.image_uid:
+        return None
+    key = cone_key(height)
+    return next((i for i in bpy.data.images if i.get(CONE_OF_PROP) == key), None)
 
 
 def build(spec, group=None):
@@ -99,7 +119,28 @@ def is_intact(group):
     """Whether none of the internal groups it uses was deleted (else it is rebuilt on the next write)."""
     from . import trees
 
-    return trees.intact(group)
+    return trees.intact(group) and all(_reads_an_image(g) for g in _internal(group, "cone_reader"))
+
+
+def _internal(group, kind):
+    """The internal groups of `kind` that `group` uses, at any depth."""
+    from . import trees
+
+    seen, todo, out = set(), [group], []
+    while todo:
+        tree = todo.pop()
+        if tree is None or tree.name_full in seen:
+            continue
+        seen.add(tree.name_full)
+        if tree.get(trees.KIND_PROP) == kind:
+            out.append(tree)
+        todo += [n.node_tree for n in tree.nodes if n.bl_idname == "ShaderNodeGroup"]
+    return out
+
+
+def _reads_an_image(group):
+    """Whether every Image Texture node in `group` still has its image (a deleted cone image leaves none)."""
+    return all(n.image is not None for n in group.nodes if n.bl_idname == "ShaderNodeTexImage")
 
 
 def node_counts(group):

@@ -5,8 +5,8 @@ of parallax_addon/numpy_parallax.py, op for op.
 Parallax = 0 passes the UV through (true-displacement mode). It is an unlinked constant, so Cycles'
 constant folding drops the whole trace from the compiled shader rather than evaluating and discarding it."""
 
-from . import curved, parts, shadow, trees, zones
-from .spec import LAYERED, MIN_VIEW_Z, REFINED, GroupSpec
+from . import cones, curved, parts, shadow, trees, zones
+from .spec import LAYERED, MIN_VIEW_Z, REFINED, STEPPED, GroupSpec
 
 KIND = "parallax"
 INPUTS = [("UV", "VECTOR", None), ("Scale", "FLOAT", 0.05), ("Reference", "FLOAT", 0.0), ("Parallax", "FLOAT", 1.0)]
@@ -20,9 +20,10 @@ def build(spec: GroupSpec, group=None):
     spec.validate()
     # The flat layer march reads unclamped and clamps what it ends with (parts.height_sampler); the
     # clamped sampler serves every other read, and is built only where one is made (no orphan group).
+    # The cone method reads its cone image instead: it needs the sampler only for the Normal output.
     flat_march = spec.method in LAYERED and not spec.curvature
     march = parts.height_sampler(spec.height, clamp=False) if flat_march else None
-    other_reads = not flat_march or spec.shading_normal or spec.shadow
+    other_reads = (not flat_march and spec.method != "cone") or spec.shading_normal or spec.shadow
     other_reads = other_reads or (spec.method in REFINED and spec.refine_steps)
     sampler = parts.height_sampler(spec.height) if other_reads else None
     view = parts.tangent_view(spec.uv_map) if spec.units == "UV" else parts.surface_view(spec.units)
@@ -39,9 +40,10 @@ def build(spec: GroupSpec, group=None):
     normal = _normal_parts(spec, sampler) if spec.shading_normal else None
     bent = curved.parts_for(spec, sampler) if spec.curvature else None
     shade = shadow.shadow_step(sampler) if spec.shadow else None
+    cone = cones.reader(spec.height) if spec.method == "cone" else None
 
     def fill(t):
-        _build_top(t, spec, sampler, view, chunks, refiner, normal, bent, shade, march)
+        _build_top(t, spec, sampler, view, chunks, refiner, normal, bent, shade, march, cone)
 
     outputs = OUTPUTS + ([NORMAL_OUTPUT] if normal else []) + ([SHELL_OUTPUT] if bent else [])
     inputs = INPUTS + ([shadow.LIGHT_INPUT, shadow.SOFTNESS_INPUT] if shade else [])
@@ -61,7 +63,9 @@ def _normal_parts(spec, sampler):
     return frame, parts.relief_normal(sampler, parts.normal_step(spec.height))
 
 
-def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, shade=None, march=None):
+def _build_top(
+    t, spec, sampler, view, chunks, refiner, normal=None, bent=None, shade=None, march=None, cone=None
+):
     uv0, scale, ref = t.i("UV"), t.i("Scale"), t.i("Reference")
 
     def end(col, uv, depth, inside=None):  # every branch ends here: edge mask, Normal, Shadow, Parallax switch
@@ -90,7 +94,7 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, 
         p = t.vmath("SCALE", t.vmath("DIVIDE", vxy, t.math("MAXIMUM", vz, MIN_VIEW_Z)), scale=scale)
     t.end_frame()
 
-    if spec.method not in LAYERED:
+    if spec.method not in STEPPED:
         t.begin_frame("Single tap")
         t.at(3, 0)
         d = t.group(sampler, uv0).outputs[0]
@@ -103,6 +107,10 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, 
     t.begin_frame("Ray start and layer size")
     t.at(3, 0)
     start = t.vmath("MULTIPLY_ADD", p, ref, uv0)
+    if cone is not None:  # the cone method (cones.py): its steps read the cone image
+        t.end_frame()
+        cones.trace(t, spec, cone, 4, start, p, end)
+        return
     if spec.adaptive:
         f = t.math("MAXIMUM", cos, 0.0)
         n = t.math(

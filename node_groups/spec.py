@@ -13,9 +13,20 @@ METHOD_INFO = {
     "pom": ("Parallax Occlusion", "Steep parallax plus linear interpolation between the last two layers"),
     "relief": ("Relief", "Layer march followed by binary-search refinement steps"),
     "secant": ("Secant", "Layer march followed by secant (regula falsi) refinement steps"),
+    "cone": (
+        "Relaxed Cone",
+        "Steps safely from a baked cone step map (one read gives depth and cone), then bisects: "
+        "fewer reads than POM for the same error on rough maps; needs a tiling height image",
+    ),
 }
 METHODS = tuple(METHOD_INFO)
 LAYERED = ("steep", "pom", "relief", "secant")
+# Methods with a step count and a loop: the layered ones and the cone method, whose `layers` are its
+# steps (each one read of the cone image: a cone step until a read lands inside the relief, then a
+# bisection of the bracket; cone_maps.cone_trace). It has no separate refinement count: its loop
+# switches to bisection by itself, so refine_steps would only be more of the same steps.
+STEPPED = LAYERED + ("cone",)
+CONE_INTERPOLATIONS = ("Linear", "Closest")  # the bake's guard keeps cones safe under these two
 REFINED = ("relief", "secant")
 DEFAULT_REFINE = {"relief": 6, "secant": 3}  # Policarpo's binary steps; HDRP's secant steps
 # L: Blender's colour-to-float conversion (luminance), one node fewer per height read (10-15% of a
@@ -207,7 +218,9 @@ class GroupSpec:
             if problem:
                 raise SpecError(problem)
         self.height.validate()
-        if self.method in LAYERED:
+        if self.method == "cone":
+            self._validate_cone()
+        if self.method in STEPPED:
             if self.adaptive:
                 _count("min_layers", self.min_layers, 1, MAX_LAYERS)
                 _count("max_layers", self.max_layers, 1, MAX_LAYERS)
@@ -223,10 +236,37 @@ class GroupSpec:
             _count("refine_steps", self.refine_steps, 0, MAX_REFINE)
         return self
 
+    def _validate_cone(self):
+        h = self.height
+        if not h.image:
+            raise SpecError("method 'cone' needs a height image: its cone map is baked from the pixels; pass an image")
+        if h.extension != "REPEAT":
+            raise SpecError(
+                "method 'cone' needs extension 'REPEAT' (the cone map is baked for a tiling image), "
+                "got {!r}; set the extension to REPEAT or use another method".format(h.extension)
+            )
+        if h.interpolation not in CONE_INTERPOLATIONS:
+            raise SpecError(
+                "method 'cone' reads its cone map with Linear or Closest interpolation, got {!r}; "
+                "use one of those".format(h.interpolation)
+            )
+        for name, hint in (
+            ("adaptive", "give a fixed layers count"),
+            ("curvature", "turn off curvature"),
+            ("shadow", "turn off shadow or use a layered method"),
+        ):
+            if getattr(self, name):
+                raise SpecError("method 'cone' does not support {}; {}".format(name, hint))
+        if self.refine_steps:
+            raise SpecError(
+                "method 'cone' has no refine_steps: its steps bisect by themselves once one lands inside "
+                "the relief; add them to layers instead (got refine_steps={!r})".format(self.refine_steps)
+            )
+
     @property
     def steps(self):
-        """Layer steps the group unrolls (0 for the single-tap methods)."""
-        if self.method not in LAYERED:
+        """Layer steps the group unrolls (the cone method's steps; 0 for the single-tap methods)."""
+        if self.method not in STEPPED:
             return 0
         return self.max_layers if self.adaptive else self.layers
 
@@ -234,7 +274,7 @@ class GroupSpec:
     def loop_used(self):
         """The loop the group is built with: `loop` for the layered methods, UNROLL otherwise (the
         single-tap methods have no loop; the curved trace is built unrolled only, for now)."""
-        return self.loop if self.method in LAYERED and not self.curvature else "UNROLL"
+        return self.loop if self.method in STEPPED and not self.curvature else "UNROLL"
 
     @property
     def reads(self):
@@ -249,7 +289,7 @@ class GroupSpec:
     def canonical(self):
         """The settings that matter for this method, as a plain dict (unused ones at defaults)."""
         d = asdict(self)
-        if self.method not in LAYERED:
+        if self.method not in STEPPED:
             d.update(layers=0, adaptive=False, min_layers=0, max_layers=0)
         elif self.adaptive:
             d["layers"] = 0
@@ -272,7 +312,7 @@ class GroupSpec:
         """A readable group name, e.g. 'Parallax POM 32 (bricks)' or 'Parallax Secant 8-32 +3 (tiles)'."""
         names = {"offset_limited": "Offset Limited", "pom": "POM"}
         name = names.get(self.method, self.method.title())
-        if self.method in LAYERED:
+        if self.method in STEPPED:
             name += f" {self.min_layers}-{self.max_layers}" if self.adaptive else f" {self.layers}"
         if self.method in REFINED:
             name += f" +{self.refine_steps}"
@@ -309,7 +349,10 @@ def dynamic_problem(spec, what, fallback="leave it off"):
 def reads_per_point(method, steps, refine_steps=0):
     """Height reads per shading point of a method that unrolls `steps` layer steps: one per layer plane
     and one per refinement step; steep drops the last plane's read, which feeds nothing; the
-    single-tap methods read once. The one formula the groups, the numpy module and the UI report."""
+    single-tap methods read once; the cone method reads its cone image once per step. The one formula
+    the groups, the numpy module and the UI report."""
+    if method == "cone":
+        return int(steps)
     if method not in LAYERED:
         return 1
     if method == "steep":

@@ -19,6 +19,10 @@ import numpy as np
 
 F32 = np.float32
 MAX_RATIO = 0.1  # UV per unit depth: at 20 degrees and 0.04 UV of relief a capped step still halves the gap
+# The bake searches this many rings of texels exactly and bounds the rest from below (far_bound): exact up
+# to 320 px maps (the cap reaches 32 rings there); at 2048 px, exact within 1/64 UV. The error cost of
+# the bound is measured in `bench --numpy` ("cone, bound beyond 1/64 UV").
+EXACT_RADIUS = 32
 
 
 def parent(dx, dy):
@@ -51,55 +55,98 @@ def _ring(k):
     return top + sides
 
 
-def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, chunk=1 << 16):
-    """Cone ratios (H, W) float32 of a depth map (H, W) in [0, 1], vectorised over texels in chunks.
+def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, tile=1 << 15):
+    """Cone ratios (H, W) float32 of a depth map (H, W) in [0, 1].
 
-    Rings of offsets are visited outward; for each texel the segment's inside test is carried from the
-    ring before (`hide`: the smallest d_m / |m| along the offset's chain), and a texel drops out once the
-    ring's distance alone rules out anything narrower than its cone."""
+    Offsets are visited ring by ring (Chebyshev distance k texels) up to `exact_radius` (None: every ring
+    the cap can reach, the exact map), vectorised over a ring's offsets and a tile of texels. Each offset
+    carries its segment's hidden test from its parent on the ring before (`horizon`: the smallest d_m / |m|
+    along its chain, itself included), and a texel drops out once the ring's distance alone rules out
+    anything narrower than its cone. Beyond `exact_radius` each ring k only bounds the cone from below
+    (far_bound): never wider than the exact map, so a step never skips the surface."""
     depth = np.ascontiguousarray(depth, dtype=F32)
     h, w = depth.shape
-    flat = depth.ravel()
+    n = max(w, h)
+    rings = int(np.ceil(float(max_ratio) * n))
+    near = rings if exact_radius is None else min(rings, int(exact_radius))
+    cap = F32(max_ratio)
+    table = _ring_table(near, w, h)
+    pad = np.pad(depth, near, mode="wrap").ravel()  # a ring's gather is one index shift, no wrapping
+    pw = w + 2 * near
     cone = np.empty(h * w, F32)
-    rings = int(np.ceil(float(max_ratio) * max(w, h)))
-    for start in range(0, h * w, chunk):
-        idx = np.arange(start, min(start + chunk, h * w))
-        cone[idx] = _bake_chunk(flat, idx // w, idx % w, h, w, rings, F32(max_ratio))
+    flat = depth.ravel()
+    for start in range(0, h * w, tile):
+        idx = np.arange(start, min(start + tile, h * w))
+        base = (idx // w + near) * pw + idx % w + near
+        cone[idx] = _bake_tile(pad, pw, base, flat[idx], table, n, cap)
     cone = cone.reshape(h, w)
+    if near < rings:
+        cone = np.minimum(cone, far_bound(depth, near, rings, cap))
     return guard_min(cone) if guard else cone
 
 
-def _bake_chunk(flat, ys, xs, h, w, rings, max_ratio):
-    d_s = flat[ys * w + xs]
-    best = np.full(d_s.shape, max_ratio, F32)
-    live = np.arange(d_s.size)  # texels still open, indices into this chunk
-    hide = {}  # offset -> smallest d_m / |m| along its chain, per live texel
+def _ring_table(rings, w, h):
+    """Per ring k = 1..rings: offsets (dx, dy), their UV distances and the index of each one's parent in
+    the ring before (None for k = 1: nothing lies between a texel and its neighbours)."""
+    table, before = [], None
     for k in range(1, rings + 1):
-        live = live[F32(k / max(w, h)) < best[live] * d_s[live]]
+        offsets = _ring(k)
+        dx = np.array([o[0] for o in offsets])
+        dy = np.array([o[1] for o in offsets])
+        dist = np.hypot(dx / w, dy / h).astype(F32)
+        up = None if before is None else np.array([before[parent(*o)] for o in offsets])
+        table.append((dx, dy, dist, up))
+        before = {o: i for i, o in enumerate(offsets)}
+    return table
+
+
+def _bake_tile(pad, pw, base, d_s, table, n, cap):
+    best = np.full(d_s.shape, cap, F32)
+    live = np.arange(d_s.size)  # texels still open, indices into this tile
+    horizon = None  # (ring offsets, live texels): the smallest d_m / |m| along each offset's chain
+    for k, (dx, dy, dist, up) in enumerate(table, 1):
+        keep = F32(k / n) < best[live] * d_s[live]
+        live = live[keep]
         if live.size == 0:
             break
-        # The live texels' rows, columns, depths and cones, gathered once per ring.
-        yl, xl, dl, bl = ys[live], xs[live], d_s[live], best[live]
-        new = {}
-        for dx, dy in _ring(k):
-            dist = F32(np.hypot(dx / w, dy / h))
-            d_e = flat[((yl + dy) % h) * w + (xl + dx) % w]
-            if k == 1:
-                block = np.full(live.size, np.inf, F32)
-            else:
-                px, py = parent(dx, dy)
-                pd = flat[((yl + py) % h) * w + (xl + px) % w]
-                block = np.minimum(hide[(px, py)], pd / F32(np.hypot(px / w, py / h)))
-            new[(dx, dy)] = block
-            hidden = (d_e / dist >= block) & (d_e < dl)
-            ratio = dist / np.where(hidden, dl - d_e, F32(1.0))
-            bl = np.where(hidden, np.minimum(bl, ratio), bl)
-        best[live] = bl
-        # Keep only the rows of the texels that the next ring still needs.
-        keep = F32((k + 1) / max(w, h)) < bl * dl
-        hide = {o: v[keep] for o, v in new.items()}
-        live = live[keep]
+        d_l = d_s[live]
+        d_e = pad[base[live][None, :] + (dy * pw + dx)[:, None]]
+        slope = d_e / dist[:, None]
+        if horizon is None:
+            hidden = np.zeros(slope.shape, bool)
+            horizon = slope
+        else:
+            block = horizon[:, keep][up]
+            hidden = slope >= block
+            horizon = np.minimum(block, slope)
+        hidden &= d_e < d_l
+        ratio = dist[:, None] / np.where(hidden, d_l - d_e, F32(1.0))
+        best[live] = np.minimum(best[live], np.where(hidden, ratio, cap).min(axis=0))
     return best
+
+
+def far_bound(depth, first, rings, cap):
+    """A lower bound on every cone constraint from rings first+1..rings: a texel e on ring k is at least
+    k / max(W, H) UV away and no shallower than the shallowest texel within k (a square minimum filter),
+    so its ratio |e| / (d_s - d_e) is at least k / max(W, H) / (d_s - that minimum); hidden or not.
+    Rounding is monotone in float32, so the bound holds for the float ratios too."""
+    h, w = depth.shape
+    n = max(w, h)
+    shallowest = depth
+    for _ in range(first):
+        shallowest = _min3x3(shallowest)
+    out = np.full(depth.shape, cap, F32)
+    for k in range(first + 1, rings + 1):
+        shallowest = _min3x3(shallowest)
+        gap = depth - shallowest
+        bound = F32(k / n) / np.where(gap > 0, gap, F32(1.0))
+        out = np.minimum(out, np.where(gap > 0, bound, cap))
+    return out
+
+
+def _min3x3(a):
+    a = np.minimum(np.minimum(a, np.roll(a, 1, axis=0)), np.roll(a, -1, axis=0))
+    return np.minimum(np.minimum(a, np.roll(a, 1, axis=1)), np.roll(a, -1, axis=1))
 
 
 def guard_min(cone):
@@ -164,19 +211,32 @@ class ConeField:
         )
 
 
+def field_of(heights):
+    """The ConeField of a numpy_parallax.HeightField (its depth at texel centres and their cone map, as
+    api.cone_image bakes them), baked once per field and kept on it."""
+    cached = getattr(heights, "_cone_field", None)
+    if cached is None:
+        if not hasattr(heights, "values"):
+            raise ValueError("the cone method needs a HeightField (an image's pixels), got {!r}".format(heights))
+        depth = np.clip(heights.values * heights.a + heights.b, F32(0.0), F32(1.0)).astype(F32)
+        cached = heights._cone_field = ConeField(depth, relaxed_cone_map(depth, exact_radius=EXACT_RADIUS))
+        cached.interpolation = heights.interpolation
+    return cached
+
+
 def cone_trace(uv, view, field, scale, reads, reference=0.0):
     """The cone method: `reads` fetches of a ConeField (each gives depth and cone ratio). Until a fetch
     lands inside the solid (t >= depth) each one steps to the edge of the fetched texel's cone,
     dt = c (d - t) / (|P| + c); after that each fetch halves the bracket [last above, first inside], and
     the result is the secant point of the final bracket (or, if no fetch landed inside, the depth the last
     fetch read). Returns numpy_parallax.Result."""
-    from .numpy_parallax import Result, _as_inputs, _safe_div, offset_vector
+    from .numpy_parallax import Result, _as_inputs, _per_point, _safe_div, offset_vector
 
     uv, view = _as_inputs(uv, view)
     p = offset_vector(view, scale)
     neg_p = (-p).astype(F32)
     plen = np.sqrt((p[:, 0] * p[:, 0] + p[:, 1] * p[:, 1]).astype(F32)).astype(F32)
-    start = (p * F32(reference) + uv).astype(F32)
+    start = (p * _per_point(reference, uv.shape[0]) + uv).astype(F32)
     zero = np.zeros(uv.shape[0], F32)
     t, t_a, g_a, t_b, g_b, found, d = zero, zero, zero, zero, zero, zero, zero
     for _ in range(int(reads)):
@@ -195,9 +255,10 @@ def cone_trace(uv, view, field, scale, reads, reference=0.0):
     return Result((neg_p * t_f[:, None] + start).astype(F32), t_f, int(reads))
 
 
-def bake(field_values, convention="HEIGHT", invert=False, max_ratio=MAX_RATIO):
-    """(depth, cone) of a stored height channel (H, W): depth as HeightField reads it at texel centres."""
+def bake(field_values, convention="HEIGHT", invert=False, max_ratio=MAX_RATIO, exact_radius=EXACT_RADIUS):
+    """(depth, cone) of a stored height channel (H, W): depth as HeightField reads it at texel centres.
+    exact_radius: see relaxed_cone_map (None: the exact map at any size)."""
     values = np.asarray(field_values, F32)
     flip = (convention == "HEIGHT") != bool(invert)
     depth = np.clip(F32(1.0) - values if flip else values, F32(0.0), F32(1.0)).astype(F32)
-    return depth, relaxed_cone_map(depth, max_ratio=max_ratio)
+    return depth, relaxed_cone_map(depth, max_ratio=max_ratio, exact_radius=exact_radius)

@@ -305,6 +305,10 @@ def trace(
         n = layer_count(view, layers, min_layers, max_layers, cos)
         steps = unroll_count(layers, min_layers, max_layers)
         return _trace_curved(method, depth_at, uv, p, scale, ref, n, steps, int(refine_steps), bend)
+    if method == "cone":  # its own field: the cone map baked from the height field's pixels
+        from . import cone_maps
+
+        return cone_maps.cone_trace(uv, view, cone_maps.field_of(depth_at), scale, layers, reference)
     ref = _per_point(reference, uv.shape[0])
     if method in ("parallax", "offset_limited"):
         d = depth_at(uv)
@@ -423,7 +427,7 @@ def surface_bend(incoming, true_normal, w, jacobian):
 
 def reads_per_point(method, layers=None, min_layers=None, max_layers=None, refine_steps=0):
     """Texture reads per shading point of a method's node group (the same count `trace` does)."""
-    steps = 0 if method not in node_groups.LAYERED else unroll_count(layers, min_layers, max_layers)
+    steps = 0 if method not in node_groups.spec.STEPPED else unroll_count(layers, min_layers, max_layers)
     return node_groups.reads_per_point(method, steps, refine_steps)
 
 

@@ -97,7 +97,7 @@ def test_group_records_settings_and_version(material):
         ({"scale": float("nan")}, "scale"),
         ({"height": None}, "height"),
         ({"uv_map": "Missing"}, "UV map"),
-        ({"method": "cone"}, "method"),
+        ({"method": "cone_step"}, "method"),
         ({"channel": "X"}, "channel"),
         ({"adaptive": True, "min_layers": 40, "max_layers": 8}, "min_layers"),
     ],

@@ -28,7 +28,7 @@ def _sparse(shape, seed):
     ids=["sparse16", "sparse12x20", "fbm16"],
 )
 def test_bake_equals_brute_force(depth, max_ratio):
-    fast = cm.relaxed_cone_map(depth, max_ratio=max_ratio, guard=False, chunk=53)  # chunks split rows
+    fast = cm.relaxed_cone_map(depth, max_ratio=max_ratio, guard=False, tile=53)  # tiles split rows
     brute = cm.relaxed_cone_map_brute(depth, max_ratio=max_ratio, guard=False)
     np.testing.assert_array_equal(fast, brute)
     assert (fast < F(max_ratio)).sum() >= 5, "the maps must constrain some cones, or the test checks only the cap"

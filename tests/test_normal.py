@@ -48,6 +48,7 @@ CASES = [
     ("UV", "secant", 8, "smooth", {"rotation": (0.0, 0.4, 1.0), "uv_corners": [(1, 0), (0, 0), (0, 1), (1, 1)]}),
     ("OBJECT", "pom", 32, "steep", {"rotation": (0.3, 0.2, 0.5), "scale": (1.0, 1.6, 0.7)}),
     ("WORLD", "relief", 8, "smooth", {"rotation": (0.2, 0.0, 0.3), "scale": (1.3, 0.8, 1.0)}),
+    ("OBJECT", "cone", 16, "steep", {"rotation": (0.1, 0.3, 0.2)}),  # the cone method's UV, the same Normal
 ]
 
 

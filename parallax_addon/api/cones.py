@@ -12,8 +12,8 @@ from .._deps import node_groups
 from .errors import ParallaxError
 
 HASH_PROP = "px_cone_hash"  # on the cone image: the hash of what it was baked from
-OF_PROP = "px_cone_of"  # on the cone image: the height image's tag and the channel settings
-BAKE_VERSION = 1  # bump when the bake changes, so stored cone images are rebaked
+OF_PROP = node_groups.CONE_OF_PROP  # on the cone image: the height image's tag and the channel settings
+BAKE_VERSION = 2  # bump when the bake changes, so stored cone images are rebaked (2: bounded beyond 32 rings)
 
 
 def cone_image(height, channel="R", convention="HEIGHT", invert=False):
@@ -34,7 +34,9 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
     values = scenes.image_channel(height, channel)
     key = "{}:{}:{}".format(channel, convention, bool(invert))
     digest = hashlib.sha1(values.tobytes())
-    digest.update("{}|{}|{}|{}".format(key, w, cone_maps.MAX_RATIO, BAKE_VERSION).encode())
+    digest.update(
+        "{}|{}|{}|{}|{}".format(key, w, cone_maps.MAX_RATIO, cone_maps.EXACT_RADIUS, BAKE_VERSION).encode()
+    )
     digest = digest.hexdigest()[:16]
     uid = height.get(node_groups.IMAGE_UID_PROP) or ""
     found = [i for i in bpy.data.images if uid and i.get(OF_PROP) == "{}:{}".format(uid, key)]
@@ -56,3 +58,24 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
     image[OF_PROP] = "{}:{}".format(uid, key)
     image[HASH_PROP] = digest
     return image
+
+
+def ensure_for(spec):
+    """Bake (or rebake, if its height pixels changed) the cone image a cone-method GroupSpec reads,
+    before its group is built or reused: a write, for the changing phase of apply / update. Other
+    methods: nothing."""
+    if spec.method != "cone":
+        return None
+    image = node_groups.image_of(spec.height)
+    if image is None:
+        raise ParallaxError("height image {!r} is not in this file; load it or pick another".format(spec.height.image))
+    h = spec.height
+    return cone_image(image, h.channel, h.convention, h.invert)
+
+
+def purge_unused(images):
+    """Remove those of `images` that are baked cone images and no longer have any user (the add-on made
+    them for groups that a change removed); other images are left alone."""
+    for image in images:
+        if image.get(OF_PROP) is not None and image.users == 0:
+            bpy.data.images.remove(image)

@@ -7,6 +7,7 @@ import uuid
 import bpy
 
 from .._deps import node_groups
+from . import cones
 from .errors import ParallaxError, depth_scale, whole
 
 DEFAULT_REFINE = node_groups.DEFAULT_REFINE
@@ -168,7 +169,8 @@ def check_loop(loop):
 
 
 def build(spec, group=None):
-    """node_groups.build with its errors as ParallaxError."""
+    """node_groups.build with its errors as ParallaxError; the cone method's image baked first."""
+    cones.ensure_for(spec)
     try:
         return node_groups.build(spec, group=group)
     except node_groups.SpecError as err:
@@ -254,13 +256,15 @@ def purge(candidates):
     """Remove those of `candidates` (from used_groups) that no longer have any user. Groups the call did
     not orphan, such as one a script built with build_group for later, are left alone."""
     names = {g.name_full for g in candidates}
+    images = [n.image for g in candidates for n in g.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image]
     while True:
         unused = [g for g in bpy.data.node_groups if g.name_full in names and g.users == 0]
         if not unused:
-            return
+            break
         for g in unused:
             names.discard(g.name_full)
             bpy.data.node_groups.remove(g)
+    cones.purge_unused(images)  # a cone image the removed groups alone read
 
 
 def height_source(height, channel, convention, invert, interpolation, extension):

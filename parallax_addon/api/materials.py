@@ -6,7 +6,7 @@ change nothing; stale groups are upgraded by the first write (and on file load, 
 import bpy
 
 from .._deps import node_groups
-from . import bumps, clip, consumers, displacement, groups, normals, reading, record
+from . import bumps, clip, cones, consumers, displacement, groups, normals, reading, record
 from . import engine_layers as engines  # the parameter is called engine_layers
 from . import rays as switch  # the parameter is called rays
 from . import shadow as shadows
@@ -304,6 +304,7 @@ def update(
         displacement.switch_off(material, tree, state)
     if new is not None:
         new = groups.tagged(new, height)
+    cones.ensure_for(new or node_groups.spec_of(node.node_tree))  # rebaked if the height pixels changed
     if new is not None and new != node_groups.spec_of(node.node_tree):
         _swap_group(node, new)
         if new.shading_normal and not state.get("normal"):
