@@ -51,6 +51,7 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
     elif tuple(image.size) != (w, h):
         image.scale(w, h)
     image.colorspace_settings.name = "Non-Color"  # before the pixels: setting it after resets them
+    image.use_half_precision = False  # on by default: EEVEE would read depths and cones as half floats
     rgba = np.zeros((h, w, 4), np.float32)
     rgba[..., 0], rgba[..., 1], rgba[..., 3] = depth, cone, 1.0
     image.pixels.foreach_set(rgba.ravel())

@@ -396,9 +396,12 @@ def height_field(image, channel="R", convention="HEIGHT", invert=False, interpol
     """numpy_parallax.HeightField over one channel of `image`'s pixels."""
     key = ("pixels", image_key(image), channel)
 
-    return npx.HeightField(
-        _memo(key, lambda: scenes.image_channel(image, channel)), convention, invert, interpolation, extension
-    )
+    def field():
+        values = _memo(key, lambda: scenes.image_channel(image, channel))
+        return npx.HeightField(values, convention, invert, interpolation, extension)
+
+    # One field object per settings: the cone method's cone map is baked on it once (cone_maps.field_of).
+    return _memo(("field", key, convention, invert, interpolation, extension), field)
 
 
 def quick_reason(height, cameras):
@@ -494,6 +497,7 @@ def _within(inputs, within):
 
 def _trace(inputs, method, layers, min_layers, max_layers, refine_steps, adaptive, scale, reference, curvature):
     """numpy_parallax.trace of the settings over the points (under the curved surface with curvature)."""
+    adaptive = adaptive and method in LAYERED  # the cone method's steps are fixed
     return npx.trace(
         method,
         inputs["uv"],

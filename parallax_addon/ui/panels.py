@@ -6,7 +6,7 @@ import bpy
 from .. import api, numpy_parallax
 from .._deps import node_groups
 from . import predict, properties
-from .vocabulary import LAYERED, PHYSICAL, REFINED
+from .vocabulary import LAYERED, PHYSICAL, REFINED, STEPPED
 
 SCALE_LABELS = {"UV": "Depth (UV)", "OBJECT": "Scale (Displacement node)", "WORLD": "Scale (Displacement node)"}
 
@@ -22,7 +22,7 @@ def reads_per_point(s):
     extra = node_groups.spec.NORMAL_READS if s.shading_normal else 0
     if s.curvature and s.method == "steep" and s.units in PHYSICAL:
         extra += 1  # GroupSpec.reads: the last plane's read feeds the shell mask
-    if s.shadow != "NONE":
+    if properties.shadow_on(s):
         extra += s.shadow_steps
     if s.adaptive and s.method in LAYERED:
         return extra + numpy_parallax.reads_per_point(
@@ -46,9 +46,11 @@ def draw_settings(layout, context, material):
             sub.prop(s, "max_layers", text="Max")
         else:
             col.prop(s, "layers")
+    elif s.method == "cone":  # each step one read of the cone image; it bisects by itself once inside
+        col.prop(s, "layers", text="Steps")
     if s.method in REFINED:
         col.prop(s, "refine_steps")
-    if s.method in LAYERED:
+    if s.method in STEPPED:
         col.prop(s, "loop")
         if s.loop == "ZONE" and not api.zones_supported():
             col.label(text="Repeat zones need Blender 5.0: use Unrolled", icon="ERROR")
@@ -85,8 +87,9 @@ def draw_settings(layout, context, material):
     col.prop(s, "clip_edges")
     col.prop(s, "shading_normal")
     col.prop(s, "rays")
-    col.prop(s, "shadow")
-    if s.shadow != "NONE":
+    if s.method != "cone":  # the cone method has no shadow ray
+        col.prop(s, "shadow")
+    if properties.shadow_on(s):
         sub = col.column(align=True)
         sub.prop(s, "shadow_steps")
         if s.shadow == "SOFT":

@@ -250,10 +250,10 @@ def spec_kwargs(material):
         "method": s.method,
         "layers": s.layers,
         "height": height_of(material),
-        "adaptive": s.adaptive,
+        "adaptive": s.adaptive and s.method in node_groups.LAYERED,  # not the cone method's fixed steps
         "min_layers": s.min_layers,
         "max_layers": s.max_layers,
-        "refine_steps": s.refine_steps,
+        "refine_steps": s.refine_steps if s.method != "cone" else 0,  # its steps bisect by themselves
         "units": s.units,
         "uv_map": s.uv_map,  # "" (the active map) is a value too: api.update switches back to it
         "channel": s.channel,
@@ -264,10 +264,16 @@ def spec_kwargs(material):
         "shading_normal": s.shading_normal,
         # only where it applies, so a tick left on does not block UV units or a single-tap method
         "curvature": s.curvature and s.units in node_groups.spec.PHYSICAL and s.method in node_groups.LAYERED,
-        "shadow": None if s.shadow == "NONE" else s.shadow,
-        "shadow_steps": None if s.shadow == "NONE" else s.shadow_steps,
+        "shadow": s.shadow if shadow_on(s) else None,
+        "shadow_steps": s.shadow_steps if shadow_on(s) else None,
         "loop": s.loop,
     }
+
+
+def shadow_on(s):
+    """Whether the settings `s` trace a shadow: Shadow is on and the method has a shadow ray (the cone
+    method has none, and the panel hides the setting for it, so a choice left on does not block it)."""
+    return s.shadow != "NONE" and s.method != "cone"
 
 
 def api_kwargs(material):
@@ -275,7 +281,7 @@ def api_kwargs(material):
     s = material.parallax
     out = dict(spec_kwargs(material), scale=s.scale, reference=s.reference, clip_edges=s.clip_edges, rays=s.rays)
     out["engine_layers"] = engine_layers(material)
-    if s.shadow != "NONE":  # the shadow's values, which api.update refuses without a shadow
+    if shadow_on(s):  # the shadow's values, which api.update refuses without a shadow
         out.update(shadow_softness=s.shadow_softness, light=s.shadow_light)
     return out
 
@@ -333,7 +339,7 @@ def pending_changes(material):
     wanted.setdefault("curvature", False)
     wanted.setdefault("shadow", None)
     wanted.setdefault("shadow_steps", 0)
-    if s.shadow != "NONE":
+    if shadow_on(s):
         wanted_light = s.shadow_light.name if s.shadow_light else ""
         if light != wanted_light or abs(softness - s.shadow_softness) > 1e-6:
             return True

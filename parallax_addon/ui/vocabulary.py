@@ -36,5 +36,6 @@ LOOP_ITEMS = enum_items(
 DEFAULT_LOOP = "ZONE" if _ZONES else "UNROLL"
 ENGINE_LAYERS_ITEMS = enum_items(_spec.ENGINE_LAYERS_INFO)
 LAYERED = _spec.LAYERED
+STEPPED = _spec.STEPPED  # a step count and a loop: the layered methods and the cone method
 REFINED = _spec.REFINED
 PHYSICAL = _spec.PHYSICAL
