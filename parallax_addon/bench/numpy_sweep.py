@@ -28,9 +28,14 @@ SWEEP = {
 }
 CONE = [8, 12, 16, 24, 32]  # reads per point (one RGBA fetch of depth + cone each)
 # Equal reads: (reads, {method: (layers, refine)}) such that every config reads exactly `reads` times.
+# cone_bounded: the cone method on a map baked exact only within 1/BOUNDED_FRACTION UV and bounded from
+# below beyond (cone_maps.far_bound), the radius the default bake (EXACT_RADIUS rings) has at 2048 px:
+# the error cost of the fast bake, measured on these 256 px maps.
 EQUAL_READS = [
-    (r, {"pom": (r - 1, 0), "relief": (r - 7, 6), "secant": (r - 4, 3), "cone": (r, 0)}) for r in (12, 16, 24)
+    (r, {"pom": (r - 1, 0), "relief": (r - 7, 6), "secant": (r - 4, 3), "cone": (r, 0), "cone_bounded": (r, 0)})
+    for r in (12, 16, 24)
 ]
+BOUNDED_FRACTION = 2048 // cone_maps.EXACT_RADIUS
 EQUAL_ELEVATION = 20
 SCALE = 0.04  # relief depth in UV units: 8 cm on a 2 m tile
 FBM = {"fbm": 0.7, "fbm_rough": 0.85}  # name -> persistence (amplitude ratio per octave) of a 256 px map
@@ -81,6 +86,9 @@ def sweep(values, count=2048, seed=0, scale=SCALE):
     rng = np.random.default_rng(seed)
     field = npx.HeightField(values)  # HEIGHT convention: 1 is the top
     cones = cone_maps.ConeField(*cone_maps.bake(values))
+    depth = cones.depth
+    bounded = cone_maps.relaxed_cone_map(depth, exact_radius=max(1, max(depth.shape) // BOUNDED_FRACTION))
+    bounded = cone_maps.ConeField(depth, bounded)
     size = values.shape[::-1]
     rows = []
 
@@ -99,8 +107,8 @@ def sweep(values, count=2048, seed=0, scale=SCALE):
         )
 
     def run_one(method, layers, refine, uv, view):
-        if method == "cone":
-            return cone_maps.cone_trace(uv, view, cones, scale, layers)
+        if method in ("cone", "cone_bounded"):
+            return cone_maps.cone_trace(uv, view, cones if method == "cone" else bounded, scale, layers)
         return npx.trace(method, uv, view, field, scale, layers=layers, refine_steps=refine)
 
     for elevation in ELEVATIONS:

@@ -230,6 +230,8 @@ README_CONFIGS = (
     "pom 32 C",
     "secant 8+3 C",
     "relief 8+6 C",
+    "cone 16",
+    "cone 24",
 )
 EEVEE_FLOOR = 0.3  # s: EEVEE compile times below this are within its render-time spread here
 

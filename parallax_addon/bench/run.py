@@ -58,8 +58,11 @@ SHADOW_CONFIGS = (
 # The shadow scenes (setups.SHADOW_SCENES) run these by default: the shadow series and its bases.
 SHADOW_SCENE_CONFIGS = [("secant", 8, 3), ("secant", 8, 3, "N")] + SHADOW_CONFIGS
 QUICK_SHADOW_CONFIGS = [("secant", 8, 3), ("secant", 8, 3, "S8"), ("secant", 8, 3, "S8 soft")]
+# The cone method (one read of the baked cone image per step), at the read counts of bench --numpy's
+# equal-reads table.
+CONE_CONFIGS = [("cone", n, 0) for n in (12, 16, 24)]
 QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3), ("pom", 16, 0, "N")]
-ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS + SHADOW_CONFIGS
+ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS + SHADOW_CONFIGS + CONE_CONFIGS
 SHADOW_LIT = 0.05  # shadow masks: pixels the unshadowed config lights above this fraction of its p95
 DICING = (1.0, 0.5)  # true-displacement rows, pixels; the last is the reference
 RESOLVED_TEXELS = 4.0  # micro-polygon size (texels) up to which displacement resolves a map
@@ -412,14 +415,14 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
         (config, loop)
         for config in configs or _default_configs(scene_def, quick)
         # the single-tap methods have no loop, and the curved trace is built unrolled only
-        for loop in (loops if config[0] in node_groups.LAYERED and "C" not in "".join(config[3:]) else loops[:1])
+        for loop in (loops if config[0] in node_groups.spec.STEPPED and "C" not in "".join(config[3:]) else loops[:1])
     ]
     for (method, layers, refine, *flags), loop in runs:
         flags = flags[0] if flags else ""
         normal = "N" in flags
         shadow_steps = shadow_steps_of(flags)
         label = config_label(method, layers, refine, flags)
-        if len(loops) > 1 and method in node_groups.LAYERED and "C" not in flags:
+        if len(loops) > 1 and method in node_groups.spec.STEPPED and "C" not in flags:
             label += " " + loop.lower()  # a run of both loops: 'pom 16 zone', 'pom 16 unroll'
         setups.use_group_normal(mat, normal)
         t0 = time.perf_counter()
