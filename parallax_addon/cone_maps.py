@@ -55,11 +55,12 @@ def _ring(k):
     return top + sides
 
 
-def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, tile=1 << 15):
+def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, tile=1 << 12):
     """Cone ratios (H, W) float32 of a depth map (H, W) in [0, 1].
 
     Offsets are visited ring by ring (Chebyshev distance k texels) up to `exact_radius` (None: every ring
-    the cap can reach, the exact map), vectorised over a ring's offsets and a tile of texels. Each offset
+    the cap can reach, the exact map), vectorised over a ring's offsets and a tile of texels (small
+    enough that a ring's arrays stay in cache). Each offset
     carries its segment's hidden test from its parent on the ring before (`horizon`: the smallest d_m / |m|
     along its chain, itself included), and a texel drops out once the ring's distance alone rules out
     anything narrower than its cone. Beyond `exact_radius` each ring k only bounds the cone from below
@@ -77,7 +78,7 @@ def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, 
     flat = depth.ravel()
     for start in range(0, h * w, tile):
         idx = np.arange(start, min(start + tile, h * w))
-        base = (idx // w + near) * pw + idx % w + near
+        base = ((idx // w + near) * pw + idx % w + near).astype(np.int32)
         cone[idx] = _bake_tile(pad, pw, base, flat[idx], table, n, cap)
     cone = cone.reshape(h, w)
     if near < rings:
@@ -106,22 +107,23 @@ def _bake_tile(pad, pw, base, d_s, table, n, cap):
     horizon = None  # (ring offsets, live texels): the smallest d_m / |m| along each offset's chain
     for k, (dx, dy, dist, up) in enumerate(table, 1):
         keep = F32(k / n) < best[live] * d_s[live]
-        live = live[keep]
+        if not keep.all():
+            live = live[keep]
+            horizon = None if horizon is None else horizon[:, keep]
         if live.size == 0:
             break
-        d_l = d_s[live]
-        d_e = pad[base[live][None, :] + (dy * pw + dx)[:, None]]
+        d_e = pad[base[live][None, :] + (dy * pw + dx).astype(np.int32)[:, None]]
         slope = d_e / dist[:, None]
-        if horizon is None:
-            hidden = np.zeros(slope.shape, bool)
+        if horizon is None:  # ring 1: nothing lies between, so nothing is hidden yet
             horizon = slope
-        else:
-            block = horizon[:, keep][up]
-            hidden = slope >= block
-            horizon = np.minimum(block, slope)
-        hidden &= d_e < d_l
-        ratio = dist[:, None] / np.where(hidden, d_l - d_e, F32(1.0))
-        best[live] = np.minimum(best[live], np.where(hidden, ratio, cap).min(axis=0))
+            continue
+        block = horizon[up]
+        hidden = slope >= block
+        horizon = np.minimum(block, slope, out=block)
+        gap = d_s[live] - d_e
+        hidden &= gap > 0
+        ratio = np.divide(dist[:, None], gap, out=np.full(gap.shape, cap), where=hidden)
+        best[live] = np.minimum(best[live], ratio.min(axis=0))
     return best
 
 

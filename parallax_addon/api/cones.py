@@ -34,9 +34,7 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
     values = scenes.image_channel(height, channel)
     key = "{}:{}:{}".format(channel, convention, bool(invert))
     digest = hashlib.sha1(values.tobytes())
-    digest.update(
-        "{}|{}|{}|{}|{}".format(key, w, cone_maps.MAX_RATIO, cone_maps.EXACT_RADIUS, BAKE_VERSION).encode()
-    )
+    digest.update("{}|{}|{}|{}|{}".format(key, w, cone_maps.MAX_RATIO, cone_maps.EXACT_RADIUS, BAKE_VERSION).encode())
     digest = digest.hexdigest()[:16]
     uid = height.get(node_groups.IMAGE_UID_PROP) or ""
     found = [i for i in bpy.data.images if uid and i.get(OF_PROP) == "{}:{}".format(uid, key)]
