@@ -82,3 +82,27 @@ def test_cone_trace_meets_the_goal_at_20_degrees(name):
     pom = npx.error_summary(npx.texel_error(pom.uv, exact, size))
     assert cone["mean"] <= 0.1 and cone["p95"] <= 0.5, cone
     assert cone["p95"] < pom["p95"], (cone, pom)
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_bounded_bake_is_never_wider_than_exact_and_close_to_it(seed):
+    """Beyond exact_radius rings the bake only bounds cones from below (far_bound): never wider than the
+    exact map (a wider cone lets a step skip the surface), equal where the exact search ended within the
+    radius, and closer to exact the wider the exact part (measured on these maps: mean ratio 0.91-0.97
+    at 6 rings of 20, 0.98-1.0 at 10)."""
+    depth = (1 - numpy_sweep.fbm(64, 0.85, seed=seed)).astype(F)
+    exact = cm.relaxed_cone_map(depth, max_ratio=0.3, guard=False)
+    assert np.array_equal(cm.relaxed_cone_map(depth, max_ratio=0.3, guard=False, exact_radius=20), exact)
+    ratios = []
+    for radius in (2, 6, 10):
+        bounded = cm.relaxed_cone_map(depth, max_ratio=0.3, guard=False, exact_radius=radius)
+        assert (bounded <= exact).all()
+        # a texel whose exact search ends within the radius (its cone times its depth under radius / 64
+        # UV, the early exit) is baked exactly
+        settled = exact * depth <= radius / 64
+        assert np.array_equal(bounded[settled], exact[settled]) and settled.any()
+        ratios.append(float((bounded / exact).mean()))
+    assert (bounded < exact).any(), "the bound must act somewhere, or the test checks only the exact part"
+    assert ratios[0] < ratios[1] < ratios[2] and ratios[1] >= 0.85, ratios
+    guarded = cm.relaxed_cone_map(depth, max_ratio=0.3, exact_radius=6)
+    assert (guarded <= cm.guard_min(exact)).all()
