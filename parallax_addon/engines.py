@@ -247,6 +247,18 @@ def engine_parameters(settings, density, texture_path):
     """Everything written to a material's JSON beside the library: the add-on's own settings
     (api.apply_spec reads them back), the measured surface, the depths and each engine's parameters."""
     depth_m, depth_uv, assumed = relief_depth(settings, density)
+    traced = dict(settings, method="pom") if settings["method"] == "cone" else settings
+    engines = {
+        "godot": godot(traced, depth_uv, texture_path),
+        "unity_hdrp": unity_hdrp(traced, depth_m, density, texture_path),
+        "unreal": unreal(traced, depth_uv, texture_path),
+        "gltf": gltf(traced, depth_uv, texture_path),
+    }
+    if traced is not settings:  # no engine steps from a cone map: the nearest is a march of as many layers
+        for entry in engines.values():
+            entry["cannot_express"].insert(
+                0, "relaxed cone steps (a baked cone map): exported as POM with {} layers".format(settings["layers"])
+            )
     return {
         "parallax": settings,
         "surface": density,
@@ -256,12 +268,7 @@ def engine_parameters(settings, density, texture_path):
             "depth_uv": depth_uv,
             "assumed_one_uv_per_metre": assumed,
         },
-        "engines": {
-            "godot": godot(settings, depth_uv, texture_path),
-            "unity_hdrp": unity_hdrp(settings, depth_m, density, texture_path),
-            "unreal": unreal(settings, depth_uv, texture_path),
-            "gltf": gltf(settings, depth_uv, texture_path),
-        },
+        "engines": engines,
     }
 
 

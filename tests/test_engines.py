@@ -110,6 +110,14 @@ def test_what_each_engine_cannot_express():
     assert not any("secant" in c for c in hdrp3["cannot_express"])
 
 
+def test_the_cone_method_exports_as_pom_and_says_so():
+    out = engines.engine_parameters(_settings(method="cone", layers=16), ONE_UV_PER_METRE, "h.png")["engines"]
+    pom = engines.engine_parameters(_settings(method="pom", layers=16), ONE_UV_PER_METRE, "h.png")["engines"]
+    for name, entry in out.items():
+        assert entry["cannot_express"][0] == "relaxed cone steps (a baked cone map): exported as POM with 16 layers"
+        assert entry["parameters"] == pom[name]["parameters"]
+
+
 def test_depth_convention_flags():
     def flip(**height):
         s = _settings(height={"image": "h", "channel": "R", **height})

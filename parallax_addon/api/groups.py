@@ -87,9 +87,12 @@ def shadow_mode(value):
 def build_group(method="pom", layers=32, height=None, scale=None, **options):
     """Get or build the parallax node group; returns the bpy.types.ShaderNodeTree.
 
-    method: parallax | offset_limited | steep | pom | relief | secant
+    method: parallax | offset_limited | steep | pom | relief | secant | cone
     layers: fixed layer count (1-256), or adaptive=True with min_layers/max_layers (the tutorial's
-        mix(max, min, V.z)).
+        mix(max, min, V.z)). For cone: its steps, each one read of the height image's baked cone image
+        (api.cone_image, made or rebaked here first), which bisect by themselves once one lands inside;
+        it needs an image height with extension REPEAT and Linear or Closest interpolation, and takes
+        no refine_steps, adaptive, curvature or shadow.
     height: a bpy.types.Image, an Image Texture node (its interpolation and extension are used), or a
         shader node group with a vector input (UV) and a value output.
     refine_steps: relief/secant steps after the linear search (defaults 6 and 3).

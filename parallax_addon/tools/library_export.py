@@ -160,7 +160,7 @@ def _plan(material, asset, stem, catalog, preview):
         else str(settings["layers"])
     )
     tags = [settings["method"], "layers {}".format(layers), settings["units"], "depth {:.3g} cm".format(100 * depth_m)]
-    if spec.method not in node_groups.LAYERED:
+    if spec.method not in node_groups.spec.STEPPED:
         tags[1] = "layers 1"
     description = "{}: relief {:.3g} cm ({} units, scale {:.4g}){}; from {}".format(
         spec.label(),
