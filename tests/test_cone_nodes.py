@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from harness import RES, Rig, smooth_field, steep_field
 
+import node_groups
 from node_groups import node_counts
 from parallax_addon import api, cone_maps, scenes
 from parallax_addon import numpy_parallax as npx
@@ -133,3 +134,16 @@ def test_a_node_group_height_is_refused(material):
     group.interface.new_socket("Height", in_out="OUTPUT", socket_type="NodeSocketFloat")
     with pytest.raises(api.ParallaxError, match="needs a height image"):
         api.apply(material, height=group, method="cone", layers=8)
+
+
+def test_a_deleted_cone_image_is_baked_again_on_the_next_write(material):
+    height = bpy.data.images[material["height"]]
+    node = api.apply(material, height=height, method="cone", layers=8)
+    bpy.data.images.remove(_cone_images()[0])
+    assert not node_groups.is_intact(node.node_tree)  # its reader reads no image: rebuilt on the next write
+    api.settings(material)  # a read: still nothing baked
+    assert not _cone_images()
+    api.update(material, scale=0.03)
+    (cone,) = _cone_images()
+    read = [g for g in bpy.data.node_groups if g.get("px_kind") == "cone_reader"]
+    assert len(read) == 1 and [n.image for n in read[0].nodes if n.bl_idname == "ShaderNodeTexImage"] == [cone]
