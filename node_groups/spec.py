@@ -193,6 +193,8 @@ class GroupSpec:
 
     def validate(self):
         _one_of("method", self.method, METHODS)
+        if self.method == "cone":  # first: the general rules below would name other methods' limits
+            self._validate_cone()
         for name in ("shading_normal", "curvature"):
             if not isinstance(getattr(self, name), bool):
                 raise SpecError("{} must be True or False, got {!r}".format(name, getattr(self, name)))
@@ -218,8 +220,6 @@ class GroupSpec:
             if problem:
                 raise SpecError(problem)
         self.height.validate()
-        if self.method == "cone":
-            self._validate_cone()
         if self.method in STEPPED:
             if self.adaptive:
                 _count("min_layers", self.min_layers, 1, MAX_LAYERS)

@@ -111,9 +111,9 @@ def test_reads_never_bake_and_update_rebakes_changed_pixels(material):
 @pytest.mark.parametrize(
     "options, words",
     [
-        (dict(adaptive=True), "adaptive"),
-        (dict(units="OBJECT", curvature=True), "curvature"),
-        (dict(shadow="HARD"), "shadow"),
+        (dict(adaptive=True), "not support adaptive"),
+        (dict(units="OBJECT", curvature=True), "not support curvature"),
+        (dict(shadow="HARD"), "not support shadow"),
         (dict(refine_steps=4), "refine_steps"),
         (dict(extension="EXTEND"), "REPEAT"),
         (dict(interpolation="Cubic"), "Linear or Closest"),
