@@ -112,7 +112,7 @@ def _bake_tile(pad, pw, base, d_s, table, n, cap):
             horizon = None if horizon is None else horizon[:, keep]
         if live.size == 0:
             break
-        d_e = pad[base[live][None, :] + (dy * pw + dx).astype(np.int32)[:, None]]
+        d_e = np.take(pad, base[live][None, :] + (dy * pw + dx).astype(np.int32)[:, None])
         slope = d_e / dist[:, None]
         if horizon is None:  # ring 1: nothing lies between, so nothing is hidden yet
             horizon = slope
@@ -120,9 +120,12 @@ def _bake_tile(pad, pw, base, d_s, table, n, cap):
         block = horizon[up]
         hidden = slope >= block
         horizon = np.minimum(block, slope, out=block)
-        gap = d_s[live] - d_e
-        hidden &= gap > 0
-        ratio = np.divide(dist[:, None], gap, out=np.full(gap.shape, cap), where=hidden)
+        # The gap d_s - d_e where e is hidden and shallower, else 0, whose ratio dist / 0 is inf.
+        gap = np.subtract(d_s[live], d_e, out=d_e)
+        np.maximum(gap, F32(0.0), out=gap)
+        np.multiply(gap, hidden, out=gap)
+        with np.errstate(divide="ignore"):
+            ratio = np.divide(dist[:, None], gap, out=gap)
         best[live] = np.minimum(best[live], ratio.min(axis=0))
     return best
 
