@@ -34,7 +34,10 @@ def reader(height):
         tex = t.add("ShaderNodeTexImage", image=image, interpolation=height.interpolation, extension="REPEAT")
         t.set(tex.inputs["Vector"], t.i("UV"))
         t.at(1, 0)
-        depth, cone, _ = t.separate(tex.outputs["Color"])
+        # Dot products pick the channels: a Separate XYZ's unused output keeps an SVM stack slot per
+        # step, and 256 steps overflow the stack (measured)
+        colour = tex.outputs["Color"]
+        depth, cone = (t.vmath("DOT_PRODUCT", colour, axis) for axis in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)))
         t.output(2, Depth=depth, Cone=cone)
 
     settings = {"cone_of": cone_key(height), "interpolation": height.interpolation}

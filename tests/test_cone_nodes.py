@@ -39,6 +39,17 @@ def test_cone_group_matches_numpy(rig, field, steps, loop):
     assert np.abs(uv[c] - rig.uv[c]).max() > 2.0 / RES, "the trace moved the UVs"
 
 
+@pytest.mark.parametrize("loop", LOOPS)
+def test_256_steps_fit_the_svm_stack(rig, loop):
+    """An overflow renders nothing (UV 0): the reader picks its channels with dot products, since a
+    Separate XYZ's unused output per step overflowed the stack at 256 steps."""
+    image, values = rig.images["smooth"]
+    uv, _ = rig.group_output(api.build_group("cone", 256, image, loop=loop), SCALE)
+    c = rig.cover
+    expected = rig.trace("cone", npx.HeightField(values), SCALE, layers=256)
+    assert npx.error_summary(npx.texel_error(uv[c], expected.uv, (RES, RES)))["p99"] <= 1e-4
+
+
 @pytest.mark.skipif(len(LOOPS) < 2, reason="shader repeat zones need Blender 5.0")
 def test_zone_equals_unrolled_and_stays_one_size(rig):
     image, _ = rig.images["steep"]
