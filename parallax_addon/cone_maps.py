@@ -81,8 +81,10 @@ def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, 
         base = ((idx // w + near) * pw + idx % w + near).astype(np.int32)
         cone[idx] = _bake_tile(pad, pw, base, flat[idx], table, n, cap)
     cone = cone.reshape(h, w)
-    if near < rings:
-        cone = np.minimum(cone, far_bound(depth, near, rings, cap))
+    # Ring k can narrow only the cones with k / n < cone * depth: no ring beyond the widest of those.
+    last = min(rings, int(np.ceil(float((cone * depth).max()) * n)) + 1)
+    if near < last:
+        cone = np.minimum(cone, far_bound(depth, near, last, cap))
     return guard_min(cone) if guard else cone
 
 
