@@ -5,7 +5,8 @@
 
 Maps: the bundled bricks map nearest-upscaled to each size, and numpy_sweep.fbm(size, 0.85) (fbm_rough
 generated at that size). The exact bake (exact_radius=None) runs up to --exact-up-to px (default 1024:
-its cost grows about 16x per doubling). One process, one thread of numpy; prints a Markdown table.
+its cost grows about 16x per doubling). One process, one thread of numpy; prints a Markdown table of
+CPU seconds (this process's, which other jobs on a shared machine inflate less than the wall clock).
 """
 
 import argparse
@@ -28,9 +29,9 @@ def maps(size):
 
 
 def timed(values, exact_radius):
-    start = time.perf_counter()
+    start = time.process_time()
     cone = cone_maps.bake(values, exact_radius=exact_radius)[1]
-    return time.perf_counter() - start, cone
+    return time.process_time() - start, cone
 
 
 def main(argv=None):
@@ -38,7 +39,7 @@ def main(argv=None):
     parser.add_argument("--exact-up-to", type=int, default=1024)
     parser.add_argument("--sizes", default="256,512,1024,2048")
     args = parser.parse_args(argv)
-    print("| map | px | bake (s) | exact bake (s) | texels equal to exact | mean cone / exact |")
+    print("| map | px | bake (CPU s) | exact bake (CPU s) | texels equal to exact | mean cone / exact |")
     print("|---|---|---|---|---|---|")
     for size in (int(s) for s in args.sizes.split(",")):
         for name, values in maps(size):
