@@ -2,6 +2,7 @@
 (exact within EXACT_RADIUS rings, bounded from below beyond) is from the exact one where both ran.
 
     .venv/bin/python scripts/cone_bake_times.py [--exact-up-to N] [--sizes 256,512,1024,2048]
+                                                [--maps bricks,fbm_rough]
 
 Maps: the bundled bricks map nearest-upscaled to each size, and numpy_sweep.fbm(size, 0.85) (fbm_rough
 generated at that size). The exact bake (exact_radius=None) runs up to --exact-up-to px (default 1024:
@@ -22,10 +23,12 @@ from parallax_addon import cone_maps  # noqa: E402
 from parallax_addon.bench import numpy_sweep  # noqa: E402
 
 
-def maps(size):
-    bricks = numpy_sweep.load("bricks")
-    yield "bricks", np.kron(bricks, np.ones((size // bricks.shape[0],) * 2, np.float32))
-    yield "fbm_rough", numpy_sweep.fbm(size, numpy_sweep.FBM["fbm_rough"])
+def maps(size, names):
+    if "bricks" in names:
+        bricks = numpy_sweep.load("bricks")
+        yield "bricks", np.kron(bricks, np.ones((size // bricks.shape[0],) * 2, np.float32))
+    if "fbm_rough" in names:
+        yield "fbm_rough", numpy_sweep.fbm(size, numpy_sweep.FBM["fbm_rough"])
 
 
 def timed(values, exact_radius):
@@ -38,11 +41,12 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--exact-up-to", type=int, default=1024)
     parser.add_argument("--sizes", default="256,512,1024,2048")
+    parser.add_argument("--maps", default="bricks,fbm_rough")
     args = parser.parse_args(argv)
     print("| map | px | bake (CPU s) | exact bake (CPU s) | texels equal to exact | mean cone / exact |")
     print("|---|---|---|---|---|---|")
     for size in (int(s) for s in args.sizes.split(",")):
-        for name, values in maps(size):
+        for name, values in maps(size, args.maps.split(",")):
             seconds, cone = timed(values, cone_maps.EXACT_RADIUS)
             cells = ["-", "-", "-"]
             if size <= args.exact_up_to:
