@@ -1,5 +1,5 @@
 """The cone method in the UI: in the method menu from the vocabulary, the panel shows its steps and loop
-(no adaptive layers, refinement or shadow), and Apply, Update and Remove work with it."""
+(no adaptive layers, refinement or shadow), Predict Error works for it, and Apply, Update and Remove do."""
 
 import bpy
 from ui_support import assert_bound, draw, override
@@ -23,6 +23,11 @@ def test_cone_panel_fields_and_apply_update_remove(scene):
         assert layout.texts()["layers"] == "Steps"
         assert "Texture reads per point: 20" in layout.names("label")
         assert panels.reads_per_point(s) == api.make_spec(**properties.spec_kwargs(mat)).reads == 20
+        images = len(bpy.data.images)
+        assert bpy.ops.parallax.predict_error() == {"FINISHED"}  # numpy bakes in memory: nothing written
+        assert len(bpy.data.images) == images and api.snapshot(mat) == before
+        labels = " ".join(draw(panels.PARALLAX_PT_material, bpy.context).names("label"))
+        assert "Predicted error (Camera): mean" in labels
         assert bpy.ops.parallax.apply() == {"FINISHED"}
         got = api.settings(mat)
         assert (got["method"], got["layers"], got["shadow"]) == ("cone", 20, None)
