@@ -63,9 +63,7 @@ def _normal_parts(spec, sampler):
     return frame, parts.relief_normal(sampler, parts.normal_step(spec.height))
 
 
-def _build_top(
-    t, spec, sampler, view, chunks, refiner, normal=None, bent=None, shade=None, march=None, cone=None
-):
+def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, shade=None, march=None, cone=None):
     uv0, scale, ref = t.i("UV"), t.i("Scale"), t.i("Reference")
 
     def end(col, uv, depth, inside=None):  # every branch ends here: edge mask, Normal, Shadow, Parallax switch
