@@ -64,7 +64,7 @@ def test_bad_bands_refused_before_anything_changes(fresh):
         ({"distance": -1.0, "method": "pom", "layers": 2}, "above 0"),
         ({"distance": 1.0, "method": "pom", "layers": 2, "steps": 3}, "no setting steps"),
         ("far", "dict"),
-        ({"distance": 1.0, "method": "cone", "layers": 2}, "cone"),
+        ({"distance": 1.0, "method": "cone_step", "layers": 2}, "cone_step"),  # no such method
         ({"distance": 1.0, "side": "middle", "method": "pom", "layers": 2}, "side"),
     ):
         with pytest.raises(api.ParallaxError, match=match):
