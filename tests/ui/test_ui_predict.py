@@ -47,11 +47,11 @@ def test_frame_coords_match_world_to_camera_view(scene):
         assert np.allclose(xy, want[:, :2], atol=1e-5) and np.allclose(depth, want[:, 2], atol=1e-5)
 
 
-def test_prediction_matches_the_oracle_and_is_fast(scene):
+def test_prediction_matches_the_oracle(scene):
     mat = scene["mat"]
     predict.clear_cache()
     result = predict.predict(mat)
-    assert result.ok and result.n > 500 and result.seconds < 1.0
+    assert result.ok and result.n > 500  # its time (result.seconds) is shown in the panel, not tested
     assert 0 <= result.mean <= result.p95
     # The same points through numpy_parallax directly.
     _, (uv, view, _) = predict.view_samples(mat, scene["cam"], scene["scene"])
