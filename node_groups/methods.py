@@ -18,11 +18,13 @@ SHELL_OUTPUT = ("Shell", "FLOAT", None)  # with GroupSpec.curvature only: 0 wher
 def build(spec: GroupSpec, group=None):
     """Get or build the group for `spec`. With `group`, rebuild that group in place for `spec`."""
     spec.validate()
-    # The flat layer march reads unclamped and clamps what it ends with (parts.height_sampler); the
+    # A flat march with a fixed count reads unclamped and clamps what it ends with (parts.height_sampler);
+    # an adaptive one reads clamped: its steps past the pixel's count would follow an unclamped depth
+    # above 1 (a float map) below the relief's floor, out of the shift bound (tools/stress.py). The
     # clamped sampler serves every other read, and is built only where one is made (no orphan group).
     # The cone method reads its cone image instead: it needs the sampler only for the Normal output.
     flat_march = spec.method in LAYERED and not spec.curvature
-    march = parts.height_sampler(spec.height, clamp=False) if flat_march else None
+    march = parts.height_sampler(spec.height, clamp=bool(spec.adaptive)) if flat_march else None
     other_reads = (not flat_march and spec.method != "cone") or spec.shading_normal or spec.shadow
     other_reads = other_reads or (spec.method in REFINED and spec.refine_steps)
     sampler = parts.height_sampler(spec.height) if other_reads else None

@@ -138,7 +138,7 @@ MIN_VIEW_Z = math.sin(math.radians(1.0))
 MAX_SHIFT_RATIO = 1.0 / MIN_VIEW_Z
 
 # Bump when the generated trees change shape, so stored groups are rebuilt in place.
-GROUP_VERSION = 5
+GROUP_VERSION = 6  # 6: adaptive marches read clamped again (5 had them unclamped)
 
 
 class SpecError(ValueError):

@@ -217,15 +217,16 @@ class Result:
             self.mask = (self.mask * self.inside).astype(F32)
 
 
-def _march(depth_at, uv_start, p, n_layers, steps, read_last=True, counts=None):
+def _march(depth_at, uv_start, p, n_layers, steps, read_last=True, counts=None, unclamped=True):
     """The tutorial's layer loop, unrolled to `steps` and carrying its state forward.
 
     Each step is active while the current layer is above the surface (t < d); an inactive step leaves
     the state unchanged, so the loop behaves as if it had stopped. `counts` (N,): each point runs only
-    its own number of steps (a dynamic group's per-pixel loop), the rest inactive. It reads unclamped
-    depths (a HeightField's `unclamped`, as the groups' march does) and clamps the d and prev it returns.
+    its own number of steps (a dynamic group's per-pixel loop), the rest inactive. With a fixed count
+    (unclamped=True) it reads unclamped depths (a HeightField's `unclamped`, as the groups' march does)
+    and clamps the d and prev it returns; adaptive counts read clamped, as their groups do.
     """
-    read = getattr(depth_at, "unclamped", depth_at)
+    read = getattr(depth_at, "unclamped", depth_at) if unclamped else depth_at
     ld = (F32(1.0) / n_layers).astype(F32)
     neg_delta = (-(p / n_layers[:, None])).astype(F32)
     uv = uv_start.copy()
@@ -323,9 +324,13 @@ def trace(
             raise ValueError("dynamic needs adaptive layers (min_layers, max_layers), not layers={}".format(layers))
         counts = dynamic_count(n, steps)
     if method == "steep":
-        uv_s, t, _, _, _, _, reads = _march(depth_at, uv_start, p, n, steps, read_last=False, counts=counts)
+        uv_s, t, _, _, _, _, reads = _march(
+            depth_at, uv_start, p, n, steps, read_last=False, counts=counts, unclamped=layers is not None
+        )
         return Result(uv_s, t, reads)
-    uv_s, t, d, prev, ld, neg_delta, reads = _march(depth_at, uv_start, p, n, steps, counts=counts)
+    uv_s, t, d, prev, ld, neg_delta, reads = _march(
+        depth_at, uv_start, p, n, steps, counts=counts, unclamped=layers is not None
+    )
     if method == "pom":
         prev_uv = (uv_s - neg_delta).astype(F32)
         after = (d - t).astype(F32)

@@ -83,7 +83,7 @@ def test_shift_bound_is_reached_and_never_passed():
 
 def test_non_finite_results_fail_the_run(monkeypatch, capsys):
     """K > 0 gives exit status 1 and says so on the last line (numpy only, a small grid)."""
-    grid = dict(stress.QUICK, azimuths=(0.0,), scales=(0.05,), references=(0.0,), layers=(4,), points=2)
+    grid = dict(stress.QUICK, azimuths=(0.0,), scales=(0.05,), references=(0.0,), layers=(4,), adaptive=None, points=2)
     monkeypatch.setattr(stress, "QUICK", grid)
     args = argparse.Namespace(quick=True, no_render=True, no_eevee=True, json=None)
     assert stress.run(args) == 0
@@ -119,6 +119,15 @@ def test_stress_quick_runs_as_ci_runs_it(tmp_path):
     assert {r["engine"] for r in data["render"]} == {"CYCLES", "EEVEE"}
     assert sum(r["n"] for r in data["render"] if r["engine"] == "CYCLES") >= 2000
     assert {r["map"] for r in data["numpy"]} == {"smooth", "steep", "constant", "spike", "outside"}
+    assert {r["method"] for r in data["numpy"]} == {
+        "parallax",
+        "offset_limited",
+        "steep",
+        "pom",
+        "relief",
+        "secant",
+        "cone",
+    }
     # its run time (about 20 s on 2 cores) is a figure the report prints, not a test: timed tests flake
     again = subprocess.run(
         [sys.executable, "-m", "parallax_addon", "stress", "--quick", "--no-render", "--json", str(report)],

@@ -38,7 +38,7 @@ QUICK = {
     "scales": (0.0, 0.05, 1.0),
     "references": (0.0, 1.0),
     "layers": (1, 8, 256),
-    "adaptive": None,
+    "adaptive": ADAPTIVE,  # their steps past the pixel's count are where an unclamped march left the bound
     "points": 4,
 }
 FULL = {
@@ -90,6 +90,7 @@ def method_configs(grid):
         out += [(method, n, None, refine) for n in grid["layers"]]
         if grid["adaptive"]:
             out.append((method, None, grid["adaptive"], refine))
+    out += [("cone", n, None, 0) for n in grid["layers"]]  # steps; its cone map is baked once per map
     return out
 
 
