@@ -38,6 +38,35 @@ def principled_material(name):
     return mat
 
 
+def uv_material(name, obj):
+    """A material on `obj` that emits its Texture Coordinate UV (the parallax UV once applied): the
+    rendered colour is the UV the surface reads."""
+    import bpy
+
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    emit = nt.nodes.new("ShaderNodeEmission")
+    nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], emit.inputs["Color"])
+    nt.links.new(emit.outputs[0], nt.nodes.new("ShaderNodeOutputMaterial").inputs["Surface"])
+    obj.data.materials.append(mat)
+    return mat
+
+
+def eevee_rig(elevation):
+    """A Rig whose undisplaced UV, view and the smooth and steep maps are read in Cycles (exact), then
+    switched to EEVEE at 64 px for the renders under test."""
+    r = Rig(elevation=elevation)
+    r.uv, r.cover = r.uv0()
+    r.v = r.view()
+    r.images = {"steep": r.image("steep", steep_field()), "smooth": r.image("smooth", smooth_field())}
+    render.configure(r.scene, engine="EEVEE", resolution=(64, 64))
+    r.scene.render.film_transparent = True
+    return r
+
+
 class Rig:
     """One plane, one camera, exact Cycles settings; `show(connect)` renders a material that emits
     `connect(tree)` and returns (H*W, 3) values plus the coverage mask."""

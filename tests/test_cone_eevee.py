@@ -3,9 +3,9 @@ within half-float readback precision (the Combined pass), as the other methods d
 
 import numpy as np
 import pytest
-from harness import Rig, smooth_field, steep_field
+from harness import eevee_rig
 
-from parallax_addon import api, render
+from parallax_addon import api
 from parallax_addon import numpy_parallax as npx
 
 pytestmark = pytest.mark.eevee
@@ -22,13 +22,7 @@ TEXEL = 1.0 / 128
 
 @pytest.fixture(scope="module")
 def rig():
-    r = Rig(elevation=25)
-    r.uv, r.cover = r.uv0()
-    r.v = r.view()
-    r.images = {"steep": r.image("steep", steep_field()), "smooth": r.image("smooth", smooth_field())}
-    render.configure(r.scene, engine="EEVEE", resolution=(64, 64))
-    r.scene.render.film_transparent = True
-    return r
+    return eevee_rig(elevation=25)
 
 
 @pytest.mark.parametrize("loop", LOOPS)

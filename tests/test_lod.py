@@ -7,6 +7,7 @@ import math
 import bpy
 import numpy as np
 import pytest
+from harness import uv_material
 
 from parallax_addon import api, render, scenes
 from parallax_addon.api import lod
@@ -20,15 +21,7 @@ def _floor():
     render.configure(scene, resolution=(64, 64))
     floor = scenes.plane("Floor", size=40.0, uv_corners=[(0, 0), (20, 0), (20, 20), (0, 20)])
     scenes.camera(elevation=15, azimuth=10, distance=6.0, lens=35)
-    mat = bpy.data.materials.new("Floor")
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
-    emit = nt.nodes.new("ShaderNodeEmission")
-    nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], emit.inputs["Color"])
-    nt.links.new(emit.outputs[0], nt.nodes.new("ShaderNodeOutputMaterial").inputs["Surface"])
-    floor.data.materials.append(mat)
+    mat = uv_material("Floor", floor)
     rng = np.random.default_rng(6)
     height = scenes.float_image("height", 0.5 + 0.5 * np.sin(np.arange(64)[None, :] / 3.0) * rng.random((64, 1)))
     api.apply(mat, height=height, method="pom", layers=8, units="WORLD", scale=DEPTH)

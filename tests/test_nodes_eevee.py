@@ -3,7 +3,7 @@ match the numpy implementation within half-float readback precision."""
 
 import numpy as np
 import pytest
-from harness import Rig, smooth_field, steep_field
+from harness import Rig, eevee_rig
 
 from parallax_addon import api, render
 from parallax_addon import numpy_parallax as npx
@@ -15,13 +15,7 @@ HALF_UV = 2.0**-11  # half-float spacing for values in [0.5, 1): EEVEE's Combine
 
 @pytest.fixture(scope="module")
 def rig():
-    r = Rig(elevation=35)
-    r.uv, r.cover = r.uv0()
-    r.v = r.view()
-    r.images = {"steep": r.image("steep", steep_field()), "smooth": r.image("smooth", smooth_field())}
-    render.configure(r.scene, engine="EEVEE", resolution=(64, 64))
-    r.scene.render.film_transparent = True
-    return r
+    return eevee_rig(elevation=35)
 
 
 # On the steep map the checks use Closest: the GPU's bilinear filter (llvmpipe here) quantises its

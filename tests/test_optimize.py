@@ -5,6 +5,7 @@ at a size that matters), apply=False changes nothing."""
 import bpy
 import numpy as np
 import pytest
+from harness import uv_material
 
 from parallax_addon import api, render, scenes
 from parallax_addon.api import prediction
@@ -81,15 +82,7 @@ def _long_floor():
     floor = scenes.plane("Floor", size=24.0, location=(0.0, 14.0, 0.0), uv_corners=[(0, 0), (6, 0), (6, 6), (0, 6)])
     cam = scenes.camera(elevation=8.0, azimuth=0.0, distance=12.0, target=(0.0, 10.0, 0.0), lens=35)
     cam.data.clip_end = 200
-    mat = bpy.data.materials.new("Floor")
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
-    emit = nt.nodes.new("ShaderNodeEmission")
-    nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], emit.inputs["Color"])
-    nt.links.new(emit.outputs[0], nt.nodes.new("ShaderNodeOutputMaterial").inputs["Surface"])
-    floor.data.materials.append(mat)
+    mat = uv_material("Floor", floor)
     y, x = (np.mgrid[0:128, 0:128] + 0.5) / 128
     walls = ((x * 4) % 1.0 > 0.2) & ((y * 4) % 1.0 > 0.2)
     height = scenes.float_image("height", np.where(walls, 0.9, 0.15))

@@ -189,7 +189,7 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
         return dict(report, reason="no camera sees it, or only near grazing, at the sampled frames; left as it is")
     if best is None:
         return dict(report, reason="no candidate meets the budget; left as it is")
-    band = _band(mat, s, height, best, budget, cameras, scene, frames, distance) if distance else None
+    band = _band(mat, s, height, best, budget, cameras, scene, frames, distance, extra) if distance else None
     report.update(
         # as settings() gives them: 0 layers for the single-tap methods
         after=dict(
@@ -245,11 +245,11 @@ def _cheapest(mat, s, height, budget, cameras, scene, frames, within=None, extra
     return best
 
 
-def _band(mat, s, height, best, budget, cameras, scene, frames, lod_distance):
+def _band(mat, s, height, best, budget, cameras, scene, frames, lod_distance, extra=0):
     """The distance band that saves the most reads over the sampled points: {distance, side, method,
     layers, refine_steps, p95, reads} (side "near": the band's config nearer than distance, as on a
     floor, whose near points are seen steeper; "far": from distance to lod_distance), or None where no
-    cheaper config meets the budget on either side of any quartile."""
+    cheaper config meets the budget on either side of any quartile. `extra`: as _cheapest's."""
     dist = []
     for f in frames:
         scene.frame_set(f)
@@ -257,7 +257,7 @@ def _band(mat, s, height, best, budget, cameras, scene, frames, lod_distance):
             dist.append(prediction.coverage(mat, cam, scene, s.uv_map, s.units)[1])
     dist = np.concatenate(dist) if dist else np.zeros(0)
     dist = dist[dist < lod_distance]
-    if best["reads"] <= 1 or len(dist) < 8:
+    if best["reads"] - extra <= 1 or len(dist) < 8:  # one read: nothing is cheaper
         return None
     chosen, saved = None, 0.0
     for d1 in sorted({float(np.quantile(dist, q)) for q in BAND_QUANTILES}):
@@ -265,17 +265,7 @@ def _band(mat, s, height, best, budget, cameras, scene, frames, lod_distance):
             ("near", (0.0, d1), np.mean(dist < d1)),
             ("far", (d1, lod_distance), np.mean(dist >= d1)),
         ):
-            cheap = _cheapest(
-                mat,
-                s,
-                height,
-                budget,
-                cameras,
-                scene,
-                frames,
-                within,
-                extra=best["reads"] - _reads(best["method"], best["layers"], best["refine_steps"]),
-            )
+            cheap = _cheapest(mat, s, height, budget, cameras, scene, frames, within, extra)
             if not isinstance(cheap, dict) or cheap["reads"] >= best["reads"]:
                 continue
             gain = (best["reads"] - cheap["reads"]) * float(share)
