@@ -143,52 +143,56 @@ def _f(x):
 
 
 def ray_constants(start, p, w, h):
-    """(s0x, s0y, dx, dy, sx, sy, reach): the ray in texel coordinates x = u W - 0.5 (start, and texels
-    per unit of depth with each component's magnitude at least MIN_STEP), the step signs (+1 / -1) and
-    the largest component (the travel per unit depth that 'one cell of travel' is measured in)."""
-    s0x = _f(start[:, 0] * F32(w) - F32(0.5))
-    s0y = _f(start[:, 1] * F32(h) - F32(0.5))
-    out = [s0x, s0y]
+    """(S0X, S0Y, DX, DY, SX, SY, UX, UY, Reach): the ray in texel coordinates x = u W - 0.5 (its start,
+    and texels per unit of depth with each component's magnitude at least MIN_STEP), the step signs
+    (+1 / -1), whether it steps up each axis (1 / 0) and its largest component (the travel per unit depth
+    that 'one cell of travel' is measured in)."""
+    s0x = _f(_f(start[:, 0] * F32(w)) - F32(0.5))
+    s0y = _f(_f(start[:, 1] * F32(h)) - F32(0.5))
+    out, signs, ups, mags = [s0x, s0y], [], [], []
     for k, n in ((0, w), (1, h)):
         d = _f(p[:, k] * F32(-n))
-        sign = _f((d >= F32(0.0)).astype(F32) * F32(2.0) - F32(1.0))
-        out.append(_f(np.maximum(np.abs(d), MIN_STEP) * sign))
-    dx, dy = out[2], out[3]
-    sx = _f((dx > 0).astype(F32) * F32(2.0) - F32(1.0))
-    sy = _f((dy > 0).astype(F32) * F32(2.0) - F32(1.0))
-    reach = _f(np.maximum(np.abs(dx), np.abs(dy)))
-    return s0x, s0y, dx, dy, sx, sy, reach
+        up = _f(F32(1.0) - _f(d < F32(0.0)))
+        sign = _f(_f(up * F32(2.0)) - F32(1.0))
+        mag = _f(np.maximum(np.abs(d), MIN_STEP))
+        out.append(_f(mag * sign))
+        signs.append(sign)
+        ups.append(up)
+        mags.append(mag)
+    return (*out, *signs, *ups, _f(np.maximum(mags[0], mags[1])))
 
 
 def initial_state(s0x, s0y, top):
     """(T, CX, CY, S, Done) at the top of the relief, in the top level's cell under the start."""
     top = F32(top)
     zero = np.zeros_like(s0x)
-    return [zero, _f(np.floor(s0x / top)), _f(np.floor(s0y / top)), np.full_like(s0x, top), zero]
+    return [zero, _f(np.floor(_f(s0x / top))), _f(np.floor(_f(s0y / top))), np.full_like(s0x, top), zero]
 
 
 def step(field, state, ray):
-    """One loop step (one atlas read): the state (T, CX, CY, S, Done) after it. A pixel with Done = 1
-    keeps its state."""
+    """One loop step (one atlas read): the state (T, CX, CY, S, Done) after it, op for op
+    node_groups.max_mip.step_nodes. A pixel with Done = 1 keeps its state."""
     t, cx, cy, s, done = state
-    s0x, s0y, dx, dy, sx, sy, reach = ray
+    s0x, s0y, dx, dy, sx, sy, ux, uy, reach = ray
     w, h = F32(field.w), F32(field.h)
+    one = F32(1.0)
     # The node's atlas texel: the cell index wrapped to the level (floored modulo), at the level's origin.
     leaf = _f(s < F32(1.5))
-    ix = _f(cx - _f(w / s) * np.floor(_f(cx / _f(w / s))))
-    iy = _f(cy - _f(h / s) * np.floor(_f(cy / _f(h / s))))
-    u = _f(_f(_f((F32(1.0) - leaf) * w) + ix) + F32(0.5)) / F32(1.5 * field.w)
-    v = _f(_f(np.maximum(_f(h - _f(_div(F32(2.0) * h, s))), F32(0.0)) + iy) + F32(0.5)) / h
-    rgba = field.read(_f(u), _f(v))
+    cells_x, cells_y = _f(w / s), _f(h / s)
+    ix = _f(cx - _f(cells_x * np.floor(_f(cx / cells_x))))
+    iy = _f(cy - _f(cells_y * np.floor(_f(cy / cells_y))))
+    u = _f(_f(_f(_f(_f(one - leaf) * w) + ix) + F32(0.5)) / F32(1.5 * field.w))
+    v = _f(_f(_f(np.maximum(_f(h - _div(F32(2.0) * h, s)), F32(0.0)) + iy) + F32(0.5)) / h)
+    rgba = field.read(u, v)
     r, g, b, a = (_f(rgba[:, i]) for i in range(4))
     top = _f(np.minimum(np.minimum(r, g), np.minimum(b, a)))  # the node's shallowest depth
     # Where the ray leaves the cell: the exit plane's depth along each axis, the nearer one.
-    upx, upy = _f(sx > 0), _f(sy > 0)
-    tx = _f(_f(_f(_f(cx + upx) * s) - s0x) / dx)
-    ty = _f(_f(_f(_f(cy + upy) * s) - s0y) / dy)
-    exit_x = _f(F32(1.0) - _f(ty < tx))
+    tx = _f(_f(_f(_f(cx + ux) * s) - s0x) / dx)
+    ty = _f(_f(_f(_f(cy + uy) * s) - s0y) / dy)
+    exit_x = _f(one - _f(ty < tx))
     t_exit = _f(np.minimum(tx, ty))
-    # Leaf: the ray against the bilinear patch from T on, g(tau) = C + B tau + A tau^2 (depth below it).
+    # Leaf: the ray against the bilinear patch from T on, g(tau) = C + B tau + A tau^2 (depth below it),
+    # A = -e DX DY; its first root -2C / (B + sqrt(B^2 - 4AC)), accurate in float32 (the study).
     fx = _f(_f(_f(dx * t) + s0x) - cx)
     fy = _f(_f(_f(dy * t) + s0y) - cy)
     bu, bv = _f(g - r), _f(b - r)
@@ -197,43 +201,41 @@ def step(field, state, ray):
     ev = _f(_f(e * fx) + bv)  # d depth / dy
     h0 = _f(_f(_f(eu * fx) + r) + _f(bv * fy))
     h1 = _f(_f(dx * eu) + _f(dy * ev))
-    qa = _f(_f(e * dx) * _f(-dy))
-    qb = _f(F32(1.0) - h1)
+    exy = _f(_f(e * dx) * dy)
+    qb = _f(one - h1)
     qc = _f(t - h0)
-    disc = _f(_f(qb * qb) - _f(_f(qa * F32(4.0)) * qc))
+    disc = _f(_f(_f(exy * F32(4.0)) * qc) + _f(qb * qb))
     den = _f(qb + np.sqrt(np.maximum(disc, F32(0.0))))
-    tau = _f(_div(_f(qc * F32(-2.0)), den))
-    inside = _f(qc >= F32(0.0))  # already at or below the patch
-    root = _f(_f(disc >= F32(0.0)) * _f(den > F32(0.0)) * _f(tau <= _f(t_exit - t)))
+    tau = _div(_f(qc * F32(-2.0)), den)
+    inside = _f(one - _f(qc < F32(0.0)))  # already at or below the patch
+    span = _f(t_exit - t)
+    root = _f(_f(_f(one - _f(disc < F32(0.0))) * _f(den > F32(0.0))) * _f(one - _f(tau > span)))
     hit = _f(leaf * np.maximum(inside, root))
-    t_hit = _f(_f(np.maximum(tau, F32(0.0)) * _f(F32(1.0) - inside)) + t)
+    t_hit = _f(_f(np.maximum(tau, F32(0.0)) * _f(one - inside)) + t)
     # Inner node: down to its top plane and into the child there, unless the ray leaves above the plane.
-    descend = _f(_f(F32(1.0) - leaf) * _f(F32(1.0) - _f(t_exit < top)))
+    descend = _f(_f(one - leaf) * _f(one - _f(t_exit < top)))
     t_down = _f(np.maximum(t, top))
     half = _f(s * F32(0.5))
-    kx = _f(np.clip(np.floor(_f(_f(_f(dx * t_down) + s0x) / half)), _f(cx * F32(2.0)), _f(_f(cx * F32(2.0)) + 1)))
-    ky = _f(np.clip(np.floor(_f(_f(_f(dy * t_down) + s0y) / half)), _f(cy * F32(2.0)), _f(_f(cy * F32(2.0)) + 1)))
+    lo_x, lo_y = _f(cx * F32(2.0)), _f(cy * F32(2.0))
+    kx = _f(np.minimum(np.maximum(np.floor(_f(_f(_f(dx * t_down) + s0x) / half)), lo_x), _f(lo_x + one)))
+    ky = _f(np.minimum(np.maximum(np.floor(_f(_f(_f(dy * t_down) + s0y) / half)), lo_y), _f(lo_y + one)))
     # Otherwise across the exit boundary; up a level where that crosses the parent's boundary at least
     # one cell of travel above the node's top plane (below the top level).
     nx = _f(_f(sx * exit_x) + cx)
-    ny = _f(_f(sy * _f(F32(1.0) - exit_x)) + cy)
-    crossed = _f(
-        _f(np.floor(_f(nx * F32(0.5))) != np.floor(_f(cx * F32(0.5))))
-        + _f(np.floor(_f(ny * F32(0.5))) != np.floor(_f(cy * F32(0.5))))
-    )
-    far = _f(_f(_f(top - t_exit) * reach) >= s)
+    ny = _f(_f(sy * _f(one - exit_x)) + cy)
+    px, py = np.floor(_f(nx * F32(0.5))), np.floor(_f(ny * F32(0.5)))
+    crossed = np.abs(_f(_f(px - np.floor(_f(cx * F32(0.5)))) + _f(py - np.floor(_f(cy * F32(0.5))))))
+    far = _f(one - _f(_f(_f(top - t_exit) * reach) < s))
     up = _f(_f(crossed * far) * _f(s < F32(field.top)))
-    ax = _pick(up, np.floor(_f(nx * F32(0.5))), nx)
-    ay = _pick(up, np.floor(_f(ny * F32(0.5))), ny)
-    a_s = _pick(up, _f(s * F32(2.0)), s)
+    ax, ay, a_s = _pick(up, px, nx), _pick(up, py, ny), _pick(up, _f(s * F32(2.0)), s)
     t_across = _f(np.maximum(t_exit, t))
     # The next state: hit, descend or across; a done pixel idles.
     new_t = _pick(hit, t_hit, _pick(descend, t_down, t_across))
     new_cx = _pick(descend, kx, _pick(hit, cx, ax))
     new_cy = _pick(descend, ky, _pick(hit, cy, ay))
     new_s = _pick(descend, half, _pick(hit, s, a_s))
-    bottom = _f(new_t >= F32(1.0))
-    new_t = _f(np.minimum(new_t, F32(1.0)))
+    bottom = _f(one - _f(new_t < one))
+    new_t = _f(np.minimum(new_t, one))
     new_done = _f(np.maximum(hit, bottom))
     return [_pick(done, old, new) for old, new in zip(state, (new_t, new_cx, new_cy, new_s, new_done))]
 
