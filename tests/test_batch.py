@@ -110,7 +110,8 @@ def test_statuses_report_progress_and_untouched_inputs(files, tmp_path):
     a, b, c = report["files"]
     disp = next(m for m in a["materials"] if m["material"] == "Disp")
     assert disp["height_found"] == "displacement" and disp["settings"]["units"] == "OBJECT"
-    assert disp["settings"]["layers"] == 8 and disp["reads"] == 9
+    # 8 layers, 1 read, and 4 for the Normal output: the Displacement shaded the relief (Bump Only)
+    assert disp["settings"]["layers"] == 8 and disp["reads"] == 13
     assert "no Displacement node" in next(m for m in a["materials"] if m["material"] == "Glass")["reason"]
     assert "no UV map" in b["materials"][0]["reason"]
     assert "linked from" in c["materials"][0]["reason"] and "make it local" in c["materials"][0]["reason"]

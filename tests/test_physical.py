@@ -274,7 +274,7 @@ def test_apply_from_displacement_explains_what_it_cannot_read(fresh):
     plane.data.materials.append(mat)
     mapping = mat.node_tree.nodes.new("ShaderNodeMapping")
     mat.node_tree.links.new(mapping.outputs[0], mat.node_tree.nodes["Height"].inputs["Vector"])
-    with pytest.raises(api.ParallaxError, match="transformed UV"):
+    with pytest.raises(api.ParallaxError, match="nothing linked to its Vector"):
         api.apply(mat, from_displacement=True)
     mat.node_tree.nodes.remove(mapping)
     with pytest.raises(api.ParallaxError, match="drop them"):

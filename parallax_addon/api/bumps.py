@@ -77,3 +77,73 @@ def unlink(tree, names, links):
             freed.append(link.to_socket)
             tree.links.remove(link)
     return freed
+
+
+# --------------------------------------------------------------------------------------------------
+# Bumps fed by the height: at apply they would hide the relief (a Bump of the untraced height shades
+# the flat surface) or run the trace three times (a Bump of the traced one). apply(bumps="REPLACE")
+# takes them out of the shading: what read a Bump reads the normal it was layered on (a normal map,
+# itself traced) or, when it had none, the group's Normal output (the relief's normal at the traced UV).
+
+BUMP_MODES = ("REPLACE", "KEEP")
+_SEARCH = 64  # nodes upstream of a Bump's Height; a longer chain is not a height map's
+
+
+def check_mode(value):
+    if value not in BUMP_MODES:
+        raise ParallaxError(
+            "bumps={!r} is not supported; use 'REPLACE' (the Bumps fed by the height give way to the "
+            "relief's normal) or 'KEEP'".format(value)
+        )
+    return value
+
+
+def height_bumps(tree, image):
+    """Names of the Bump nodes whose Height depends on an Image Texture of `image` (a bpy Image) and whose
+    output is used, each with whether it was layered on another normal: [(name, has_base), ...]."""
+    found = []
+    for bump in tree.nodes:
+        if bump.bl_idname != "ShaderNodeBump" or bump.mute or not bump.outputs["Normal"].is_linked:
+            continue
+        if image is not None and _depends_on(bump.inputs["Height"], image):
+            found.append((bump.name, bump.inputs["Normal"].is_linked))
+    return found
+
+
+def _depends_on(socket, image):
+    seen, todo = set(), [socket]
+    while todo and len(seen) < _SEARCH:
+        for link in todo.pop().links:
+            n = link.from_node
+            if n.name in seen:
+                continue
+            seen.add(n.name)
+            if n.bl_idname == "ShaderNodeTexImage" and n.image == image:
+                return True
+            todo += [s for s in n.inputs if s.is_linked]
+    return False
+
+
+def replace(tree, node, found, links):
+    """Relink what read each Bump of `found` (height_bumps) to its base normal or to `node`'s Normal
+    output; the replaced links are appended to `links` (remove() relinks the Bumps). Returns the records."""
+    from .layout import upstream
+
+    records = []
+    for name, _has_base in found:
+        bump = tree.nodes[name]
+        base = upstream(bump.inputs["Normal"])
+        source = base if base is not None else node.outputs["Normal"]
+        for link in list(bump.outputs["Normal"].links):
+            records.append(record.link_record(link.to_socket, link.from_socket))
+            tree.links.new(source, link.to_socket)
+    links += records
+    return records
+
+
+def restore(tree, state):
+    """Relink the Bumps replace() took out (update() turning the Normal output off)."""
+    for link in state.pop("bumps", {}).get("links", []):
+        record.restore_link(tree, link)
+        if link in state["links"]:
+            state["links"].remove(link)

@@ -6,7 +6,8 @@ change nothing; stale groups are upgraded by the first write (and on file load, 
 import bpy
 
 from .._deps import node_groups
-from . import bumps, clip, cones, consumers, displacement, groups, normals, reading, record
+from . import bumps as bump_nodes  # the parameter is called bumps
+from . import clip, cones, consumers, displacement, groups, layout, normals, reading, record
 from . import engine_layers as engines  # the parameter is called engine_layers
 from . import rays as switch  # the parameter is called rays
 from . import shadow as shadows
@@ -33,12 +34,21 @@ def apply(
     shadow_softness=None,
     light=None,
     engine_layers="SAME",
+    bumps="REPLACE",
     **options,
 ):
     """Insert a parallax group into `material` and route every texture that read its UV through it.
 
+    The trace goes where the height texture's coordinates enter it (api/layout.py): on the plain UV,
     Image textures with no vector link, and every link from a Texture Coordinate UV output or a UV Map
-    node on the same map, are rerouted to the group's UV output. clip_edges=True mixes the surface with
+    node on the same map, are rerouted to the group's UV output; behind a Mapping (through Reroutes, as
+    Node Wrangler and the Poly Haven add-on lay materials out) the group reads the mapped vector and
+    everything that read it reads the traced one. A UV Map node there names the traced map. Coordinates
+    that cannot be traced (Window, Reflection, an Attribute node, a vector built by other nodes) are
+    refused with the reason, nothing changed.
+    bumps="REPLACE" (default): Bump nodes whose Height comes from the height image give way: what read
+    one reads the normal it was layered on (a normal map) or the group's Normal output (shading_normal
+    is turned on for it); remove() relinks them. "KEEP" leaves them. clip_edges=True mixes the surface with
     a Transparent BSDF where the displaced UV leaves [0, 1]. shading_normal=True gives the group a
     Normal output (the relief's normal at the traced UV) and links it into every shader whose Normal
     input is free. shadow="HARD" or "SOFT" (shadow_steps reads, default 8; shadow_softness for SOFT)
@@ -88,15 +98,32 @@ def apply(
         height = taken.pop("height")
         scale, midlevel, units, reference = taken.pop("scale"), taken.pop("midlevel"), taken.pop("units"), None
         options.update(taken)
+        # The Displacement shaded the relief (Bump Only, Blender's default, or Both): keep a look of it.
+        if material.displacement_method in ("BUMP", "BOTH") and options.get("shading_normal") is None:
+            options["shading_normal"] = True
     scale = depth_scale(scale)
     reference = reference_plane(reference, midlevel, 0.0)
+    texture = _height_texture(tree, height)
+    keep_flat = [texture] if displacement_link is not None and texture is not None else []
+    point = layout.trace_point(tree, texture, uv_map, keep_flat)
+    layout.check_units(point, units)
+    uv_map = point.coords.uv_map or None
     consumers.check_uv_map(material, uv_map)
+    bump_nodes.check_mode(bumps)
+    replaced = bump_nodes.height_bumps(tree, _image_of(height)) if bumps == "REPLACE" else []
+    if any(not has_base for _name, has_base in replaced):
+        if options.get("shading_normal") is False:
+            raise ParallaxError(
+                "Bump {} read the height and give way to the relief's normal, which needs shading_normal; "
+                "drop shading_normal=False or pass bumps='KEEP'".format(", ".join(repr(n) for n, _ in replaced))
+            )
+        options["shading_normal"] = True
+    if options.get("shading_normal") is None:
+        options.pop("shading_normal", None)
     spec = groups.make_spec(method, layers, height, uv_map=uv_map, units=units, **options)
     shadow_softness = softness(shadow_softness)
     sun = _check_shadow(material, tree, spec.shadow, light) if spec.shadow else None
-    found = consumers.uv_consumers(tree, uv_map or "")
-    if displacement_link is not None:  # the height texture stays on its own UV, for true displacement
-        found = [(n, sock) for n, sock in found if n != height]
+    found = point.readers
     output = clip.surface_output(tree) if clip_edges else None
     unrouted = consumers.inside_groups(tree)
     lod_distance = switch.check_lod(lod_distance)
@@ -109,17 +136,23 @@ def apply(
     added, rewired = [], []
     x = min((n.location.x for n, _ in found), default=0.0) - 400
     y = max((n.location.y for n, _ in found), default=0.0)
-    source = _uv_source(tree, uv_map)
-    source.name = source.label = "Parallax UV"
-    source.location = (x - 220, y)
+    if point.socket is None:  # the plain UV: the group reads a source node of its own
+        source = _uv_source(tree, uv_map)
+        source.name = source.label = "Parallax UV"
+        source.location = (x - 220, y)
+        added.append(source.name)
+        untraced = source.outputs["UV"]
+    else:  # behind the user's Mapping: the group reads what the textures read
+        untraced = point.socket
+        x = max(x, untraced.node.location.x + 220)
     node = tree.nodes.new("ShaderNodeGroup")
     node.node_tree = group
     node.name = node.label = NODE_NAME
     node[record.NODE_TAG] = "parallax"
     node.location = (x, y)
     node.width = 200
-    added += [source.name, node.name]
-    tree.links.new(source.outputs["UV"], node.inputs["UV"])
+    added.append(node.name)
+    tree.links.new(untraced, node.inputs["UV"])
     node.inputs["Scale"].default_value = scale
     node.inputs["Reference"].default_value = reference
 
@@ -127,6 +160,11 @@ def apply(
         old = socket.links[0].from_socket if socket.is_linked else None
         rewired.append(record.link_record(socket, old))
         tree.links.new(node.outputs["UV"], socket)
+    for texture in keep_flat:  # through a Reroute the textures share, it would now read the traced UV
+        vector = texture.inputs["Vector"]
+        if vector.is_linked and vector.links[0].from_socket != untraced:
+            rewired.append(record.link_record(vector, vector.links[0].from_socket))
+            tree.links.new(untraced, vector)
 
     if displacement_link is not None:
         rewired.append(record.link_record(displacement_link.to_socket, displacement_link.from_socket))
@@ -138,10 +176,16 @@ def apply(
 
     state = {"nodes": added, "links": rewired, "node": node.name, "uv_map": uv_map or "", "clip": clipped}
     state["unrouted"] = unrouted
+    if point.socket is not None:
+        state["vector"] = [point.socket.node.name, point.socket.identifier, layout.describe(point)]
+    if point.unrouted:
+        state["other_coordinates"] = point.unrouted
     if clipped:
         state["clip_link"] = rewired[-1]  # the Surface link clip.add recorded last
     if spec.shading_normal:
         state["normal"] = normals.wire(tree, node, rewired)
+    if replaced:
+        state["bumps"] = {"names": [n for n, _ in replaced], "links": bump_nodes.replace(tree, node, replaced, rewired)}
     if sun is not None:
         _add_shadow(tree, node, state, light, sun, shadow_softness)
     engines.add(tree, node, state, engine_layers)  # before the flat copy: EEVEE's copy is of the traced network
@@ -205,7 +249,7 @@ def settings(material):
         lod_distance=switch.lod(state),
         engine_layers=engines.mode(state),
         band=switch.band(state),
-        traced_bumps=bumps.traced(material.node_tree, node),
+        traced_bumps=bump_nodes.traced(material.node_tree, node),
         shadow=spec.shadow or None,
         shadow_steps=spec.shadow_steps,
         shadow_softness=node.inputs["Shadow Softness"].default_value if spec.shadow else None,
@@ -213,6 +257,9 @@ def settings(material):
         true_displacement=bool(state.get("displacement")),
         dicing_rate=(state.get("displacement") or {}).get("dicing_rate"),
         unrouted=list(state.get("unrouted", [])),
+        vector=(state.get("vector") or [None, None, ""])[2],
+        other_coordinates=list(state.get("other_coordinates", [])),
+        replaced_bumps=list((state.get("bumps") or {}).get("names", [])),
     )
     return out
 
@@ -256,6 +303,11 @@ def update(
         scale = depth_scale(scale)
     reference = reference_plane(reference, midlevel, None)
     if uv_map is not None:
+        if state.get("vector") and uv_map != state.get("uv_map", ""):
+            raise ParallaxError(
+                "the trace of {!r} follows {}; its UV map comes from there: change the UV Map node, or "
+                "api.remove() and apply again".format(material.name, state["vector"][2])
+            )
         consumers.check_uv_map(material, uv_map)
         changes["uv_map"] = uv_map
     rays = switch.mode(state) if rays is None else switch.check_mode(rays)
@@ -311,6 +363,8 @@ def update(
             state["normal"] = normals.wire(tree, node, state["links"])
         elif not new.shading_normal and state.get("normal"):
             normals.unwire(tree, state)
+        if not new.shading_normal and state.get("bumps"):
+            bump_nodes.restore(tree, state)
         if not new.shadow and state.get("shadow"):
             shadows.unwire(tree, state)
     if sun is not None:
@@ -435,11 +489,11 @@ def fix_bumps(material):
     Returns the Bumps' names."""
     node = _require_node(material)
     tree = material.node_tree
-    names = bumps.check_fixable(material, tree, node)
+    names = bump_nodes.check_fixable(material, tree, node)
     state = record.load(material)
     was_on = node_groups.spec_of(node.node_tree).shading_normal
     freed_links = []
-    freed = bumps.unlink(tree, names, freed_links)
+    freed = bump_nodes.unlink(tree, names, freed_links)
     if was_on:  # update() wires only when it turns the output on
         for socket in freed:
             entry = record.link_record(socket, None)
@@ -510,6 +564,31 @@ def _require_node(material, repairable=True):
     if repairable and not node_groups.is_intact(node.node_tree):  # the next write rebuilds it, height permitting
         displacement.check_height_exists(material, node.node_tree)
     return node
+
+
+def _height_texture(tree, height):
+    """The Image Texture of `tree` that reads the height: the node given, else the one with the height
+    image that feeds the most (a Displacement or Bump first), else None (a node group, or an image no
+    texture of the tree shows: the plain UV is traced)."""
+    if isinstance(height, bpy.types.ShaderNodeTexImage):
+        return height if height.id_data == tree else None
+    if not isinstance(height, bpy.types.Image):
+        return None
+    textures = [n for n in tree.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image == height]
+    if not textures:
+        return None
+
+    def rank(texture):
+        feeds = [link.to_node.bl_idname for out in texture.outputs for link in out.links]
+        return ("ShaderNodeDisplacement" in feeds or "ShaderNodeBump" in feeds, bool(feeds))
+
+    return max(textures, key=rank)
+
+
+def _image_of(height):
+    if isinstance(height, bpy.types.ShaderNodeTexImage):
+        return height.image
+    return height if isinstance(height, bpy.types.Image) else None
 
 
 def _uv_source(tree, uv_map):

@@ -1,6 +1,7 @@
 """Reading what a material already has: its active Material Output, and the settings of a Displacement
 node that feeds it (for apply(from_displacement=True))."""
 
+from . import layout
 from .errors import ParallaxError
 
 
@@ -57,12 +58,9 @@ def from_displacement(tree):
         raise ParallaxError(
             "from_displacement: the Displacement node's Height does not come from an Image Texture; {}".format(hint)
         )
-    vector = src.inputs["Vector"]
-    if vector.is_linked and vector.links[0].from_node.bl_idname not in ("ShaderNodeTexCoord", "ShaderNodeUVMap"):
-        raise ParallaxError(
-            "from_displacement: the height texture {!r} reads a transformed UV ({!r}); "
-            "parallax samples heights on the plain UV, {}".format(src.name, vector.links[0].from_node.name, hint)
-        )
+    coords = layout.coordinates(src)
+    if coords.problem:
+        raise ParallaxError("from_displacement: {}; {}".format(coords.problem, hint))
     settings = dict(
         height=src,
         channel=channel,
@@ -71,3 +69,4 @@ def from_displacement(tree):
         midlevel=disp.inputs["Midlevel"].default_value,
     )
     return settings, sock.links[0]
+
