@@ -288,7 +288,19 @@ def test_find_height_follows_the_documented_rule(plane, tmp_path):
     second = twice.node_tree.nodes.new("ShaderNodeTexImage")
     second.image = h1
     twice.node_tree.links.new(second.outputs["Color"], bump.inputs["Height"])
-    assert api.find_height(twice).how == "image"
+    found = api.find_height(twice)
+    assert found.how == "bump" and found.candidates == ["h1"], "a Bump's image (rule 2), one candidate"
+
+    rough = blendfiles.with_unlinked_height("Rough", h1)  # a Non-Color map into Roughness is no height
+    r = rough.node_tree.nodes.new("ShaderNodeTexImage")
+    r.image = h2
+    rough.node_tree.links.new(r.outputs["Color"], rough.node_tree.nodes["Principled BSDF"].inputs["Roughness"])
+    assert api.find_height(rough).candidates == ["h1"]
+    named = blendfiles.material("Named")  # unlinked: one named like a height settles it, one like AO is out
+    for name in ("wall_ao", "wall_disp", "wall_rough"):
+        t = named.node_tree.nodes.new("ShaderNodeTexImage")
+        t.image = scenes.float_image(name, blendfiles.field(3))
+    assert (api.find_height(named).how, api.find_height(named).height.image.name) == ("image", "wall_disp")
 
     both = blendfiles.with_unlinked_height("Both", h1)
     both.node_tree.nodes.new("ShaderNodeTexImage").image = h2

@@ -11,7 +11,18 @@ from .errors import ParallaxError
 
 # Settings that are values on the group node (or clip nodes, the material's outputs, or the shadow's
 # record), not part of the group.
-_VALUES = ("scale", "reference", "midlevel", "clip_edges", "uv_map", "engine_layers", "shadow_softness", "light")
+_VALUES = (
+    "scale",
+    "reference",
+    "midlevel",
+    "clip_edges",
+    "uv_map",
+    "engine_layers",
+    "shadow_softness",
+    "light",
+    "rays",
+    "lod_distance",
+)
 # What apply(from_displacement=True) reads from the Displacement node; given explicitly, they win.
 _FROM_NODE = ("channel", "units", "scale", "midlevel")
 
@@ -42,6 +53,7 @@ def apply_or_update(material, **settings):
             reason += "; {} as given, not the node's".format(", ".join(sorted(later)))
         return "applied", reason
     settings.pop("from_displacement", None)
+    settings.pop("bumps", None)  # what apply does with the Bumps it finds; an update finds none to take
     changed = differences(material, settings)
     if not changed:
         return "skipped", "parallax already has these settings"

@@ -176,6 +176,16 @@ def trace_point(tree, height_texture, uv_map=None, keep_flat=()):
     coords = coordinates(height_texture) if height_texture is not None else Coordinates()
     if coords.problem:
         raise ParallaxError(coords.problem)
+    if coords.base != "UV":
+        # A planar or box projection of object space has no UV tangent frame to step in.
+        raise ParallaxError(
+            "the height texture {!r} reads {} coordinates{}, which have no UV map to trace; give the "
+            "textures a UV map (Texture Coordinate > UV) to use parallax".format(
+                height_texture.name,
+                coords.base.title(),
+                " in Box projection" if height_texture.projection == "BOX" else "",
+            )
+        )
     if uv_map is not None and coords.uv_map and coords.uv_map != uv_map:
         raise ParallaxError(
             "uv_map={!r}, but the height texture {!r} reads UV map {!r} (a UV Map node); drop uv_map, and "

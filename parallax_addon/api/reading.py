@@ -69,4 +69,3 @@ def from_displacement(tree):
         midlevel=disp.inputs["Midlevel"].default_value,
     )
     return settings, sock.links[0]
-

@@ -1,11 +1,13 @@
 """Apply parallax to the materials of .blend files, save them and optionally render them, unattended.
 
 Every material gets a status: applied, updated (it had parallax and something differed), skipped (it
-already matches, or has no height map) or failed (with the reason). The height map is found by
-api.find_height: a Displacement node feeding the output wins, then the one Non-Color image texture that
-no colour input uses, then --height. Inputs are opened with scripts disabled and never modified unless
---in-place; outputs go to OUT/<stem>.blend and are not overwritten without --force. Exit status: 0 when
-nothing failed, 1 when something failed (the rest still ran), 2 for bad usage found before any work."""
+already matches, or has no height at all) or failed (with the reason: also a height the add-on cannot
+take, such as a Displacement on coordinates it cannot trace). The height map is found by
+api.find_height: a Displacement node feeding the output wins, then a Bump's image, then the one
+Non-Color image texture that only a height could be, then --height. Inputs are opened with scripts
+disabled and never modified unless --in-place; outputs go to OUT/<stem>.blend and are not overwritten
+without --force. Exit status: 0 when nothing failed, 1 when something failed (the rest still ran), 2 for
+bad usage found before any work."""
 
 import argparse
 import fnmatch
@@ -322,10 +324,8 @@ class Batch:
                 result["height_found"] = found.how
                 if found.candidates:
                     result["candidates"] = found.candidates
-                if not found.ok:
-                    if found.how == "ambiguous":
-                        return dict(result, status="failed", reason=found.reason)
-                    return dict(result, status="skipped", reason=found.reason)
+                if not found.ok:  # a height the add-on cannot take fails; no height at all is skipped
+                    return dict(result, status="failed" if found.has_height else "skipped", reason=found.reason)
                 settings.update(found.settings)
             status, reason = api.apply_or_update(material, **settings)
             if self.args.auto_layers is not None:
@@ -360,6 +360,19 @@ class Batch:
             result["unrouted"] = applied["unrouted"]
             result["reason"] += "; {} texture(s) inside node groups keep the flat UV: {}".format(
                 len(applied["unrouted"]), ", ".join(applied["unrouted"])
+            )
+        if applied["vector"]:  # traced behind the textures' Mapping (Node Wrangler, Poly Haven layouts)
+            result["vector"] = applied["vector"]
+            result["reason"] += "; traced on {}".format(applied["vector"])
+        if applied["replaced_bumps"]:
+            result["replaced_bumps"] = applied["replaced_bumps"]
+            result["reason"] += "; Bump {} gave way to the relief's normal (--bumps KEEP keeps them)".format(
+                ", ".join(applied["replaced_bumps"])
+            )
+        if applied["other_coordinates"]:
+            result["other_coordinates"] = applied["other_coordinates"]
+            result["reason"] += "; {} texture(s) on other coordinates keep them: {}".format(
+                len(applied["other_coordinates"]), ", ".join(applied["other_coordinates"])
             )
         if applied["traced_bumps"]:  # each runs the whole trace three times (api.fix_bumps)
             result["traced_bumps"] = applied["traced_bumps"]

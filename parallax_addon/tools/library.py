@@ -56,7 +56,7 @@ def run(args):
     if args.report:
         with open(args.report, "w", encoding="utf-8") as f:
             f.write(text + "\n")
-    return 1 if report["failed"] else 0
+    return 1 if report["failed"] or any(e.get("failed") for e in report["inputs"]) else 0
 
 
 def _export_all(args, sources, lib_names, settings):
@@ -75,6 +75,11 @@ def _export_all(args, sources, lib_names, settings):
             if rebuilt:
                 entry["rebuilt_unrolled"] = rebuilt  # zone groups, for --target-blender below 5.0
             materials = library_export.parallax_materials()
+            if not materials and entry.get("failed"):  # say why, not "apply it first"
+                raise api.ParallaxError(
+                    "no material has parallax: "
+                    + "; ".join("{}: {}".format(f["material"], f["reason"]) for f in entry["failed"])
+                )
             for linked in [m for m in bpy.data.materials if m.library is not None and api.has_record(m)]:
                 entry["skipped"].append(
                     {
@@ -181,15 +186,23 @@ def _apply_options(entry, settings, height_name):
             status, reason = api.apply_or_update(material, **settings) if settings else ("skipped", "no options")
         else:
             found = api.find_height(material, fallback)
-            if not found.ok:
-                entry["skipped"].append({"material": material.name, "reason": found.reason})
+            if not found.ok:  # a height the add-on cannot take fails; no height at all is skipped
+                _refused(entry, material, found.reason, failed=found.has_height)
                 continue
             try:
                 status, reason = api.apply_or_update(material, **{**settings, **found.settings})
             except api.ParallaxError as err:
-                entry["skipped"].append({"material": material.name, "reason": str(err)})
+                _refused(entry, material, str(err), failed=True)
                 continue
         entry["applied"].append({"material": material.name, "status": status, "reason": reason})
+
+
+def _refused(entry, material, reason, failed):
+    """A material the options did not apply to: `failed` (it has a height the add-on could not take,
+    said on stderr) or skipped (no height at all)."""
+    entry.setdefault("failed" if failed else "skipped", []).append({"material": material.name, "reason": reason})
+    if failed:
+        print("library: {}: failed: {}".format(material.name, reason), file=sys.stderr)
 
 
 def _asset_names(materials, source, taken, collisions):

@@ -11,8 +11,10 @@ import bpy
 
 from .. import api
 from .._deps import node_groups
+from ..api import rays
 
 _spec = node_groups.spec
+RAY_MODES = rays.MODES
 
 # Default None everywhere: "not given" must be told apart from "given the default".
 OPTIONS = [
@@ -45,6 +47,43 @@ OPTIONS = [
     ("--invert", "invert", dict(action=argparse.BooleanOptionalAction, help="flip the heights")),
     ("--uv-map", "uv_map", dict(help="UV map of the relief (default: the active render map)")),
     ("--clip-edges", "clip_edges", dict(action=argparse.BooleanOptionalAction, help="transparent outside [0, 1]")),
+    (
+        "--reference",
+        "reference",
+        dict(type=float, help="UV units: depth of the polygon inside the relief (0: the polygon is the top)"),
+    ),
+    (
+        "--shading-normal",
+        "shading_normal",
+        dict(
+            action=argparse.BooleanOptionalAction,
+            help="the relief's normal at the traced UV into every free shader Normal (4 more reads); default on "
+            "where a Displacement node in Bump or Both mode shaded the relief, or a Bump of the height gives way",
+        ),
+    ),
+    (
+        "--curvature",
+        "curvature",
+        dict(action=argparse.BooleanOptionalAction, help="trace below the curved surface (physical units)"),
+    ),
+    (
+        "--bumps",
+        "bumps",
+        dict(
+            choices=("REPLACE", "KEEP"),
+            help="Bump nodes fed by the height: REPLACE (default) gives way to the relief's normal; KEEP leaves them",
+        ),
+    ),
+    (
+        "--rays",
+        "rays",
+        dict(choices=RAY_MODES, help="which rays trace the relief (others see it flat)"),
+    ),
+    (
+        "--lod-distance",
+        "lod_distance",
+        dict(type=float, metavar="METRES", help="beyond this distance from the camera the surface is flat (0: off)"),
+    ),
     (
         "--loop",
         "loop",

@@ -69,7 +69,13 @@ def draw_settings(layout, context, material):
         box.prop(s, "height_image")
         if s.height_image is None:
             detected = properties.detect_height_image(material)
-            box.label(text="Using {}".format(detected.name) if detected else "No height image found", icon="INFO")
+            if detected is not None:
+                box.label(text="Using {}".format(detected.name), icon="INFO")
+            else:  # the reason api.find_height gives (ambiguous candidates, a Displacement it cannot take...)
+                box.label(text="No height image found", icon="INFO")
+                reason = api.find_height(material).reason if material.node_tree is not None else ""
+                if reason:
+                    box.label(text=reason[:120])
         box.prop(s, "channel")
         box.prop(s, "interpolation")
         box.prop(s, "extension")

@@ -6,8 +6,6 @@ Refine steps likewise follow the method's default (api.DEFAULT_REFINE). Midlevel
 seen from the other side (1 - reference) and stores nothing of its own.
 """
 
-import re
-
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
@@ -23,8 +21,6 @@ from .vocabulary import (
     RAYS_ITEMS,
     SHADOW_ITEMS,
 )
-
-_HEIGHT_WORDS = re.compile(r"height|disp|depth|bump|parallax", re.IGNORECASE)
 
 
 def _from_preferences(name, items=None):
@@ -223,13 +219,14 @@ def selected_materials(context):
 
 
 def detect_height_image(material):
-    """The image of an Image Texture node in the material that is named like a height map, or None."""
-    tree = material.node_tree
-    for node in tree.nodes if tree is not None else ():
-        image = node.image if node.bl_idname == "ShaderNodeTexImage" else None
-        if image is not None and (_HEIGHT_WORDS.search(image.name) or _HEIGHT_WORDS.search(node.label)):
-            return image
-    return None
+    """The height image api.find_height finds in the material (the rule batch and library use too), or None."""
+    if material.node_tree is None:
+        return None
+    found = api.find_height(material)
+    height = found.height
+    if isinstance(height, bpy.types.ShaderNodeTexImage):
+        return height.image
+    return height if isinstance(height, bpy.types.Image) else None
 
 
 def height_of(material):
