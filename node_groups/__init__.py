@@ -46,10 +46,14 @@ __all__ = [
     "CONE_OF_PROP",
     "cone_key",
     "cone_image_of",
+    "MAX_MIP_OF_PROP",
+    "max_mip_key",
+    "max_mip_image_of",
 ]
 
 IMAGE_UID_PROP = "px_image_uid"  # on an Image: its identity in HeightSource.image_uid
 CONE_OF_PROP = "px_cone_of"  # on a baked cone image: cone_key of the height source it was baked from
+MAX_MIP_OF_PROP = "px_max_mip_of"  # on a baked max-mip atlas: max_mip_key of its height source
 
 
 def cone_key(height):
@@ -66,6 +70,21 @@ def cone_image_of(height):
         return None
     key = cone_key(height)
     return next((i for i in bpy.data.images if i.get(CONE_OF_PROP) == key), None)
+
+
+def max_mip_key(height):
+    """The tag a HeightSource's max-mip atlas carries in MAX_MIP_OF_PROP (the bake's inputs, as cone_key)."""
+    return cone_key(height)
+
+
+def max_mip_image_of(height):
+    """The baked max-mip atlas of a HeightSource, or None (not baked yet, or its image has no tag)."""
+    import bpy
+
+    if not height.image_uid:
+        return None
+    key = max_mip_key(height)
+    return next((i for i in bpy.data.images if i.get(MAX_MIP_OF_PROP) == key), None)
 
 
 def build(spec, group=None):
@@ -119,7 +138,12 @@ def is_intact(group):
     """Whether none of the internal groups it uses was deleted (else it is rebuilt on the next write)."""
     from . import trees
 
-    return trees.intact(group) and all(_reads_an_image(g) for g in _internal(group, "cone_reader"))
+    if not trees.intact(group) or not all(_reads_an_image(g) for g in _internal(group, "cone_reader")):
+        return False
+    from . import max_mip
+
+    readers = _internal(group, "max_mip_reader")  # an atlas rebaked at another size: the steps' constants
+    return all(_reads_an_image(g) and max_mip.reader_size(g)[0] == max_mip.reader_size(g)[1] for g in readers)
 
 
 def _internal(group, kind):

@@ -5,7 +5,7 @@ of parallax_addon/numpy_parallax.py, op for op.
 Parallax = 0 passes the UV through (true-displacement mode). It is an unlinked constant, so Cycles'
 constant folding drops the whole trace from the compiled shader rather than evaluating and discarding it."""
 
-from . import cones, curved, parts, shadow, trees, zones
+from . import cones, curved, max_mip, parts, shadow, trees, zones
 from .spec import LAYERED, MIN_VIEW_Z, REFINED, STEPPED, GroupSpec
 
 KIND = "parallax"
@@ -23,6 +23,7 @@ def build(spec: GroupSpec, group=None):
     # above 1 (a float map) below the relief's floor, out of the shift bound (tools/stress.py). The
     # clamped sampler serves every other read, and is built only where one is made (no orphan group).
     # The cone method reads its cone image instead: it needs the sampler only for the Normal output.
+    # The max-mip method reads its atlas in the traversal and the sampler in its tail.
     flat_march = spec.method in LAYERED and not spec.curvature
     march = parts.height_sampler(spec.height, clamp=bool(spec.adaptive)) if flat_march else None
     other_reads = (not flat_march and spec.method != "cone") or spec.shading_normal or spec.shadow
@@ -43,9 +44,10 @@ def build(spec: GroupSpec, group=None):
     bent = curved.parts_for(spec, sampler) if spec.curvature else None
     shade = shadow.shadow_step(sampler) if spec.shadow else None
     cone = cones.reader(spec.height) if spec.method == "cone" else None
+    atlas = max_mip.reader(spec.height) if spec.method == "maxmip" else None
 
     def fill(t):
-        _build_top(t, spec, sampler, view, chunks, refiner, normal, bent, shade, march, cone)
+        _build_top(t, spec, sampler, view, chunks, refiner, normal, bent, shade, march, cone, atlas)
 
     outputs = OUTPUTS + ([NORMAL_OUTPUT] if normal else []) + ([SHELL_OUTPUT] if bent else [])
     inputs = INPUTS + ([shadow.LIGHT_INPUT, shadow.SOFTNESS_INPUT] if shade else [])
@@ -65,7 +67,9 @@ def _normal_parts(spec, sampler):
     return frame, parts.relief_normal(sampler, parts.normal_step(spec.height))
 
 
-def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, shade=None, march=None, cone=None):
+def _build_top(
+    t, spec, sampler, view, chunks, refiner, normal=None, bent=None, shade=None, march=None, cone=None, atlas=None
+):
     uv0, scale, ref = t.i("UV"), t.i("Scale"), t.i("Reference")
 
     def end(col, uv, depth, inside=None):  # every branch ends here: edge mask, Normal, Shadow, Parallax switch
@@ -110,6 +114,10 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, 
     if cone is not None:  # the cone method (cones.py): its steps read the cone image
         t.end_frame()
         cones.trace(t, spec, cone, 4, start, p, end)
+        return
+    if atlas is not None:  # the max-mip method (max_mip.py): its traversal reads the atlas
+        t.end_frame()
+        max_mip.trace(t, spec, atlas, sampler, 4, start, p, end)
         return
     if spec.adaptive:
         f = t.math("MAXIMUM", cos, 0.0)

@@ -18,6 +18,12 @@ METHOD_INFO = {
         "Steps safely from a baked cone step map (one read gives depth and cone), then bisects: "
         "fewer reads than POM for the same error on rough maps; needs a tiling height image",
     ),
+    "maxmip": (
+        "Max Mip",
+        "Maximum-mipmap (quadtree) traversal of a baked pyramid: steps over whole cells above the ray and "
+        "solves each texel's patch exactly, so it never skips a feature; a short layered and secant tail "
+        "takes the rays it has not finished. Needs a tiling, power-of-two height image",
+    ),
 }
 METHODS = tuple(METHOD_INFO)
 LAYERED = ("steep", "pom", "relief", "secant")
@@ -25,10 +31,14 @@ LAYERED = ("steep", "pom", "relief", "secant")
 # steps (each one read of the cone image: a cone step until a read lands inside the relief, then a
 # bisection of the bracket; cone_maps.cone_trace). It has no separate refinement count: its loop
 # switches to bisection by itself, so refine_steps would only be more of the same steps.
-STEPPED = LAYERED + ("cone",)
+# The max-mip method's `layers` are its traversal steps (one atlas read each), its `refine_steps` the
+# secant steps of the tail that follows them (max_mip.tail: one read, TAIL_LAYERS layers, then those).
+STEPPED = LAYERED + ("cone", "maxmip")
+MAX_MIP_TAIL_LAYERS = 4  # parallax_addon.max_mip.TAIL_LAYERS (a test keeps the two equal)
 CONE_INTERPOLATIONS = ("Linear", "Closest")  # the bake's guard keeps cones safe under these two
 REFINED = ("relief", "secant")
-DEFAULT_REFINE = {"relief": 6, "secant": 3}  # Policarpo's binary steps; HDRP's secant steps
+REFINE_COUNTED = REFINED + ("maxmip",)  # the methods with a refine_steps count
+DEFAULT_REFINE = {"relief": 6, "secant": 3, "maxmip": 3}  # Policarpo's binary steps; HDRP's secant steps
 # L: Blender's colour-to-float conversion (luminance), one node fewer per height read (10-15% of a
 # layer's cost); equal to R, G and B for greyscale maps, which most height maps are.
 CHANNEL_INFO = {
@@ -195,6 +205,8 @@ class GroupSpec:
         _one_of("method", self.method, METHODS)
         if self.method == "cone":  # first: the general rules below would name other methods' limits
             self._validate_cone()
+        if self.method == "maxmip":
+            self._validate_max_mip()
         for name in ("shading_normal", "curvature"):
             if not isinstance(getattr(self, name), bool):
                 raise SpecError("{} must be True or False, got {!r}".format(name, getattr(self, name)))
@@ -232,9 +244,28 @@ class GroupSpec:
                     )
             else:
                 _count("layers", self.layers, 1, MAX_LAYERS)
-        if self.method in REFINED:
+        if self.method in REFINE_COUNTED:
             _count("refine_steps", self.refine_steps, 0, MAX_REFINE)
         return self
+
+    def _validate_max_mip(self):
+        h = self.height
+        what = "method 'maxmip'"
+        if not h.image:
+            raise SpecError("{} needs a height image: its pyramid is baked from the pixels; pass an image".format(what))
+        if h.extension != "REPEAT":
+            raise SpecError(
+                "{} needs extension 'REPEAT' (the pyramid is baked for a tiling image), got {!r}; set the "
+                "extension to REPEAT or use another method".format(what, h.extension)
+            )
+        if h.interpolation != "Linear":
+            raise SpecError(
+                "{} solves the bilinear patches of Linear interpolation exactly, got {!r}; use Linear "
+                "or another method".format(what, h.interpolation)
+            )
+        for name, hint in (("adaptive", "give a fixed layers count"), ("curvature", "turn off curvature")):
+            if getattr(self, name):
+                raise SpecError("{} does not support {}; {}".format(what, name, hint))
 
     def _validate_cone(self):
         h = self.height
@@ -295,7 +326,7 @@ class GroupSpec:
             d["layers"] = 0
         else:
             d.update(min_layers=0, max_layers=0)
-        if self.method not in REFINED:
+        if self.method not in REFINE_COUNTED:
             d["refine_steps"] = 0
         if self.units != "UV":
             d["uv_map"] = ""  # the frame comes from whatever UV is plugged in
@@ -310,11 +341,11 @@ class GroupSpec:
 
     def label(self):
         """A readable group name, e.g. 'Parallax POM 32 (bricks)' or 'Parallax Secant 8-32 +3 (tiles)'."""
-        names = {"offset_limited": "Offset Limited", "pom": "POM"}
+        names = {"offset_limited": "Offset Limited", "pom": "POM", "maxmip": "Max Mip"}
         name = names.get(self.method, self.method.title())
         if self.method in STEPPED:
             name += f" {self.min_layers}-{self.max_layers}" if self.adaptive else f" {self.layers}"
-        if self.method in REFINED:
+        if self.method in REFINE_COUNTED:
             name += f" +{self.refine_steps}"
         if self.units != "UV":
             name += f" {self.units.title()}"
@@ -353,6 +384,8 @@ def reads_per_point(method, steps, refine_steps=0):
     the groups, the numpy module and the UI report."""
     if method == "cone":
         return int(steps)
+    if method == "maxmip":  # the traversal's atlas reads, then the tail's first read, layers and secant steps
+        return int(steps) + 1 + MAX_MIP_TAIL_LAYERS + int(refine_steps)
     if method not in LAYERED:
         return 1
     if method == "steep":

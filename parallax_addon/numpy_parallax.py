@@ -310,6 +310,11 @@ def trace(
         from . import cone_maps
 
         return cone_maps.cone_trace(uv, view, cone_maps.field_of(depth_at), scale, layers, reference)
+    if method == "maxmip":  # its own field: the pyramid baked from the height field's pixels
+        from . import max_mip
+
+        field = max_mip.field_of(depth_at)
+        return max_mip.trace(uv, view, field, scale, layers, refine_steps, reference)
     ref = _per_point(reference, uv.shape[0])
     if method in ("parallax", "offset_limited"):
         d = depth_at(uv)

@@ -20,7 +20,8 @@ remove, settings), record (the change record remove() undoes), consumers (who re
 dicing), reading (an existing Output/Displacement),
 detection (find_height: which texture is the height map), ensure (apply_or_update: idempotent set-up),
 specs (apply_spec: parallax again from a stored settings() dict), cones (cone_image: the baked
-relaxed cone step map of a height image, kept current by a hash of its pixels),
+relaxed cone step map of a height image, kept current by a hash of its pixels), pyramids
+(max_mip_image: the max-mip method's baked atlas, kept current the same way),
 prediction (the camera-view error prediction the panel and the batch command show),
 rays (which rays trace, and how far: the flat copy behind a Light Path / distance switch),
 engine_layers (adaptive layers per engine: EEVEE's own output with a per-pixel count), lod (the
@@ -29,7 +30,7 @@ a budget for a scene's cameras).
 """
 
 from ..snapshot import snapshot
-from . import cones
+from . import cones, pyramids
 from .cones import cone_image
 from .detection import HeightFound, find_height, resolve_image
 from .displacement import DICING_MODIFIER, adaptive_subdivision
@@ -89,6 +90,8 @@ __all__ = [
     "build_group",
     "cone_image",
     "cones",
+    "max_mip_image",
+    "pyramids",
     "check_loop",
     "default_loop",
     "group_spec",

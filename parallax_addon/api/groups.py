@@ -7,7 +7,7 @@ import uuid
 import bpy
 
 from .._deps import node_groups
-from . import cones
+from . import cones, pyramids
 from .errors import ParallaxError, depth_scale, whole
 
 DEFAULT_REFINE = node_groups.DEFAULT_REFINE
@@ -87,12 +87,16 @@ def shadow_mode(value):
 def build_group(method="pom", layers=32, height=None, scale=None, **options):
     """Get or build the parallax node group; returns the bpy.types.ShaderNodeTree.
 
-    method: parallax | offset_limited | steep | pom | relief | secant | cone
+    method: parallax | offset_limited | steep | pom | relief | secant | cone | maxmip
     layers: fixed layer count (1-256), or adaptive=True with min_layers/max_layers (the tutorial's
         mix(max, min, V.z)). For cone: its steps, each one read of the height image's baked cone image
         (api.cone_image, made or rebaked here first), which bisect by themselves once one lands inside;
         it needs an image height with extension REPEAT and Linear or Closest interpolation, and takes
-        no refine_steps, adaptive, curvature or shadow.
+        no refine_steps, adaptive, curvature or shadow. For maxmip: its traversal steps, each one read
+        of the height image's baked max-mip atlas (api.max_mip_image, made or rebaked here first), then
+        a tail of 1 + 4 layer reads and refine_steps secant steps (default 3) for the rays the traversal
+        has not finished; it needs a power-of-two image height with extension REPEAT and Linear
+        interpolation, and takes no adaptive or curvature.
     height: a bpy.types.Image, an Image Texture node (its interpolation and extension are used), or a
         shader node group with a vector input (UV) and a value output.
     refine_steps: relief/secant steps after the linear search (defaults 6 and 3).
@@ -172,8 +176,10 @@ def check_loop(loop):
 
 
 def build(spec, group=None):
-    """node_groups.build with its errors as ParallaxError; the cone method's image baked first."""
+    """node_groups.build with its errors as ParallaxError; the cone method's image or the max-mip
+    method's atlas baked first."""
     cones.ensure_for(spec)
+    pyramids.ensure_for(spec)
     try:
         return node_groups.build(spec, group=group)
     except node_groups.SpecError as err:
@@ -268,6 +274,7 @@ def purge(candidates):
             names.discard(g.name_full)
             bpy.data.node_groups.remove(g)
     cones.purge_unused(images)  # a cone image the removed groups alone read
+    pyramids.purge_unused(images)  # a max-mip atlas the removed groups alone read
 
 
 def height_source(height, channel, convention, invert, interpolation, extension):

@@ -7,7 +7,7 @@ import bpy
 
 from .._deps import node_groups
 from . import bumps as bump_nodes  # the parameter is called bumps
-from . import clip, cones, consumers, displacement, groups, layout, normals, reading, record
+from . import clip, cones, consumers, displacement, groups, layout, normals, pyramids, reading, record
 from . import engine_layers as engines  # the parameter is called engine_layers
 from . import rays as switch  # the parameter is called rays
 from . import shadow as shadows
@@ -357,6 +357,7 @@ def update(
     if new is not None:
         new = groups.tagged(new, height)
     cones.ensure_for(new or node_groups.spec_of(node.node_tree))  # rebaked if the height pixels changed
+    pyramids.ensure_for(new or node_groups.spec_of(node.node_tree))
     if new is not None and new != node_groups.spec_of(node.node_tree):
         _swap_group(node, new)
         if new.shading_normal and not state.get("normal"):
