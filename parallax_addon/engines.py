@@ -247,18 +247,24 @@ def engine_parameters(settings, density, texture_path):
     """Everything written to a material's JSON beside the library: the add-on's own settings
     (api.apply_spec reads them back), the measured surface, the depths and each engine's parameters."""
     depth_m, depth_uv, assumed = relief_depth(settings, density)
-    traced = dict(settings, method="pom") if settings["method"] == "cone" else settings
+    traced, why = settings, ""
+    if settings["method"] == "cone":
+        traced = dict(settings, method="pom")
+        why = "relaxed cone steps (a baked cone map): exported as POM with {} layers".format(settings["layers"])
+    elif settings["method"] == "maxmip":  # no engine reads a max-mip atlas: POM with as many reads
+        # node_groups.reads_per_point: the traversal's reads, the tail's first read and 4 layers, its secant steps
+        reads = settings["layers"] + 5 + (settings.get("refine_steps") or 0)
+        traced = dict(settings, method="pom", layers=reads - 1, refine_steps=0)
+        why = "max-mip traversal (a baked pyramid): exported as POM with {} layers, as many reads".format(reads - 1)
     engines = {
         "godot": godot(traced, depth_uv, texture_path),
         "unity_hdrp": unity_hdrp(traced, depth_m, density, texture_path),
         "unreal": unreal(traced, depth_uv, texture_path),
         "gltf": gltf(traced, depth_uv, texture_path),
     }
-    if traced is not settings:  # no engine steps from a cone map: the nearest is a march of as many layers
+    if why:  # no engine steps from a cone map or a pyramid: the nearest is a march of as many reads
         for entry in engines.values():
-            entry["cannot_express"].insert(
-                0, "relaxed cone steps (a baked cone map): exported as POM with {} layers".format(settings["layers"])
-            )
+            entry["cannot_express"].insert(0, why)
     return {
         "parallax": settings,
         "surface": density,

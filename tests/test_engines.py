@@ -118,6 +118,14 @@ def test_the_cone_method_exports_as_pom_and_says_so():
         assert entry["parameters"] == pom[name]["parameters"]
 
 
+def test_the_max_mip_method_exports_as_pom_of_as_many_reads_and_says_so():
+    out = engines.engine_parameters(_settings(method="maxmip", layers=24, refine_steps=3), None, "h.png")["engines"]
+    pom = engines.engine_parameters(_settings(method="pom", layers=31), None, "h.png")["engines"]
+    for name, entry in out.items():
+        assert entry["cannot_express"][0].startswith("max-mip traversal (a baked pyramid): exported as POM with 31")
+        assert entry["parameters"] == pom[name]["parameters"]
+
+
 def test_depth_convention_flags():
     def flip(**height):
         s = _settings(height={"image": "h", "channel": "R", **height})

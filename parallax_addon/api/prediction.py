@@ -40,6 +40,7 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
+from .. import max_mip
 from .. import numpy_parallax as npx
 from .. import scenes
 from .._deps import node_groups
@@ -421,6 +422,9 @@ def _inputs(material, s, height, cameras, scene, max_points):
     cos, frame, bend ((K, M) or None), field, exact (uv), exact_depth, inside (points the reference
     ray does not leave the curved shell at), curved (the reference is the curved one) and key."""
     reason = quick_reason(height, cameras)
+    if not reason and s.method == "maxmip":  # its pyramid is baked for power-of-two maps only
+        problem = max_mip.check_size(*height.size)
+        reason = "method 'maxmip' needs a power-of-two height image: " + problem if problem else ""
     if reason:
         return reason
     cameras = [c for c in cameras if c is not None and c.type == "CAMERA"]

@@ -46,10 +46,12 @@ def draw_settings(layout, context, material):
             sub.prop(s, "max_layers", text="Max")
         else:
             col.prop(s, "layers")
-    elif s.method == "cone":  # each step one read of the cone image; it bisects by itself once inside
+    elif s.method in ("cone", "maxmip"):  # each step one read of the cone image or the max-mip atlas
         col.prop(s, "layers", text="Steps")
     if s.method in REFINED:
         col.prop(s, "refine_steps")
+    elif s.method == "maxmip":  # the secant steps of its tail
+        col.prop(s, "refine_steps", text="Tail Secant Steps")
     if s.method in STEPPED:
         col.prop(s, "loop")
         if s.loop == "ZONE" and not api.zones_supported():
