@@ -11,6 +11,7 @@ The rule, in order:
    AO, normal...) is never a height, nor is an unlinked one named like those maps. Two or more such
    images are ambiguous unless exactly one is named like a height (height, disp, bump, depth...):
    reported with their names, not guessed.
+   Failing that, a Non-Color image named like a height and like no other map, whatever it feeds.
 4. Else the caller's fallback image (a batch command's --height); the fallback also settles an
    ambiguous or refused material when it is one of the candidates or the caller insists.
 `skipped` is for materials none of these finds a height in. Reads only."""
@@ -75,7 +76,7 @@ def find_height(material, fallback=None):
         else:
             return HeightFound(taken["height"], "displacement", settings={"from_displacement": True})
     bumped = _unique([n for n in height_candidates(tree) if _uses(n) and _uses(n) <= {"ShaderNodeBump"}])
-    candidates = bumped or _unique(height_candidates(tree))
+    candidates = bumped or _unique(height_candidates(tree)) or _unique(_named_heights(tree))
     names = [node.image.name for node in candidates]
     named = [n for n in candidates if _words(n.image.name) & HEIGHT_WORDS]
     if len(candidates) > 1 and len(named) == 1:
@@ -115,6 +116,18 @@ def height_candidates(tree):
             continue
         found.append(node)
     return found
+
+
+def _named_heights(tree):
+    """Non-Color images named like a height and like no other map, whatever they feed (a height
+    shown as a colour for a look at it): the last rule, when no texture feeds heights only."""
+    return [
+        n
+        for n in _textures(tree)
+        if n.image.colorspace_settings.is_data
+        and _words(n.image.name) & HEIGHT_WORDS
+        and not _words(n.image.name) & OTHER_WORDS
+    ]
 
 
 def _textures(tree):
