@@ -53,6 +53,7 @@ def test_the_baked_atlas_is_the_numpy_bake(rig):
     group = api.build_group("maxmip", 8, image)
     atlas = node_groups.max_mip_image_of(api.group_spec(group).height)
     assert tuple(atlas.size) == (RES * 3 // 2, RES) and not atlas.use_half_precision
+    assert atlas.alpha_mode == "CHANNEL_PACKED"  # EEVEE would premultiply the fourth corner into the others
     px = np.empty(atlas.size[0] * atlas.size[1] * 4, np.float32)
     atlas.pixels.foreach_get(px)
     expected = max_mip.bake(max_mip.depth_of(values))

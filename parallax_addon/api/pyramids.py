@@ -13,7 +13,7 @@ from .errors import ParallaxError
 
 HASH_PROP = "px_max_mip_hash"  # on the atlas: the hash of what it was baked from
 OF_PROP = node_groups.MAX_MIP_OF_PROP  # on the atlas: the height image's tag and the channel settings
-BAKE_VERSION = 1  # bump when the bake changes, so stored atlases are rebaked
+BAKE_VERSION = 2  # bump when the bake changes, so stored atlases are rebaked
 
 
 def max_mip_image(height, channel="R", convention="HEIGHT", invert=False):
@@ -58,6 +58,7 @@ def max_mip_image(height, channel="R", convention="HEIGHT", invert=False):
         image.scale(aw, ah)
     image.colorspace_settings.name = "Non-Color"  # before the pixels: setting it after resets them
     image.use_half_precision = False  # EEVEE would read the depths as half floats
+    image.alpha_mode = "CHANNEL_PACKED"  # A is a depth: EEVEE premultiplies a straight alpha (A = 0 zeroes RGB)
     image.pixels.foreach_set(np.ascontiguousarray(atlas, np.float32).ravel())
     image.pack()
     image[OF_PROP] = "{}:{}".format(uid, key)
