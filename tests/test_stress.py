@@ -127,6 +127,7 @@ def test_stress_quick_runs_as_ci_runs_it(tmp_path):
         "relief",
         "secant",
         "cone",
+        "maxmip",
     }
     # its run time (about 20 s on 2 cores) is a figure the report prints, not a test: timed tests flake
     again = subprocess.run(

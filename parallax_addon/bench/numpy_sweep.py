@@ -4,8 +4,11 @@ For each height map, thousands of (UV, view direction) pairs per elevation go th
 layer count of numpy_parallax, and the result is compared with the exact first hit of the ray with the
 interpolated height field (numpy_parallax.exact_hit). Writes numpy_sweep.csv and numpy_sweep.png
 (one panel per elevation, error p95 against reads per shading point, one line per method), and
-numpy_equal_reads.md: at 20 degrees, the cone method against POM, relief and secant at equal reads.
-Besides the bundled maps, "fbm" and "fbm_rough" name generated fractal maps (FBM).
+numpy_equal_reads.md: at 20 degrees, the cone and max-mip methods against POM, relief and secant at equal
+reads. Besides the bundled maps, "fbm" and "fbm_rough" name generated fractal maps (FBM) and the names of
+relief_maps.MAPS its maps ("ridges": the bricks read as height, the mortar a thin raised ridge, where relaxed
+cones skip features; "fbm6": 6-octave fBm at 256 px). Without --height it also writes
+numpy_exact_goals.md (exact_goals.py: the issue's views and budgets against the exact patch-by-patch hit).
 """
 
 import csv
@@ -14,8 +17,9 @@ import time
 
 import numpy as np
 
-from .. import cone_maps
+from .. import cone_maps, max_mip, relief_maps
 from .. import numpy_parallax as npx
+from . import exact_goals
 
 ELEVATIONS = (10, 20, 35, 60, 80)  # degrees above the surface
 SWEEP = {
@@ -27,13 +31,26 @@ SWEEP = {
     "secant": [(n, 3) for n in (4, 8, 16, 32, 64)],
 }
 CONE = [8, 12, 16, 24, 32]  # reads per point (one RGBA fetch of depth + cone each)
+# max-mip: traversal steps (one atlas read each), then its tail (max_mip.tail_reads: 8 reads with 3 secant)
+MAX_MIP = [(n, max_mip.DEFAULT_TAIL_REFINE) for n in (4, 8, 16, 24, 32, 40)]
+MAX_MIP_TAIL = max_mip.tail_reads()
 # Equal reads: (reads, {method: (layers, refine)}) such that every config reads exactly `reads` times.
 # cone_bounded: the cone method on a map baked exact only within 1/BOUNDED_FRACTION UV and bounded from
 # below beyond (cone_maps.far_bound), the radius the default bake (EXACT_RADIUS rings) has at 2048 px:
 # the error cost of the fast bake, measured on these 256 px maps.
 EQUAL_READS = [
-    (r, {"pom": (r - 1, 0), "relief": (r - 7, 6), "secant": (r - 4, 3), "cone": (r, 0), "cone_bounded": (r, 0)})
-    for r in (12, 16, 24)
+    (
+        r,
+        {
+            "pom": (r - 1, 0),
+            "relief": (r - 7, 6),
+            "secant": (r - 4, 3),
+            "cone": (r, 0),
+            "cone_bounded": (r, 0),
+            "maxmip": (r - MAX_MIP_TAIL, max_mip.DEFAULT_TAIL_REFINE),
+        },
+    )
+    for r in (12, 16, 24, 32)
 ]
 BOUNDED_FRACTION = 2048 // cone_maps.EXACT_RADIUS
 EQUAL_ELEVATION = 20
@@ -63,6 +80,8 @@ def load(name_or_path):
 
     if name_or_path in FBM:
         return fbm(persistence=FBM[name_or_path])
+    if name_or_path in relief_maps.MAPS and name_or_path != "bricks":  # "bricks": the bundled asset below
+        return relief_maps.MAPS[name_or_path]()
     path = height_path(name_or_path)
     if path.endswith(".png") and os.path.dirname(os.path.abspath(path)) == assets:
         sys.path.insert(0, assets)
@@ -90,6 +109,7 @@ def sweep(values, count=2048, seed=0, scale=SCALE):
     bounded = cone_maps.relaxed_cone_map(depth, exact_radius=max(1, max(depth.shape) // BOUNDED_FRACTION))
     bounded = cone_maps.ConeField(depth, bounded)
     size = values.shape[::-1]
+    pow2 = not max_mip.check_size(*size)  # the max-mip pyramid needs a power-of-two map
     rows = []
 
     def row(elevation, method, layers, refine, r, exact, equal=False):
@@ -111,18 +131,21 @@ def sweep(values, count=2048, seed=0, scale=SCALE):
             return cone_maps.cone_trace(uv, view, cones if method == "cone" else bounded, scale, layers)
         return npx.trace(method, uv, view, field, scale, layers=layers, refine_steps=refine)
 
+    methods = {**SWEEP, "cone": [(n, 0) for n in CONE], **({"maxmip": MAX_MIP} if pow2 else {})}
     for elevation in ELEVATIONS:
         e = np.radians(elevation)
         azimuth = rng.uniform(0, 2 * np.pi, count)
         view = np.stack([np.cos(e) * np.cos(azimuth), np.cos(e) * np.sin(azimuth), np.full(count, np.sin(e))], axis=1)
         uv = rng.uniform(0, 1, (count, 2))
         exact, _ = npx.exact_hit(uv, view, field, scale, texel_size=size)
-        for method, settings in {**SWEEP, "cone": [(n, 0) for n in CONE]}.items():
+        for method, settings in methods.items():
             for layers, refine in settings:
                 rows.append(row(elevation, method, layers, refine, run_one(method, layers, refine, uv, view), exact))
         if elevation == EQUAL_ELEVATION:
             for _, configs in EQUAL_READS:
                 for method, (layers, refine) in configs.items():
+                    if method == "maxmip" and not pow2:
+                        continue
                     r = run_one(method, layers, refine, uv, view)
                     rows.append(row(elevation, method, layers, refine, r, exact, equal=True))
     return rows
@@ -152,7 +175,7 @@ def plot(rows, path, title):
 
     fig, axes = plt.subplots(1, len(ELEVATIONS), figsize=(3.3 * len(ELEVATIONS), 3.3), sharey=True)
     for ax, elevation in zip(axes, ELEVATIONS):
-        for method in (*SWEEP, "cone"):
+        for method in (*SWEEP, "cone", "maxmip"):
             pts = sorted(
                 (r["reads"], max(r["p95"], 1e-4))
                 for r in rows
@@ -175,7 +198,8 @@ def plot(rows, path, title):
 
 def run(out="out/bench", heights=None, quick=False):
     os.makedirs(out, exist_ok=True)
-    heights = heights or (["bricks", "toybox"] if quick else ["bricks", "toybox", *FBM])
+    heights_given = bool(heights)
+    heights = heights or (["bricks", "toybox", "ridges"] if quick else ["bricks", "toybox", "ridges", "fbm6", *FBM])
     count = 256 if quick else 2048
     all_rows = []
     for name in heights:
@@ -217,5 +241,7 @@ def run(out="out/bench", heights=None, quick=False):
     with open(os.path.join(out, "numpy_equal_reads.md"), "w") as f:
         f.write(table)
     print(f"{EQUAL_ELEVATION} deg, equal reads, mean / p95 texels against the exact hit:\n{table}")
-    print(f"wrote {out}/numpy_sweep.csv, numpy_equal_reads.md and numpy_sweep_<height>.png")
+    if not heights_given:  # the max-mip goals on relief_maps' maps (exact_goals.py)
+        exact_goals.run(os.path.join(out, "numpy_exact_goals.md"), quick=quick)
+    print(f"wrote {out}/numpy_sweep.csv, numpy_equal_reads.md, numpy_sweep_<height>.png and numpy_exact_goals.md")
     return all_rows

@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from .. import max_mip
 from .. import numpy_parallax as npx
 
 HELP = "numerical stress test of every method at extreme views, scales and height maps"
@@ -91,6 +92,8 @@ def method_configs(grid):
         if grid["adaptive"]:
             out.append((method, None, grid["adaptive"], refine))
     out += [("cone", n, None, 0) for n in grid["layers"]]  # steps; its cone map is baked once per map
+    refine = npx.node_groups.DEFAULT_REFINE["maxmip"]  # traversal steps, then its tail; its atlas baked once
+    out += [("maxmip", n, None, refine) for n in grid["layers"]]
     return out
 
 
@@ -225,7 +228,11 @@ def _jittered_reads(field, step):
 
     def moved(du, dv):
         offset = np.array([du, dv], F32)
-        return lambda uv: field((uv + offset).astype(F32))
+        read = lambda uv: field((uv + offset).astype(F32))  # noqa: E731
+        if hasattr(field, "values"):  # max-mip: the same atlas (read at texel centres), the tail's reads moved
+            base = max_mip.field_of(field)
+            read._max_mip_field = max_mip.MaxMipField(base.atlas, read, base.w, base.h)
+        return read
 
     return [moved(step, 0), moved(-step, 0), moved(0, step), moved(0, -step)]
 
@@ -264,6 +271,10 @@ def render_configs(quick, engine):
         configs += [(method, n, None, refine) for n in counts]
     if not quick:
         configs += [(m, None, (4, 64), npx.node_groups.DEFAULT_REFINE.get(m, 0)) for m in ("pom", "secant")]
+    # max-mip (Linear only: it solves the bilinear patches): a traversal that ends in the tail, one that hits
+    configs += [
+        ("maxmip", n, None, npx.node_groups.DEFAULT_REFINE["maxmip"]) for n in ((2, 32) if quick else (2, 8, 32))
+    ]
     return configs
 
 
