@@ -102,7 +102,7 @@ def test_bench_numpy_quick(tmp_path):
     log = _run("--numpy", "--quick", out=tmp_path)
     with open(tmp_path / "numpy_sweep.csv") as f:
         rows = list(csv.DictReader(f))
-    assert {r["height"] for r in rows} == {"bricks", "toybox"}
+    assert {r["height"] for r in rows} == {"bricks", "toybox", "ridges"}  # ridges: where relaxed cones skip
     pom = {
         (int(r["elevation"]), int(r["layers"])): float(r["p95"])
         for r in rows
@@ -112,11 +112,19 @@ def test_bench_numpy_quick(tmp_path):
     assert (tmp_path / "numpy_sweep_bricks.png").stat().st_size > 1000
     assert "fewest reads" in log
     equal = [r for r in rows if r["equal"] == "True" and r["elevation"] == "20"]
-    assert {int(r["reads"]) for r in equal if r["method"] == "cone"} == {12, 16, 24}
+    assert {int(r["reads"]) for r in equal if r["method"] == "cone"} == {12, 16, 24, 32}
+    assert {int(r["reads"]) for r in equal if r["method"] == "maxmip"} == {12, 16, 24, 32}
     for r in equal:  # every method of a row of the table reads the same number of times
-        assert int(r["reads"]) in (12, 16, 24), r
+        assert int(r["reads"]) in (12, 16, 24, 32), r
     table = (tmp_path / "numpy_equal_reads.md").read_text()
-    assert table.count("| toybox |") == 3 and "cone" in table
+    assert table.count("| toybox |") == 4 and "cone" in table and "maxmip" in table
+    # the max-mip goals at the views: max-mip at 32 reads within p99 0.05 texel of the exact hit
+    goals = (tmp_path / "numpy_exact_goals.md").read_text()
+    for line in goals.splitlines():
+        if "| 20 deg, 32 |" in line:
+            p99 = float(line.strip("| ").split(" | ")[-1].split(" / ")[-1].strip("*"))
+            assert p99 <= 0.05, line
+    assert goals.count("| 20 deg, 32 |") == 2 and "| ridges 256 px |" in goals
 
 
 @pytest.mark.parametrize("mode", [[], ["--numpy"]])
