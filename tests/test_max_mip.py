@@ -100,22 +100,24 @@ def test_rays_across_the_seam_see_the_tiling_map():
 
 
 # The goals: p99 <= 0.05 texel against the exact hit, 0.08 UV of relief, 256 px maps.
-GOALS_20 = ["fbm6", "fbm8", "boxes", "bricks", "ridges", "sine"]
-GOALS_10 = ["fbm6", "fbm8", "boxes", "bricks", "ridges"]  # sine misses at 10 degrees (README)
+# Misses, measured (README, numpy_exact_goals.md): sine at 10 degrees, fBm at 1024 px (20 and 10 degrees).
+GOALS_20 = [("fbm6", 256), ("fbm8", 256), ("boxes", 256), ("bricks", 256), ("ridges", 256), ("sine", 256)]
+GOALS_20 += [("fbm6", 512)]
+GOALS_10 = [("fbm6", 256), ("fbm8", 256), ("boxes", 256), ("bricks", 256), ("ridges", 256)]
 
 
 @pytest.mark.parametrize(
-    "name, elevation, reads",
-    [(n, 20, 32) for n in GOALS_20] + [(n, 10, 48) for n in GOALS_10],
+    "name, size, elevation, reads",
+    [(n, s, 20, 32) for n, s in GOALS_20] + [(n, s, 10, 48) for n, s in GOALS_10],
 )
-def test_goal_p99(name, elevation, reads):
-    values = rm.MAPS[name]()
+def test_goal_p99(name, size, elevation, reads):
+    values = rm.MAPS[name](size)
     uv, view = _rays(2048, elevation, seed=7)
     steps = reads - mm.tail_reads()
     r = mm.trace(uv, view, _field(values), SCALE, steps=steps)
     assert r.reads == reads
     exact, _ = mm.exact_hit(uv, view, mm.depth_of(values), SCALE)
-    p99 = np.percentile(npx.texel_error(r.uv, exact, (256, 256)), 99)
+    p99 = np.percentile(npx.texel_error(r.uv, exact, (size, size)), 99)
     assert p99 <= 0.05, p99
 
 

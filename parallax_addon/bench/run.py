@@ -61,8 +61,10 @@ QUICK_SHADOW_CONFIGS = [("secant", 8, 3), ("secant", 8, 3, "S8"), ("secant", 8, 
 # The cone method (one read of the baked cone image per step), at the read counts of bench --numpy's
 # equal-reads table.
 CONE_CONFIGS = [("cone", n, 0) for n in (12, 16, 24)]
+# The max-mip method (traversal steps + its tail's secant steps: steps + 8 reads), run when asked by label.
+MAX_MIP_CONFIGS = [("maxmip", n, 3) for n in (8, 16, 24)]
 QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3), ("pom", 16, 0, "N")]
-ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS + SHADOW_CONFIGS + CONE_CONFIGS
+ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS + SHADOW_CONFIGS + CONE_CONFIGS + MAX_MIP_CONFIGS
 SHADOW_LIT = 0.05  # shadow masks: pixels the unshadowed config lights above this fraction of its p95
 DICING = (1.0, 0.5)  # true-displacement rows, pixels; the last is the reference
 RESOLVED_TEXELS = 4.0  # micro-polygon size (texels) up to which displacement resolves a map
