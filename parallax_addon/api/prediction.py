@@ -40,9 +40,8 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
-from .. import max_mip
+from .. import max_mip, scenes
 from .. import numpy_parallax as npx
-from .. import scenes
 from .._deps import node_groups
 from . import shadow as shadows
 
