@@ -435,3 +435,32 @@ def test_shadow_options(fresh, tmp_path, capsys):
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "off" / "sunny.blend"), load_ui=False, use_scripts=False)
     assert api.settings(bpy.data.materials["Lit"])["shadow"] is None
     assert "Parallax Shadow" not in bpy.data.materials["Lit"].node_tree.nodes
+
+
+def test_max_mip_method(fresh, tmp_path):
+    """--method maxmip: a power-of-two height is applied (its atlas baked and packed into the output);
+    a 48 px one fails with the reason and the fix, the rest still runs (exit 1)."""
+    src = tmp_path / "in"
+    src.mkdir()
+    blendfiles.scene_with_camera()
+    blendfiles.with_unlinked_height("Pow2", blendfiles.height_image(src, "p2_h", blendfiles.field(7)), scenes.plane())
+    good = blendfiles.save(src / "good.blend")
+    blendfiles.scene_with_camera()
+    odd = blendfiles.height_image(src, "odd_h", blendfiles.field(8, res=48))
+    blendfiles.with_unlinked_height("Odd", odd, scenes.plane())
+    bad = blendfiles.save(src / "odd.blend")
+    out = tmp_path / "out"
+    code, err = batch(good, bad, "--out", out, "--method", "maxmip", "--layers", "16")
+    assert code == 1, err
+    report = json.loads((out / "report.json").read_text())
+    applied = report["files"][0]["materials"][0]
+    assert applied["status"] == "applied", applied
+    assert (applied["settings"]["method"], applied["settings"]["layers"]) == ("maxmip", 16)
+    assert applied["reads"] == 16 + 8, "the traversal's reads and its tail's"
+    failed = report["files"][1]["materials"][0]
+    assert failed["status"] == "failed" and "power-of-two height image" in failed["reason"], failed
+    assert "48 px" in failed["reason"] and "Resize" in failed["reason"]
+    scenes.reset()
+    bpy.ops.wm.open_mainfile(filepath=str(out / "good.blend"), load_ui=False, use_scripts=False)
+    atlases = [i for i in bpy.data.images if i.get(api.pyramids.OF_PROP)]
+    assert len(atlases) == 1 and atlases[0].packed_file is not None, "the atlas travels with the file"
