@@ -125,3 +125,21 @@ def test_a_map_that_is_not_a_power_of_two_is_refused(fresh):
     with pytest.raises(api.ParallaxError, match=r"power-of-two height image.*the height \(24 px\)"):
         api.build_group("maxmip", 16, image)
     assert not _atlases()
+
+
+def test_switching_from_the_cone_method_to_max_mip_and_back_purges_each_image(material):
+    """update() from cone to maxmip to pom: each switch removes the baked image only the old group read
+    (the purge once touched the cone image it had just removed: ReferenceError)."""
+    height = bpy.data.images[material["height"]]
+    before = api.snapshot(material)
+    api.apply(material, height=height, method="cone", layers=12)
+    cones = [i for i in bpy.data.images if i.get(api.cones.OF_PROP)]
+    assert len(cones) == 1
+    api.update(material, method="maxmip", layers=8)
+    assert not [i for i in bpy.data.images if i.get(api.cones.OF_PROP)] and len(_atlases()) == 1
+    api.update(material, method="cone", layers=12)
+    assert not _atlases() and len([i for i in bpy.data.images if i.get(api.cones.OF_PROP)]) == 1
+    api.update(material, method="pom", layers=16)
+    assert not _atlases() and not [i for i in bpy.data.images if i.get(api.cones.OF_PROP)]
+    api.remove(material)
+    assert api.snapshot(material) == before

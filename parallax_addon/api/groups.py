@@ -265,7 +265,7 @@ def purge(candidates):
     """Remove those of `candidates` (from used_groups) that no longer have any user. Groups the call did
     not orphan, such as one a script built with build_group for later, are left alone."""
     names = {g.name_full for g in candidates}
-    images = [n.image for g in candidates for n in g.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image]
+    images = {n.image.name_full for g in candidates for n in g.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image}
     while True:
         unused = [g for g in bpy.data.node_groups if g.name_full in names and g.users == 0]
         if not unused:
@@ -273,8 +273,9 @@ def purge(candidates):
         for g in unused:
             names.discard(g.name_full)
             bpy.data.node_groups.remove(g)
-    cones.purge_unused(images)  # a cone image the removed groups alone read
-    pyramids.purge_unused(images)  # a max-mip atlas the removed groups alone read
+    # By name, looked up after each purge: one removes what the next would otherwise touch (a removed image)
+    cones.purge_unused([i for i in bpy.data.images if i.name_full in images])  # what the groups alone read
+    pyramids.purge_unused([i for i in bpy.data.images if i.name_full in images])
 
 
 def height_source(height, channel, convention, invert, interpolation, extension):
