@@ -143,3 +143,22 @@ def test_switching_from_the_cone_method_to_max_mip_and_back_purges_each_image(ma
     assert not _atlases() and not [i for i in bpy.data.images if i.get(api.cones.OF_PROP)]
     api.remove(material)
     assert api.snapshot(material) == before
+
+
+def test_the_options_that_combine_with_it_round_trip(material):
+    """Shading normal, hard shadow, clip, rays, object units, a reference plane and a distance band all
+    build with max-mip; settings() reads them back and remove() restores the material exactly."""
+    height = bpy.data.images[material["height"]]
+    scenes.sun(elevation=30, azimuth=40, energy=1.0)
+    scenes.camera(elevation=30)
+    before = api.snapshot(material)
+    options = dict(shading_normal=True, shadow="HARD", clip_edges=True, rays="CAMERA", units="OBJECT")
+    api.apply(material, height=height, method="maxmip", layers=12, scale=0.05, reference=0.5, **options)
+    got = api.settings(material)
+    assert {k: got[k] for k in options} == options and (got["method"], got["reference"]) == ("maxmip", 0.5)
+    spec = api.group_spec(api.parallax_node(material).node_tree)
+    assert spec.reads == 12 + 8 + 4 + 8, "traversal and tail, the normal's 4 reads, the shadow's 8 steps"
+    api.update(material, lod_distance=20.0, band={"distance": 5.0, "side": "far", "method": "maxmip", "layers": 4})
+    assert api.settings(material)["band"]["method"] == "maxmip" and len(_atlases()) == 1
+    api.remove(material)
+    assert api.snapshot(material) == before and not _atlases()
