@@ -36,3 +36,14 @@ def test_max_mip_panel_fields_and_apply_update_remove(scene):
         assert bpy.ops.parallax.remove() == {"FINISHED"}
     assert api.snapshot(mat) == before
     assert not [i for i in bpy.data.images if i.get(api.pyramids.OF_PROP)]
+
+
+def test_predict_error_names_a_height_that_is_not_a_power_of_two(scene):
+    mat = scene["mat"]
+    scene["image"].scale(48, 64)  # the panel's height: 48 px wide
+    mat.parallax.method = "maxmip"
+    with override(scene):
+        assert bpy.ops.parallax.predict_error() == {"FINISHED"}
+        labels = " ".join(draw(panels.PARALLAX_PT_material, bpy.context).names("label"))
+    assert "No error prediction: method 'maxmip' needs a power-of-two height image" in labels, labels
+    assert "48 px" in labels
