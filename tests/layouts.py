@@ -697,5 +697,6 @@ def build(name, folder, resolution=96):
 
 
 def save(path):
+    os.makedirs(os.path.dirname(os.path.abspath(str(path))), exist_ok=True)
     bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
     return str(path)
