@@ -550,6 +550,34 @@ def _chain(kind):
     return chain
 
 
+def attribute_example(folder, displacement=True):
+    """The issue's public example: every texture on UVs read by an Attribute node (Geometry, "UVMap"),
+    a Non-Color checker named like no map ("uv_checker") into Roughness, and (displacement=True) the
+    height image > Displacement. The checker feeds a shader, so it is never a height: with the
+    Displacement the material fails (Attribute UVs cannot be traced); without one it has no height."""
+    plane = rig(0.1)
+    mat, tree = new_material(plane)
+    files = pbr_set(folder, "attr", seed=8)
+    bsdf = principled(tree)
+    vec = attribute_uv(tree, plane)
+    albedo = texture(tree, load(files["diff"]), vector=vec)
+    tree.links.new(albedo.outputs["Color"], bsdf.inputs["Base Color"])
+    checker = ((np.mgrid[0:RES, 0:RES] // 8).sum(axis=0) % 2) * 0.6 + 0.2
+    rough = texture(tree, write_image(folder, "uv_checker.png", checker), vector=vec)
+    tree.links.new(rough.outputs["Color"], bsdf.inputs["Roughness"])
+    height = disp = None
+    if displacement:
+        height = texture(tree, load(files["disp"]), vector=vec)
+        disp = displacement_node(tree, height.outputs["Color"], 0.5, 0.1)
+    return Layout(
+        name="",
+        source="the issue's Attribute-UV example file, rebuilt by hand (issue 17 table)",
+        expect="refused" if displacement else "skipped",
+        refuse_words=("attribute",) if displacement else (),
+        nodes=nodes_of(albedo=albedo, height=height, displacement=disp, principled=bsdf, rough=rough),
+    )
+
+
 def box_projection(folder):
     """Image Textures in Box projection (blend 0.2) on Object coordinates, as used on props without
     UVs; the height through a Displacement node."""
@@ -672,6 +700,8 @@ BUILDERS = {
     "udim": udim,
     "sequence": sequence,
     "attribute_uv": _variant("refused", ("attribute",), vector=attribute_uv),
+    "attribute_example": attribute_example,
+    "attribute_example_no_height": lambda f: attribute_example(f, displacement=False),
     "window": _variant("refused", ("window",), vector=_coords("Window")),
     "reflection": _variant("refused", ("reflection",), vector=_coords("Reflection")),
     "vector_math": _variant("refused", ("vector math", "vect_math", "noise"), vector=distorted_uv),

@@ -41,6 +41,7 @@ def stage(obj, resolution, samples=1, frame=None):
     for other in scene.objects:
         if other is not obj and other.type != "CAMERA":
             other.hide_render = True
+    obj.hide_render = False  # sand_01 keeps its Plane hidden from renders (it shows the Sphere)
     size = max(obj.dimensions.x, obj.dimensions.y)
     centre = obj.matrix_world.translation
     scenes.camera(elevation=40.0, azimuth=15.0, distance=1.05 * size, target=tuple(centre), lens=50)
@@ -114,8 +115,9 @@ def lit_change(flat, traced, relief_mask=None):
     return float(diff.mean())
 
 
-def measure(input_path, output_path, material_name, resolution=96, samples=1, frame=None, lit=True):
-    """Flat, parallax and reference albedo renders and the lit pair: errors, ratio, lit change."""
+def measure(input_path, output_path, material_name, resolution=96, samples=1, frame=None, lit=True, lit_reference=True):
+    """Flat, parallax and reference albedo renders and the lit pair (`lit`; and the lit true displacement,
+    `lit_reference`): errors, ratio, lit change."""
     out = {"flat_error": None, "parallax_error": None, "ratio": None, "lit_change": None}
     out.update(lit_flat_error=None, lit_parallax_error=None)
     flat = render_file(input_path, material_name, "albedo", resolution, samples, frame)
@@ -132,7 +134,7 @@ def measure(input_path, output_path, material_name, resolution=96, samples=1, fr
         lit_flat = render_file(input_path, material_name, "lit", resolution, samples, frame)
         lit_traced = render_file(output_path, material_name, "lit", resolution, samples, frame)
         out["lit_change"] = lit_change(lit_flat, lit_traced, mask)
-        if reference:  # informational: the look against the lit true displacement
+        if reference and lit_reference:  # informational: the look against the lit true displacement
             lit_ref = render_file(input_path, material_name, "lit_reference", resolution, samples, frame)
             out["lit_flat_error"], out["lit_parallax_error"] = error(lit_flat, lit_ref), error(lit_traced, lit_ref)
     return out

@@ -136,7 +136,8 @@ def _affine_step(node):
         if node.operation in ("ADD", "SUBTRACT"):
             return True
         return abs(b[0] - b[1]) <= 1e-6 * max(abs(b[0]), abs(b[1]), 1e-30) and b[0] != 0
-    return "the add-on cannot follow a {} node".format(node.bl_label or node.bl_idname)
+    label = node.bl_label or node.bl_idname
+    return "the add-on cannot follow {} {} node".format("an" if label[:1] in "AEIOU" else "a", label)
 
 
 def _unsupported(node, socket, why):
