@@ -16,7 +16,10 @@ Pass criteria (issue 17): a traceable layout is applied, exits 0, its parallax e
 the flat error (where the file has a Displacement) and its lit render changes where the relief is; a
 refused one makes the batch exit non-zero, `failed`, with a reason naming the cause; `either` is
 judged by what the batch did (applied: as traceable; failed: as refused); a material with no height is
-`skipped`, exit 0. Exit status 1 if any criterion fails.
+`skipped`, exit 0. `expect` is what issue 17 asks for, not what this branch does (tests/
+test_real_materials.py pins that): a layout waiting for another branch shows "NO". Exit status 1 if
+any criterion fails. The table goes to stdout (Blender's own lines are dropped), progress to stderr;
+about 2 minutes at 96 px on 2 cores.
 """
 
 import argparse
@@ -131,6 +134,7 @@ def main(argv):
     parser.add_argument("--samples", type=int, default=1)
     args = parser.parse_args(argv)
     args.resolution = 64 if args.quick else 96
+    table = _own_stdout()
     work = os.path.abspath(args.keep) if args.keep else tempfile.mkdtemp(prefix="px_real_")
     os.makedirs(work, exist_ok=True)
     t0 = time.perf_counter()
@@ -152,18 +156,30 @@ def main(argv):
             rows.append(dict(row, layout="file:" + stem, expect="traced", source=os.path.relpath(path, ROOT)))
             _print_progress(rows[-1], t0)
     seconds = time.perf_counter() - t0
-    _table(rows)
+    _table(rows, table)
     failed = [r for r in rows if not r["ok"]]
     print(
         "\n{} of {} pass ({:.0f} s, {} px, {} sample(s)); work folder {}".format(
             len(rows) - len(failed), len(rows), seconds, args.resolution, args.samples, work
-        )
+        ),
+        file=table,
     )
     path = args.json or os.path.join(work, "real_layouts.json")
     with open(path, "w") as f:
         json.dump({"seconds": round(seconds, 1), "resolution": args.resolution, "rows": rows}, f, indent=1)
-    print("json:", path)
+    print("json:", path, file=table, flush=True)
     return 1 if failed else 0
+
+
+def _own_stdout():
+    """The table goes to stdout; Blender's own lines (file loads, saves, renders), which it writes to
+    file descriptor 1, go to /dev/null."""
+    sys.stdout.flush()
+    table = os.fdopen(os.dup(1), "w")
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)
+    os.close(null)
+    return table
 
 
 def _fmt(value, digits=4):
@@ -180,13 +196,13 @@ def _print_progress(row, t0):
     )
 
 
-def _table(rows):
+def _table(rows, out):
     head = (
         "| layout | expect | status | exit | flat error | parallax error | ratio | lit change "
         "| lit error flat / parallax | pass | reason |"
     )
-    print(head)
-    print("|" + "---|" * 11)
+    print(head, file=out)
+    print("|" + "---|" * 11, file=out)
     for r in rows:
         print(
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} / {} | {} | {} |".format(
@@ -202,7 +218,8 @@ def _table(rows):
                 _fmt(r.get("lit_parallax_error")),
                 "yes" if r["ok"] else "NO: " + r["criterion"],
                 (r["reason"] or "").replace("|", "/")[:140],
-            )
+            ),
+            file=out,
         )
 
 
