@@ -540,6 +540,10 @@ def _chain(kind):
             node = tree.nodes.new("ShaderNodeInvert")
             tree.links.new(sock, node.inputs["Color"])
             return node.outputs["Color"], node
+        elif kind == "separate":  # a packed map's channel (Poly Haven's ARM, a height in R)
+            node = tree.nodes.new("ShaderNodeSeparateColor")
+            tree.links.new(sock, node.inputs["Color"])
+            return node.outputs["Red"], node
         elif kind == "clamp":
             node = tree.nodes.new("ShaderNodeClamp")
             node.inputs["Min"].default_value = 0.3
@@ -675,6 +679,7 @@ CHAIN_WORDS = {
     "map_range": ("map range", "maprange"),
     "invert": ("invert",),
     "clamp": ("clamp",),
+    "separate": ("separate",),
 }
 
 BUILDERS = {

@@ -82,6 +82,7 @@ EXPECTED = {
     "height_map_range": ("failed", CHAIN, "flip: heightchain branch"),
     "height_invert": ("failed", CHAIN, "flip: heightchain branch"),
     "height_clamp": ("failed", CHAIN, "flip: heightchain branch"),
+    "height_separate": ("applied", None, "a channel through Separate Color is read as the height"),
     "file:gray_rocks_1k": APPLIED,
     "file:sand_01_1k": APPLIED,
 }
