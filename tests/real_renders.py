@@ -115,9 +115,19 @@ def lit_change(flat, traced, relief_mask=None):
     return float(diff.mean())
 
 
-def measure(input_path, output_path, material_name, resolution=96, samples=1, frame=None, lit=True, lit_reference=True):
+def measure(
+    input_path,
+    output_path,
+    material_name,
+    resolution=96,
+    samples=1,
+    frame=None,
+    lit=True,
+    lit_reference=True,
+    keep=None,
+):
     """Flat, parallax and reference albedo renders and the lit pair (`lit`; and the lit true displacement,
-    `lit_reference`): errors, ratio, lit change."""
+    `lit_reference`): errors, ratio, lit change. `keep` (a dict) receives the renders by kind."""
     out = {"flat_error": None, "parallax_error": None, "ratio": None, "lit_change": None}
     out.update(lit_flat_error=None, lit_parallax_error=None)
     flat = render_file(input_path, material_name, "albedo", resolution, samples, frame)
@@ -129,6 +139,10 @@ def measure(input_path, output_path, material_name, resolution=96, samples=1, fr
         out["flat_error"], out["parallax_error"] = error(flat, ref), error(traced, ref)
         out["ratio"] = out["parallax_error"] / out["flat_error"] if out["flat_error"] > 0 else None
         mask = np.abs(ref - flat).mean(axis=-1) > RELIEF
+        if keep is not None:
+            keep["reference"] = ref
+    if keep is not None:
+        keep.update(albedo=flat, parallax=traced)
     out["albedo_moved"] = error(flat, traced)
     if lit:
         lit_flat = render_file(input_path, material_name, "lit", resolution, samples, frame)

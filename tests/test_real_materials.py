@@ -12,7 +12,8 @@ to stays open):
 - applied: 64 px, 1 sample renders (tests/real_renders.py). With a Displacement node, the albedo (as
   emission) flat and with the batch's parallax against the file's own Displacement as true
   displacement: the parallax error at most half the flat error. Always: the lit render with parallax
-  differs from the flat one where the relief is (where the reference moves the albedo).
+  differs from the flat one where the relief is (where the reference moves the albedo); switched to
+  true displacement (api.use_true_displacement), the output renders the file's own Displacement.
 - `--height` on a Node Wrangler file: the user's Displacement does not stay linked.
 """
 
@@ -221,13 +222,27 @@ def check_removed(material, before):
 
 def check_renders(path, output, material, frame=None):
     """Albedo against the file's own true displacement (when it has a Displacement node); the lit
-    render, which must show the relief."""
-    got = real_renders.measure(path, output, material, resolution=RES, frame=frame, lit_reference=False)
+    render, which must show the relief. Returns the measures and (in "keep") the renders."""
+    keep = {}
+    got = real_renders.measure(path, output, material, resolution=RES, frame=frame, lit_reference=False, keep=keep)
     if got["flat_error"] is not None:
         assert got["flat_error"] > 0.002, "the relief should move the albedo visibly: {}".format(got)
         assert got["parallax_error"] <= RATIO * got["flat_error"], got
     assert got["lit_change"] > real_renders.LIT_CHANGED, "the lit render hides the parallax: {}".format(got)
-    return got
+    return dict(got, keep=keep)
+
+
+def check_true_displacement(output, material, folder, renders, frame=None):
+    """The batch's output with api.use_true_displacement on renders the file's own Displacement (the
+    `renders` check_renders kept): the add-on's Displacement samples the height where the user's did
+    (the mapped, tiled UV)."""
+    real_renders.open_file(output)
+    api.use_true_displacement(bpy.data.materials[material], True)
+    switched = os.path.join(str(folder), "true_displacement.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=switched, check_existing=False)
+    true = real_renders.render_file(switched, material, "reference", RES, frame=frame)
+    ref, flat = renders["reference"], renders["albedo"]
+    assert real_renders.error(true, ref) <= 0.05 * real_renders.error(flat, ref)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -251,7 +266,9 @@ def test_layout_through_batch(name, fresh, tmp_path):
         return
     check_applied(material, layout.nodes)
     check_removed(material, before)
-    check_renders(path, entry["output"], layout.material, layout.frame)
+    got = check_renders(path, entry["output"], layout.material, layout.frame)
+    if "displacement" in layout.nodes:
+        check_true_displacement(entry["output"], layout.material, tmp_path, got["keep"], layout.frame)
 
 
 @pytest.mark.parametrize("path", REAL, ids=[real_key(p) for p in REAL])
@@ -272,7 +289,8 @@ def test_real_file_through_batch(path, fresh, tmp_path):
         check_applied(material, roles)
         check_removed(material, before[name])
     for name in names:
-        check_renders(path, entry["output"], name)
+        got = check_renders(path, entry["output"], name)
+        check_true_displacement(entry["output"], name, tmp_path, got["keep"])
 
 
 @pytest.mark.parametrize("image", ["nw_bricks_disp_1k.exr", "nw_bricks_ao_1k.png"])
