@@ -5,6 +5,7 @@ through its ID property keys, which belong to trees.py."""
 
 import json
 
+from . import image_files  # no bpy at import: tiles, frames and frame files of height images
 from .spec import (
     DEFAULT_REFINE,
     GROUP_VERSION,
@@ -46,6 +47,7 @@ __all__ = [
     "CONE_OF_PROP",
     "cone_key",
     "cone_image_of",
+    "image_files",
 ]
 
 IMAGE_UID_PROP = "px_image_uid"  # on an Image: its identity in HeightSource.image_uid

@@ -69,6 +69,8 @@ def _build_top(t, spec, sampler, view, chunks, refiner, normal=None, bent=None, 
     uv0, scale, ref = t.i("UV"), t.i("Scale"), t.i("Reference")
 
     def end(col, uv, depth, inside=None):  # every branch ends here: edge mask, Normal, Shadow, Parallax switch
+        if spec.height.tiles:  # a UDIM: the traced UV stays in the tiles, as its reads do (no magenta)
+            uv = parts.clamp_to_tiles(t, uv, spec.height.tiles)
         shading = _relief_normal(t, col, spec, normal, uv, scale) if normal else None
         lit = shadow.trace(t, col, spec, sampler, shade, uv, depth, scale) if shade else None
         _finish(t, col, uv0, uv, depth, normal=shading, inside=inside, shadow=lit)

@@ -16,7 +16,7 @@ Internal groups are named with a leading dot so Blender's group menus hide them.
 import bpy
 
 from . import trees
-from .spec import PROCEDURAL_NORMAL_STEP, SpecError
+from .spec import PROCEDURAL_NORMAL_STEP, SpecError, tile_bounds
 
 CHUNK = 16  # layer steps per chunk group
 _FRAME = [("A", "VECTOR", None), ("B", "VECTOR", None), ("C", "VECTOR", None)]
@@ -200,7 +200,9 @@ def normal_step(height):
         image = image_of(height)
         if image is None:
             raise SpecError("height image {!r} is not in this file; load it or pick another".format(height.image))
-        w, h = image.size
+        from .image_files import image_size
+
+        w, h = image_size(image, height)  # a sequence's frame size; a UDIM's first tile
         return (0.5 / max(w, 1), 0.5 / max(h, 1))
     return (PROCEDURAL_NORMAL_STEP, PROCEDURAL_NORMAL_STEP)
 
@@ -255,6 +257,10 @@ def read_height(t, height, uv, top=0.0, clamp=True):
         if image is None:
             raise SpecError("height image {!r} is not in this file; load it or pick another".format(height.image))
         tex = t.add("ShaderNodeTexImage", image=image, interpolation=height.interpolation, extension=height.extension)
+        if height.tiles and uv is not None:
+            uv = clamp_to_tiles(t, uv, height.tiles)
+        if height.frames:
+            follow_frames(tex, height)
         t.set(tex.inputs["Vector"], uv)
         if height.channel == "A":
             raw = tex.outputs["Alpha"]
@@ -275,6 +281,24 @@ def read_height(t, height, uv, top=0.0, clamp=True):
     return t.math("MULTIPLY_ADD", raw, a, b, clamp=clamp)
 
 
+def clamp_to_tiles(t, uv, tiles):
+    """`uv` clamped into the UDIM rectangle of HeightSource.tiles (spec.tile_bounds): a ray that leaves
+    its tile reads the neighbouring tile, as the Image Texture and true displacement do, and one that
+    leaves the rectangle reads the edge of the last tile instead of a missing one (magenta)."""
+    lo, hi = tile_bounds(tiles)
+    return t.vmath("MINIMUM", t.vmath("MAXIMUM", uv, (lo[0], lo[1], 0.0)), (hi[0], hi[1], 0.0))
+
+
+def follow_frames(tex, height):
+    """Give an Image Texture node the frame mapping of the user's sequence texture (HeightSource)."""
+    user = tex.image_user
+    user.frame_duration = height.frames
+    user.frame_start = height.frame_start
+    user.frame_offset = height.frame_offset
+    user.use_cyclic = height.cyclic
+    user.use_auto_refresh = height.auto_refresh
+
+
 def height_sampler(height, clamp=True):
     """UV -> depth for an image or a procedural group (read_height as a group). clamp=False: the
     layer march's sampler. Its only use of a depth is `T < D` with T in [0, 1), which the clamp to
@@ -286,7 +310,7 @@ def height_sampler(height, clamp=True):
         t.at(0, 0)
         t.output(3, Depth=read_height(t, height, t.i("UV"), clamp=clamp))
 
-    settings = {k: getattr(height, k) for k in height.__dataclass_fields__}
+    settings = height.settings()
     if not clamp:  # the clamped sampler's key stays what it was
         settings["clamp"] = False
     return trees.ensure_group(

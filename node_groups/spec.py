@@ -159,6 +159,16 @@ class HeightSource:
     interpolation: str = "Linear"
     extension: str = "REPEAT"
     image_uid: str = ""
+    # A UDIM (tiled) image: "u0 v0 u1 v1", the rectangle of UV its tiles fill (tile 1001 is 0 0 1 1);
+    # every read is clamped into it (tile_bounds), so no read lands in a missing tile. "" otherwise.
+    tiles: str = ""
+    # An image sequence: the Image Texture's frame mapping (its image_user), which the group's own
+    # Image Texture nodes copy so they read the frame the user's texture reads. frames 0: no sequence.
+    frames: int = 0
+    frame_start: int = 1
+    frame_offset: int = 0
+    cyclic: bool = False
+    auto_refresh: bool = False
 
     def validate(self):
         if bool(self.image) == bool(self.group):
@@ -167,6 +177,46 @@ class HeightSource:
         _one_of("convention", self.convention, CONVENTIONS)
         _one_of("interpolation", self.interpolation, INTERPOLATIONS)
         _one_of("extension", self.extension, EXTENSIONS)
+        if self.tiles:
+            lo_u, lo_v, hi_u, hi_v = tile_rect(self.tiles)
+            if not (0 <= lo_u < hi_u <= 10 and 0 <= lo_v < hi_v):
+                raise SpecError("tiles={!r} is not a UDIM rectangle (u from 0 to 10, v from 0)".format(self.tiles))
+        if self.frames and self.tiles:
+            raise SpecError("height: an image is either a UDIM or a sequence, not both")
+        if self.frames < 0:
+            raise SpecError("frames={} must be 0 (no sequence) or the sequence's frame count".format(self.frames))
+
+    def settings(self):
+        """The fields that shape the sampler, as a dict: tiles and the frame mapping only where they
+        are used, so the keys of groups built before they existed stay what they were."""
+        d = asdict(self)
+        if not self.tiles:
+            del d["tiles"]
+        if not self.frames:
+            for name in SEQUENCE_FIELDS:
+                del d[name]
+        return d
+
+
+SEQUENCE_FIELDS = ("frames", "frame_start", "frame_offset", "cyclic", "auto_refresh")
+# A read is clamped this far inside the tiles' upper edges, so that it stays in the last tile (the
+# Image Texture picks tile floor(u), floor(v)); float32 keeps 2^-16 apart from any u below 10 and v
+# below 128, about 0.06 texel of a 4096 map.
+TILE_EDGE = 2.0**-16
+
+
+def tile_rect(text):
+    """(u0, v0, u1, v1) as ints from HeightSource.tiles."""
+    parts = [int(p) for p in text.split()]
+    if len(parts) != 4:
+        raise SpecError("tiles={!r} must be four whole numbers 'u0 v0 u1 v1'".format(text))
+    return tuple(parts)
+
+
+def tile_bounds(text):
+    """(low (u, v), high (u, v)) a read in the UDIM rectangle `text` is clamped to."""
+    u0, v0, u1, v1 = tile_rect(text)
+    return (float(u0), float(v0)), (u1 - TILE_EDGE, v1 - TILE_EDGE)
 
 
 @dataclass(frozen=True)
@@ -240,6 +290,11 @@ class GroupSpec:
         h = self.height
         if not h.image:
             raise SpecError("method 'cone' needs a height image: its cone map is baked from the pixels; pass an image")
+        if h.tiles or h.frames:
+            raise SpecError(
+                "method 'cone' bakes its cone map from one image, and this height is a {}: use pom, relief "
+                "or secant".format("UDIM (tiled image)" if h.tiles else "image sequence, whose frame changes")
+            )
         if h.extension != "REPEAT":
             raise SpecError(
                 "method 'cone' needs extension 'REPEAT' (the cone map is baked for a tiling image), "
@@ -289,6 +344,7 @@ class GroupSpec:
     def canonical(self):
         """The settings that matter for this method, as a plain dict (unused ones at defaults)."""
         d = asdict(self)
+        d["height"] = self.height.settings()
         if self.method not in STEPPED:
             d.update(layers=0, adaptive=False, min_layers=0, max_layers=0)
         elif self.adaptive:

@@ -128,6 +128,42 @@ class HeightField:
         return (raw * self.a + self.b).astype(F32)
 
 
+class TiledHeightField(HeightField):
+    """A UDIM height as the node groups read it: each read clamped into the tiles' rectangle
+    (node_groups.parts.clamp_to_tiles), then sampled in the tile floor(u), floor(v) at the UV less the
+    tile's corner, with the image's interpolation and extension inside that tile (as Cycles does: a
+    bilinear read by a tile's edge wraps or extends within the tile, like the user's own textures).
+
+    `tiles` maps (tile u, tile v) -> (H, W) values (tile 1001 is (0, 0)); they must fill `rect`
+    (u0, v0, u1, v1). `size` is the first tile's, as the Normal output's step takes it."""
+
+    def __init__(self, tiles, rect, convention="HEIGHT", invert=False, interpolation="Linear", extension="REPEAT"):
+        u0, v0, u1, v1 = (int(x) for x in rect)
+        missing = [(u, v) for v in range(v0, v1) for u in range(u0, u1) if (u, v) not in tiles]
+        if missing:
+            raise ValueError(f"tiles {missing} of the rectangle {rect} are missing")
+        first = tiles[(u0, v0)]
+        super().__init__(first, convention, invert, interpolation, extension)
+        self.tiles = {k: np.ascontiguousarray(v, dtype=F32) for k, v in tiles.items()}
+        self.lo = np.array([u0, v0], dtype=F32)
+        self.hi = np.array([u1, v1], dtype=F32) - F32(node_groups.spec.TILE_EDGE)
+
+    def bound_uv(self, uv):
+        """A UV clamped into the tiles (Vector Math Maximum then Minimum, in float32)."""
+        return np.minimum(np.maximum(np.asarray(uv, F32), self.lo), self.hi).astype(F32)
+
+    def unclamped(self, uv):
+        uv = self.bound_uv(uv)
+        cell = np.floor(uv).astype(np.int64)
+        local = (uv - cell.astype(F32)).astype(F32)
+        raw = np.zeros(uv.shape[:-1], dtype=F32)
+        for (tu, tv), values in self.tiles.items():
+            here = (cell[..., 0] == tu) & (cell[..., 1] == tv)
+            if np.any(here):
+                raw[here] = sample_image(values, local[here], self.interpolation, self.extension)
+        return (raw * self.a + self.b).astype(F32)
+
+
 def clamp_depth(depth):
     """A depth clamped to [0, 1] (node_groups.parts.clamp_depth)."""
     return np.clip(depth, F32(0.0), F32(1.0)).astype(F32)
@@ -270,7 +306,17 @@ def _safe_div(a, b, dtype=F32):
     return np.divide(a, b, out=np.zeros(a.shape, dtype), where=b != 0)
 
 
-def trace(
+def trace(method, uv, view, depth_at, scale, **options):
+    """Run one parallax method (_trace); over a UDIM (a depth_at with bound_uv: TiledHeightField) the
+    traced UV is clamped into the tiles as the group clamps it, and the mask taken from that UV."""
+    result = _trace(method, uv, view, depth_at, scale, **options)
+    bound = getattr(depth_at, "bound_uv", None)
+    if bound is None:
+        return result
+    return Result(bound(result.uv), result.depth, result.reads, result.inside)
+
+
+def _trace(
     method,
     uv,
     view,

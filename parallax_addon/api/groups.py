@@ -2,6 +2,7 @@
 the groups a change left without users."""
 
 import dataclasses
+import os
 import uuid
 
 import bpy
@@ -278,14 +279,18 @@ def height_source(height, channel, convention, invert, interpolation, extension)
     group = ""
     image = ""
     image_uid = ""
+    extra = {}
+    node = None
     if isinstance(height, bpy.types.ShaderNodeTexImage):
+        node = height
         interpolation = interpolation or height.interpolation
         extension = extension or height.extension
         height = height.image
         if height is None:
             raise ParallaxError("the Image Texture node given as height has no image; pick an image in it")
     if isinstance(height, bpy.types.Image):
-        if height.size[0] == 0 or height.size[1] == 0:
+        extra = tiles_or_frames(height, node)
+        if not extra and (height.size[0] == 0 or height.size[1] == 0):
             raise ParallaxError(
                 "height image {!r} has no pixels (missing file?); reload or repack it".format(height.name)
             )
@@ -317,7 +322,68 @@ def height_source(height, channel, convention, invert, interpolation, extension)
         interpolation=interpolation or "Linear",
         extension=extension or "REPEAT",
         image_uid=image_uid,
+        **extra,
     )
+
+
+def tiles_or_frames(image, node):
+    """The HeightSource fields of a UDIM (tiles) or an image sequence (its frame mapping: the given
+    Image Texture node's, else that of the user's Image Texture nodes showing it), checked; {} for a
+    plain image. A movie is refused: the numpy reference and the cone bake cannot read its frames."""
+    if image.source == "MOVIE":
+        raise ParallaxError(
+            "height image {!r} is a movie: parallax reads heights frame by frame from image files; "
+            "export the movie as an image sequence and use that".format(image.name)
+        )
+    if image.source == "TILED":
+        try:
+            return {"tiles": node_groups.image_files.tile_rect(image)}
+        except node_groups.SpecError as err:
+            raise ParallaxError(str(err)) from None
+    if image.source != "SEQUENCE":
+        return {}
+    user = node.image_user if node is not None else _sequence_user(image)
+    extra = {
+        "frames": user.frame_duration,
+        "frame_start": user.frame_start,
+        "frame_offset": user.frame_offset,
+        "cyclic": user.use_cyclic,
+        "auto_refresh": user.use_auto_refresh,
+    }
+    if user.frame_duration < 1:
+        raise ParallaxError("sequence image {!r}: its Image Texture plays 0 frames; set its Frames".format(image.name))
+    source = node_groups.HeightSource(image=image.name, **extra)
+    try:
+        path = node_groups.image_files.first_frame_path(image, source)
+    except node_groups.SpecError as err:
+        raise ParallaxError(str(err)) from None
+    if not os.path.isfile(path):
+        raise ParallaxError(
+            "sequence image {!r}: its first frame's file {!r} does not exist; check the file path and the "
+            "Image Texture's Offset".format(image.name, path)
+        )
+    return extra
+
+
+def _sequence_user(image):
+    """The frame mapping (an ImageUser) of the user's Image Texture nodes that show the sequence
+    `image`: the trace follows the frame the material shows. Refused when they disagree or none does."""
+    users = [
+        n.image_user
+        for tree in [m.node_tree for m in bpy.data.materials if m.node_tree] + list(bpy.data.node_groups)
+        if not node_groups.is_generated(tree)
+        for n in tree.nodes
+        if n.bl_idname == "ShaderNodeTexImage" and n.image == image
+    ]
+    keys = {(u.frame_duration, u.frame_start, u.frame_offset, u.use_cyclic, u.use_auto_refresh) for u in users}
+    if len(keys) != 1:
+        raise ParallaxError(
+            "height image {!r} is an image sequence {}: pass its Image Texture node as height= (the "
+            "trace reads the frame that node's Frames, Start Frame and Offset pick)".format(
+                image.name, "shown with different frame settings" if keys else "that no Image Texture shows"
+            )
+        )
+    return users[0]
 
 
 def height_datablock(source):

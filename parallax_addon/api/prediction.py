@@ -44,6 +44,7 @@ from .. import numpy_parallax as npx
 from .. import scenes
 from .._deps import node_groups
 from . import shadow as shadows
+from .errors import ParallaxError
 
 LAYERED = node_groups.LAYERED
 
@@ -392,16 +393,45 @@ def image_key(image):
     return (image.name, tuple(image.size), image.channels, image.is_dirty, image.filepath, image.source)
 
 
-def height_field(image, channel="R", convention="HEIGHT", invert=False, interpolation="Linear", extension="REPEAT"):
-    """numpy_parallax.HeightField over one channel of `image`'s pixels."""
-    key = ("pixels", image_key(image), channel)
+def height_field(
+    image, channel="R", convention="HEIGHT", invert=False, interpolation="Linear", extension="REPEAT", frame=None
+):
+    """numpy_parallax.HeightField over one channel of `image`'s pixels: for a UDIM a TiledHeightField
+    over all its tiles, for a sequence the pixels of frame file `frame` (sequence_frame)."""
+    key = ("pixels", image_key(image), channel, frame)
+    tiled = image.source == "TILED"
+
+    def values():
+        if tiled:
+            return scenes.tile_channels(image, channel)
+        if image.source == "SEQUENCE":
+            return scenes.frame_channel(image, frame, channel)
+        return scenes.image_channel(image, channel)
 
     def field():
-        values = _memo(key, lambda: scenes.image_channel(image, channel))
-        return npx.HeightField(values, convention, invert, interpolation, extension)
+        got = _memo(key, values)
+        if tiled:
+            rect = node_groups.spec.tile_rect(node_groups.image_files.tile_rect(image))
+            return npx.TiledHeightField(got, rect, convention, invert, interpolation, extension)
+        return npx.HeightField(got, convention, invert, interpolation, extension)
 
     # One field object per settings: the cone method's cone map is baked on it once (cone_maps.field_of).
     return _memo(("field", key, convention, invert, interpolation, extension), field)
+
+
+def sequence_frame(image, scene, source=None):
+    """The frame file a sequence height reads at the scene's current frame: by the frame mapping of
+    `source` (a HeightSource) or else of the user's Image Texture nodes showing it; None for other images."""
+    if image.source != "SEQUENCE":
+        return None
+    if source is None or not source.frames:
+        from . import groups
+
+        source = node_groups.HeightSource(image=image.name, **groups.tiles_or_frames(image, None))
+    files = node_groups.image_files
+    return files.frame_number(
+        scene.frame_current, source.frames, source.frame_start, source.frame_offset, source.cyclic
+    )
 
 
 def quick_reason(height, cameras):
@@ -409,7 +439,9 @@ def quick_reason(height, cameras):
     nothing to check (the panel shows it), or ""."""
     if not isinstance(height, bpy.types.Image):
         return "prediction needs a height image (node-group heights cannot be read as pixels)"
-    if height.size[0] == 0 or height.size[1] == 0:
+    if height.source == "MOVIE":
+        return "height image {!r} is a movie; use an image sequence".format(height.name)
+    if height.source != "SEQUENCE" and (height.size[0] == 0 or height.size[1] == 0):  # a sequence loads per frame
         return "height image {!r} has no pixels".format(height.name)
     if not [c for c in cameras if c is not None and c.type == "CAMERA"]:
         return "the scene has no camera"
@@ -435,13 +467,18 @@ def _inputs(material, s, height, cameras, scene, max_points):
     if all(x["bend"] is not None for x in found):
         bend = tuple(np.concatenate([x["bend"][i] for x in found]) for i in (0, 1))
     curved = bend is not None and max(float(np.max(np.abs(b), initial=0.0)) for b in bend) > FLAT_BEND
-    field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension)
+    try:
+        frame = sequence_frame(height, scene, getattr(s, "source", None))
+    except ParallaxError as err:
+        return str(err)
+    field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension, frame=frame)
     exact_key = (
         "exact",
         keys,
         height.name,
         field.values.shape,
         image_key(height),
+        frame,
         s.channel,
         s.convention,
         s.invert,
@@ -680,8 +717,10 @@ def applied(material):
     a = materials.settings(material)
     a.pop("unrouted")
     h = a.pop("height")
+    source = node_groups.HeightSource(**h)
     s = SimpleNamespace(**a, **{k: h[k] for k in ("channel", "convention", "invert", "interpolation", "extension")})
-    return s, groups.height_datablock(node_groups.HeightSource(**h))
+    s.source = source  # tiles and a sequence's frame mapping, as the group reads them
+    return s, groups.height_datablock(source)
 
 
 def coverage(material, cam, scene, uv_map="", units="UV", max_points=MAX_POINTS):
