@@ -397,7 +397,10 @@ def height_field(
     image, channel="R", convention="HEIGHT", invert=False, interpolation="Linear", extension="REPEAT", frame=None
 ):
     """numpy_parallax.HeightField over one channel of `image`'s pixels: for a UDIM a TiledHeightField
-    over all its tiles, for a sequence the pixels of frame file `frame` (sequence_frame)."""
+    over all its tiles, for a sequence the pixels of frame file `frame` (default: the one the scene's
+    current frame shows, sequence_frame)."""
+    if image.source == "SEQUENCE" and frame is None:
+        frame = sequence_frame(image, bpy.context.scene)
     key = ("pixels", image_key(image), channel, frame)
     tiled = image.source == "TILED"
 

@@ -32,8 +32,9 @@ def render_preview(material, kind="plane", size=SIZE, samples=SAMPLES, tile_m=1.
             obj = _sphere(tile_m / object_scale, material, made)
             elevation, distance, lens = 15.0, 2.4 * tile_m, 50.0
         else:
-            obj = _plane(tile_m / object_scale, material, made)
-            elevation, distance, lens = ELEVATION, 1.6 * tile_m, 50.0
+            corner, side = uv_square(material)
+            obj = _plane(tile_m / object_scale, material, made, corner, side)
+            elevation, distance, lens = ELEVATION, 1.6 * tile_m * side / 3.0, 50.0
         obj.scale = (object_scale,) * 3
         scene.collection.objects.link(obj)
         _add(scene, made, _camera(scene, elevation, distance, lens))
@@ -62,14 +63,32 @@ def set_preview(datablock, pixels):
     preview.image_pixels_float.foreach_set(np.ascontiguousarray(pixels, dtype=np.float32).ravel())
 
 
-def _plane(size, material, made):
-    """A plane three tiles across (UVs -1..2), so that the frame is all relief at a low angle."""
-    h = 1.5 * size
+def uv_square(material):
+    """((u, v) of the lower corner, side) of the UV square the preview plane shows: three tiles across
+    (UVs -1..2), so that the frame is all relief at a low angle; for a material with a UDIM texture,
+    the largest square (up to 3) centred in its tiles' rectangle, so that it shows its tiles and their
+    edges, not the clamped or missing UVs around them (magenta, for the user's own textures)."""
+    tree = material.node_tree
+    tiled = [n.image for n in tree.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image] if tree else []
+    tiled = [i for i in tiled if i.source == "TILED" and len(i.tiles)]
+    if not tiled:
+        return (-1.0, -1.0), 3.0
+    cells = [((t.number - 1001) % 10, (t.number - 1001) // 10) for t in tiled[0].tiles]
+    u0, v0 = min(c[0] for c in cells), min(c[1] for c in cells)
+    u1, v1 = max(c[0] for c in cells) + 1, max(c[1] for c in cells) + 1
+    side = float(min(u1 - u0, v1 - v0, 3))
+    return ((u0 + u1 - side) / 2.0, (v0 + v1 - side) / 2.0), side
+
+
+def _plane(size, material, made, corner=(-1.0, -1.0), side=3.0):
+    """A plane `side` UV units across from UV `corner` (uv_square), `size` per UV unit."""
+    h = 0.5 * side * size
     mesh = bpy.data.meshes.new("px_preview")
     made.append(mesh)
     mesh.from_pydata([(-h, -h, 0), (h, -h, 0), (h, h, 0), (-h, h, 0)], [], [(0, 1, 2, 3)])
     uv = mesh.uv_layers.new(name="UVMap")
-    corners = [(-1, -1), (2, -1), (2, 2), (-1, 2)]
+    (u, v), d = corner, side
+    corners = [(u, v), (u + d, v), (u + d, v + d), (u, v + d)]
     for loop in mesh.loops:
         uv.data[loop.index].uv = corners[loop.vertex_index]
     mesh.materials.append(material)
