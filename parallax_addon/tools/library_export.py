@@ -352,7 +352,7 @@ def _image_bytes(image, probe=False):
 def _write_engine_files(plan, out_dir):
     """The material's JSON (settings + engine parameters) and Godot .tres."""
     texture = "../../" + plan["height_rel"] if plan["height_rel"] else None  # from engines/<source>/
-    data = engines.engine_parameters(plan["settings"], plan["density"], texture)
+    data = engines.engine_parameters(plan["settings"], plan["density"], texture, name=plan["asset"])
     data["asset"] = {
         "name": plan["asset"],
         "source_material": plan["name"],
