@@ -4,14 +4,10 @@ resource parser."""
 
 import json
 import math
-import shutil
-import struct
-import subprocess
 import uuid
-import zlib
-from pathlib import Path
 from typing import NamedTuple
 
+import engine_checks
 import godot_parser
 import pyparsing
 import pytest
@@ -366,46 +362,6 @@ def test_unreal_stays_marked_unconfirmed_and_every_engine_cites_its_source():
 
 # --- The glTF fragment through the Khronos validator -------------------------------------------------
 
-ROOT = Path(__file__).resolve().parent.parent
-VALIDATOR = ROOT / ".node" / "node_modules" / "gltf-validator"
-
-
-def _png(path, size=4):
-    """A small grey PNG (8-bit greyscale), written without dependencies."""
-
-    def chunk(kind, data):
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-    rows = b"".join(b"\x00" + bytes(range(0, 256, 256 // size))[:size] for _ in range(size))
-    head = struct.pack(">IIBBBBB", size, size, 8, 0, 0, 0, 0)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(
-        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", head) + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b"")
-    )
-
-
-def gltf_report(document, where):
-    """The Khronos validator's report on a document written at `where` (its images resolve from there).
-    Fails, never skips, when node or the validator is missing: `make test` installs it under .node/."""
-    node = shutil.which("node")
-    assert node and VALIDATOR.is_dir(), "the Khronos glTF validator is missing: run `make test` (npm, .node/)"
-    where.parent.mkdir(parents=True, exist_ok=True)
-    where.write_text(json.dumps(document, indent=2))
-    run = subprocess.run(
-        [node, str(ROOT / "tests" / "gltf_validate.js"), str(where)], capture_output=True, text=True, timeout=120
-    )
-    assert run.returncode == 0, run.stderr
-    return json.loads(run.stdout)
-
-
-def check_texture_info(info, document):
-    """The draft's heightTexture is a textureInfo (glTF 2.0 textureInfo.schema.json): `index` (required,
-    an integer into textures) and an optional `texCoord` >= 0. The validator cannot look inside a draft
-    extension (UNSUPPORTED_EXTENSION, information), so this part is checked here."""
-    assert set(info) <= {"index", "texCoord", "extensions", "extras"}
-    assert isinstance(info["index"], int) and 0 <= info["index"] < len(document["textures"])
-    assert isinstance(info.get("texCoord", 0), int) and info.get("texCoord", 0) >= 0
-
 
 def test_gltf_fragment_passes_the_khronos_validator(tmp_path):
     out = engines.engine_parameters(_settings(), TWO_METRE_PLANE, "../../textures/a/h.png", name="Bricks")
@@ -415,10 +371,10 @@ def test_gltf_fragment_passes_the_khronos_validator(tmp_path):
     material = document["materials"][0]
     assert material["name"] == "Bricks"
     ext = material["extensions"]["KHR_materials_parallax_mapping"]
-    check_texture_info(ext["heightTexture"], document)
+    engine_checks.check_texture_info(ext["heightTexture"], document)
     assert ext["heightFactor"] == pytest.approx(0.02) and ext["heightFactor"] >= 0.0  # the draft's minimum
-    _png(tmp_path / "textures" / "a" / "h.png")
-    report = gltf_report(document, tmp_path / "engines" / "a" / "Bricks.gltf")
+    engine_checks.png(tmp_path / "textures" / "a" / "h.png")
+    report = engine_checks.gltf_report(document, tmp_path / "engines" / "a" / "Bricks.gltf")
     issues = report["issues"]
     assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
     codes = {m["code"] for m in issues["messages"]}
@@ -431,7 +387,8 @@ def test_gltf_fragment_passes_the_khronos_validator(tmp_path):
     broken = json.loads(json.dumps(document))
     broken["textures"][0]["source"] = 3
     broken["extensionsUsed"] = []
-    codes = {m["code"] for m in gltf_report(broken, tmp_path / "engines" / "a" / "Broken.gltf")["issues"]["messages"]}
+    report = engine_checks.gltf_report(broken, tmp_path / "engines" / "a" / "Broken.gltf")
+    codes = {m["code"] for m in report["issues"]["messages"]}
     assert {"UNRESOLVED_REFERENCE", "UNDECLARED_EXTENSION"} <= codes
 
 
@@ -443,43 +400,12 @@ def test_gltf_limits_of_the_draft():
 
 
 # --- The Godot .tres through a Godot resource parser -------------------------------------------------
-# StandardMaterial3D's Height group as BaseMaterial3D::_bind_methods declares it (material.cpp).
-GODOT_HEIGHT_GROUP = {
-    "heightmap_enabled": bool,
-    "heightmap_scale": float,
-    "heightmap_deep_parallax": bool,
-    "heightmap_min_layers": int,
-    "heightmap_max_layers": int,
-    "heightmap_flip_tangent": bool,
-    "heightmap_flip_binormal": bool,
-    "heightmap_texture": godot_parser.ExtResource,
-    "heightmap_flip_texture": bool,
-}
-
-
-def check_tres(text):
-    """Parse a .tres with godot_parser and check it is a StandardMaterial3D whose every property is a
-    Height-group property (or the resource's name) of the right type, its texture the ext_resource."""
-    resource = godot_parser.parse(text)
-    sections = resource.get_sections()
-    assert sections[0].header.name == "gd_resource"
-    assert sections[0].header["type"] == "StandardMaterial3D" and sections[0].header["format"] == 3
-    ext = {s.header["id"]: s.header for s in sections if s.header.name == "ext_resource"}
-    (body,) = [s for s in sections if s.header.name == "resource"]
-    for key, value in body.properties.items():
-        assert key in GODOT_HEIGHT_GROUP or key == "resource_name", key
-        if key in GODOT_HEIGHT_GROUP:
-            want = GODOT_HEIGHT_GROUP[key]
-            assert isinstance(value, want) and (want is not int or not isinstance(value, bool)), (key, value)
-    texture = ext[body.properties["heightmap_texture"].id]
-    assert texture["type"] == "Texture2D"
-    return body.properties, texture["path"]
 
 
 @pytest.mark.parametrize("method", ["pom", "parallax", "secant"])
 def test_godot_tres_parses_as_a_standard_material(method):
     godot = engines.engine_parameters(_settings(method=method), TWO_METRE_PLANE, "../../textures/a/h.png")
-    props, path = check_tres(engines.godot_tres('Bricks "old"', godot["engines"]["godot"]))
+    props, path = engine_checks.check_tres(engines.godot_tres('Bricks "old"', godot["engines"]["godot"]))
     assert path == "../../textures/a/h.png" and props["resource_name"] == 'Bricks "old"'
     assert props["heightmap_scale"] == pytest.approx(2.0)
     assert props["heightmap_deep_parallax"] is (method != "parallax")

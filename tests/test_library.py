@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import bpy
+import engine_checks
 import harness
 import numpy as np
 import pytest
@@ -201,6 +202,16 @@ def test_library_layout_and_report(library):
         assert (out / "previews" / f"{name}.png").is_file()
     tres = (out / "engines" / "a" / "Bricks.tres").read_text()
     assert 'path="../../textures/a/height.exr"' in tres  # relative to the .tres
+    for name in ("a/Bricks", "a/Tiles", "b/Bricks_b"):  # Godot resources, Height-group properties only
+        _, texture = engine_checks.check_tres((out / "engines" / f"{name}.tres").read_text())
+        assert (out / "engines" / name).parent.joinpath(texture).resolve().is_file()
+    # the glTF fragment in the JSON: valid beside the JSON (its EXR image only warned about, and listed)
+    gltf = json.loads((out / "engines" / "a" / "Bricks.json").read_text())["engines"]["gltf"]
+    assert gltf["document"]["materials"][0]["name"] == "Bricks"
+    report = engine_checks.gltf_report(gltf["document"], out / "engines" / "a" / "Bricks.gltf")
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+    assert any("exr height map" in c for c in gltf["cannot_express"])
+    (out / "engines" / "a" / "Bricks.gltf").unlink()
     assert (out / "textures" / "a" / "height.exr").is_file() and (out / "textures" / "b" / "height.exr").is_file()
     entries = catalogs.read(str(out))
     assert {p for p, _ in entries.values()} == {"Parallax", "Parallax/a", "Parallax/b"}
@@ -395,6 +406,8 @@ def test_uv_density_measured_from_the_mesh(fresh):
     assert d["texels_per_metre"] == pytest.approx(256 / 6)
     assert d["object_scale"] == pytest.approx(3.0)
     assert d["metres_per_u"] == pytest.approx(6.0) and d["metres_per_v"] == pytest.approx(6.0)
+    # HDRP's primitive size: the mesh's own 2 m per UV unit, before the object's scale
+    assert (d["object_metres_per_u"], d["object_metres_per_v"]) == (pytest.approx(2.0), pytest.approx(2.0))
     assert surface.measure(bpy.data.materials.new("unused")) is None
     # stretched 3:1 and rotated: one density from the areas, one length per UV axis for HDRP
     stretched = scenes.plane("S", size=2.0, scale=(3, 1, 1), rotation=(0.3, 0, 0.5))
@@ -403,6 +416,7 @@ def test_uv_density_measured_from_the_mesh(fresh):
     d = surface.measure(other)
     assert d["uv_per_metre"] == pytest.approx(12**-0.5)
     assert (d["metres_per_u"], d["metres_per_v"]) == (pytest.approx(6.0), pytest.approx(2.0))
+    assert (d["object_metres_per_u"], d["object_metres_per_v"]) == (pytest.approx(2.0), pytest.approx(2.0))
     assert d["object_scale"] == pytest.approx(1.0)
 
 

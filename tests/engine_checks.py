@@ -1,0 +1,85 @@
+"""Checks of the engine files with the engines' own tools: the Khronos glTF validator (npm, installed
+under .node/ by `make test`) and a Godot resource parser (godot-parser). Shared by test_engines.py and
+test_library.py."""
+
+import json
+import shutil
+import struct
+import subprocess
+import zlib
+from pathlib import Path
+
+import godot_parser
+
+ROOT = Path(__file__).resolve().parent.parent
+VALIDATOR = ROOT / ".node" / "node_modules" / "gltf-validator"
+
+
+def png(path, size=4):
+    """A small grey PNG (8-bit greyscale), written without dependencies."""
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    rows = b"".join(b"\x00" + bytes(range(0, 256, 256 // size))[:size] for _ in range(size))
+    head = struct.pack(">IIBBBBB", size, size, 8, 0, 0, 0, 0)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(
+        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", head) + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b"")
+    )
+
+
+def gltf_report(document, where):
+    """The Khronos validator's report on a document written at `where` (its images resolve from there).
+    Fails, never skips, when node or the validator is missing: `make test` installs it under .node/."""
+    node = shutil.which("node")
+    assert node and VALIDATOR.is_dir(), "the Khronos glTF validator is missing: run `make test` (npm, .node/)"
+    where.parent.mkdir(parents=True, exist_ok=True)
+    where.write_text(json.dumps(document, indent=2))
+    run = subprocess.run(
+        [node, str(ROOT / "tests" / "gltf_validate.js"), str(where)], capture_output=True, text=True, timeout=120
+    )
+    assert run.returncode == 0, run.stderr
+    return json.loads(run.stdout)
+
+
+def check_texture_info(info, document):
+    """The draft's heightTexture is a textureInfo (glTF 2.0 textureInfo.schema.json): `index` (required,
+    an integer into textures) and an optional `texCoord` >= 0. The validator cannot look inside a draft
+    extension (UNSUPPORTED_EXTENSION, information), so this part is checked here."""
+    assert set(info) <= {"index", "texCoord", "extensions", "extras"}
+    assert isinstance(info["index"], int) and 0 <= info["index"] < len(document["textures"])
+    assert isinstance(info.get("texCoord", 0), int) and info.get("texCoord", 0) >= 0
+
+
+# StandardMaterial3D's Height group as BaseMaterial3D::_bind_methods declares it (material.cpp).
+GODOT_HEIGHT_GROUP = {
+    "heightmap_enabled": bool,
+    "heightmap_scale": float,
+    "heightmap_deep_parallax": bool,
+    "heightmap_min_layers": int,
+    "heightmap_max_layers": int,
+    "heightmap_flip_tangent": bool,
+    "heightmap_flip_binormal": bool,
+    "heightmap_texture": godot_parser.ExtResource,
+    "heightmap_flip_texture": bool,
+}
+
+
+def check_tres(text):
+    """Parse a .tres with godot_parser and check it is a StandardMaterial3D whose every property is a
+    Height-group property (or the resource's name) of the right type, its texture the ext_resource."""
+    resource = godot_parser.parse(text)
+    sections = resource.get_sections()
+    assert sections[0].header.name == "gd_resource"
+    assert sections[0].header["type"] == "StandardMaterial3D" and sections[0].header["format"] == 3
+    ext = {s.header["id"]: s.header for s in sections if s.header.name == "ext_resource"}
+    (body,) = [s for s in sections if s.header.name == "resource"]
+    for key, value in body.properties.items():
+        assert key in GODOT_HEIGHT_GROUP or key == "resource_name", key
+        if key in GODOT_HEIGHT_GROUP:
+            want = GODOT_HEIGHT_GROUP[key]
+            assert isinstance(value, want) and (want is not int or not isinstance(value, bool)), (key, value)
+    texture = ext[body.properties["heightmap_texture"].id]
+    assert texture["type"] == "Texture2D"
+    return body.properties, texture["path"]
