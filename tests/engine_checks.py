@@ -1,6 +1,7 @@
 """Checks of the engine files with the engines' own tools: the Khronos glTF validator (npm, installed
 under .node/ by `make test`) and a Godot resource parser (godot-parser). Shared by test_engines.py and
-test_library.py."""
+test_library.py. godot_parser is imported where it is used: the LTS smoke runs (bpy, numpy and pytest
+only) collect these modules too."""
 
 import json
 import shutil
@@ -8,8 +9,6 @@ import struct
 import subprocess
 import zlib
 from pathlib import Path
-
-import godot_parser
 
 ROOT = Path(__file__).resolve().parent.parent
 VALIDATOR = ROOT / ".node" / "node_modules" / "gltf-validator"
@@ -61,7 +60,7 @@ GODOT_HEIGHT_GROUP = {
     "heightmap_max_layers": int,
     "heightmap_flip_tangent": bool,
     "heightmap_flip_binormal": bool,
-    "heightmap_texture": godot_parser.ExtResource,
+    "heightmap_texture": "ExtResource",  # godot_parser.ExtResource
     "heightmap_flip_texture": bool,
 }
 
@@ -69,6 +68,9 @@ GODOT_HEIGHT_GROUP = {
 def check_tres(text):
     """Parse a .tres with godot_parser and check it is a StandardMaterial3D whose every property is a
     Height-group property (or the resource's name) of the right type, its texture the ext_resource."""
+    import godot_parser
+
+    types = dict(GODOT_HEIGHT_GROUP, heightmap_texture=godot_parser.ExtResource)
     resource = godot_parser.parse(text)
     sections = resource.get_sections()
     assert sections[0].header.name == "gd_resource"
@@ -77,8 +79,8 @@ def check_tres(text):
     (body,) = [s for s in sections if s.header.name == "resource"]
     for key, value in body.properties.items():
         assert key in GODOT_HEIGHT_GROUP or key == "resource_name", key
-        if key in GODOT_HEIGHT_GROUP:
-            want = GODOT_HEIGHT_GROUP[key]
+        if key in types:
+            want = types[key]
             assert isinstance(value, want) and (want is not int or not isinstance(value, bool)), (key, value)
     texture = ext[body.properties["heightmap_texture"].id]
     assert texture["type"] == "Texture2D"

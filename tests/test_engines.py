@@ -8,8 +8,6 @@ import uuid
 from typing import NamedTuple
 
 import engine_checks
-import godot_parser
-import pyparsing
 import pytest
 
 from parallax_addon import engines
@@ -404,6 +402,9 @@ def test_gltf_limits_of_the_draft():
 
 @pytest.mark.parametrize("method", ["pom", "parallax", "secant"])
 def test_godot_tres_parses_as_a_standard_material(method):
+    import godot_parser  # here, not at the top: the LTS smoke venvs collect this module without it
+    import pyparsing
+
     godot = engines.engine_parameters(_settings(method=method), TWO_METRE_PLANE, "../../textures/a/h.png")
     props, path = engine_checks.check_tres(engines.godot_tres('Bricks "old"', godot["engines"]["godot"]))
     assert path == "../../textures/a/h.png" and props["resource_name"] == 'Bricks "old"'
