@@ -18,6 +18,7 @@ from urllib.parse import quote
 
 # The tutorial's layer rule: layers = mix(max, min, max(V.z, 0)); a fixed count is min = max.
 ENGINE_LAYERS = {"godot": (1, 64), "unity_hdrp": (1, 64), "unreal": (1, 256)}
+HDRP_MIN_PRIMITIVE = 0.01  # SurfaceOptionUIBlock: Mathf.Max(0.01f, length / width)
 HDRP_SECANT_STEPS = 3  # HDRP's pixel displacement: linear search plus 3 secant steps
 GODOT_SCALE_RANGE = (-16.0, 16.0)  # the inspector's range for heightmap_scale
 GLTF_EXTENSION = "KHR_materials_parallax_mapping"  # the draft's folder name (KhronosGroup/glTF PR 2196)
@@ -300,6 +301,13 @@ def unity_hdrp(settings, depth_m, depth_uv, density, texture_path):
                 addon_layers(lo, hi, 75.0),
             )
         )
+    if min(per_u, per_v) < HDRP_MIN_PRIMITIVE:
+        extra.append(
+            "a primitive size under {} m per UV unit ({:.4g} x {:.4g}): HDRP's inspector clamps Length and Width "
+            "to {} and rewrites _InvPrimScale; keep the written values (do not edit them in the inspector)".format(
+                HDRP_MIN_PRIMITIVE, per_u, per_v, HDRP_MIN_PRIMITIVE
+            )
+        )
     params = {
         "_DisplacementMode": 2,  # pixel displacement
         "_HeightMap": texture_path,
@@ -389,7 +397,8 @@ def gltf(settings, depth_uv, texture_path, density=None):
     if depth_uv < 0.0:
         extra.append("a negative depth: the draft's heightFactor is >= 0; invert the texture instead")
     if texture_path and not texture_path.lower().endswith((".png", ".jpg", ".jpeg")):
-        extra.append("a {} height map: glTF images are PNG or JPEG; convert it".format(texture_path.rsplit(".", 1)[-1]))
+        kind = texture_path.rsplit(".", 1)[-1].upper()
+        extra.append("the height map is {}: glTF images are PNG or JPEG; convert it".format(kind))
     if settings.get("uv_map"):
         extra.append("UV map {!r}: texCoord 0 assumes it is exported first (TEXCOORD_0)".format(settings["uv_map"]))
     extra += _stretch_limits(density)

@@ -210,7 +210,7 @@ def test_library_layout_and_report(library):
     assert gltf["document"]["materials"][0]["name"] == "Bricks"
     report = engine_checks.gltf_report(gltf["document"], out / "engines" / "a" / "Bricks.gltf")
     assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
-    assert any("exr height map" in c for c in gltf["cannot_express"])
+    assert any("height map is EXR" in c for c in gltf["cannot_express"])
     (out / "engines" / "a" / "Bricks.gltf").unlink()
     assert (out / "textures" / "a" / "height.exr").is_file() and (out / "textures" / "b" / "height.exr").is_file()
     entries = catalogs.read(str(out))
