@@ -4,9 +4,8 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-# The Khronos glTF validator (npm), for the engine export's glTF fragment (tests/test_engines.py)
-GLTF_VALIDATOR := gltf-validator@2.0.0-dev.3.10
-NODE_STAMP := .node/.installed-$(GLTF_VALIDATOR)
+# The tests install the Khronos glTF validator (npm, pinned in tests/engine_checks.py) under .node/
+# on first use, and skip its checks only where node is absent.
 
 .PHONY: demo test test-fast test-lts lint stress bench bench-quick bench-numpy bench-build package test-matrix assets clean
 
@@ -16,14 +15,10 @@ $(STAMP): requirements.txt
 	$(PY) -m pip install --quiet -r requirements.txt
 	touch $(STAMP)
 
-$(NODE_STAMP):
-	npm install --prefix .node --no-audit --no-fund --silent $(GLTF_VALIDATOR)
-	touch "$(NODE_STAMP)"
-
 demo: $(STAMP)
 	$(PY) -m parallax_addon demo --out out/demo
 
-test: $(STAMP) $(NODE_STAMP)
+test: $(STAMP)
 	$(PY) -m pytest -q
 
 # ruff: lint and format check (CI runs it after the tests)
@@ -31,7 +26,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
-test-fast: $(STAMP) $(NODE_STAMP)
+test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not eevee and not slow"
 
 # numerical stress: every method at extreme views, scales and maps (numpy, Cycles, EEVEE)

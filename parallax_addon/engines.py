@@ -54,9 +54,10 @@ SOURCES = {
     ],
     "unreal": [
         "no published formula found: the input names are the editor's labels of the ParallaxOcclusionMapping "
-        "material function as Epic's wiki tutorial 'Parallax Occlusion Mapping' (wiki.unrealengine.com) "
-        "shows them; Height Ratio's unit, Reference Plane's meaning and the Min / Max Steps names are not "
-        "confirmed by any published source",
+        "material function as Epic's wiki tutorial 'Parallax Occlusion Mapping' (wiki.unrealengine.com, offline; "
+        "archived at nerivec.github.io/old-ue4-wiki/pages/parallax-occlusion-mapping.html) shows them: a "
+        "texture object into 'Heightmap Texture (T2d)', a scalar into 'Height Ratio'; Height Ratio's unit, "
+        "Reference Plane's meaning and the Min / Max Steps names are not confirmed by any published source",
     ],
     "gltf": [
         "KhronosGroup/glTF PR 2196 (closed draft, not ratified): extensions/2.0/Khronos/"

@@ -1,8 +1,9 @@
 """Checks of the engine files with the engines' own tools: the Khronos glTF validator (npm, installed
-under .node/ by `make test`) and a Godot resource parser (godot-parser). Shared by test_engines.py and
-test_library.py. godot_parser is imported where it is used: the LTS smoke runs (bpy, numpy and pytest
-only) collect these modules too."""
+under .node/ on first use) and a Godot resource parser (godot-parser, requirements.txt). Shared by
+test_engines.py and test_library.py. godot_parser is imported where it is used: the LTS smoke runs (bpy,
+numpy and pytest only) collect these modules too."""
 
+import fcntl
 import json
 import shutil
 import struct
@@ -10,8 +11,34 @@ import subprocess
 import zlib
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
-VALIDATOR = ROOT / ".node" / "node_modules" / "gltf-validator"
+GLTF_VALIDATOR = "gltf-validator@2.0.0-dev.3.10"  # pinned: its report format is what the tests read
+NODE_DIR = ROOT / ".node"  # ignored by git; tests/gltf_validate.js loads the validator from here
+NODE_STAMP = NODE_DIR / (".installed-" + GLTF_VALIDATOR)
+
+
+def ensure_validator():
+    """The path of node, with the pinned validator installed under .node/. Installs it with npm on first
+    use (then cached: the stamp names the version, so later runs need no network and a new pin
+    reinstalls). Skips, with the reason, only where node is absent; a failed install fails the test."""
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed: the Khronos glTF validator ({}) runs on node".format(GLTF_VALIDATOR))
+    if NODE_STAMP.is_file():
+        return node
+    npm = shutil.which("npm")
+    assert npm, "node is installed but npm is not: install npm to fetch {}".format(GLTF_VALIDATOR)
+    NODE_DIR.mkdir(exist_ok=True)
+    with open(NODE_DIR / ".lock", "w") as lock:  # two pytest processes on one checkout install once
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not NODE_STAMP.is_file():
+            cmd = [npm, "install", "--prefix", str(NODE_DIR), "--no-audit", "--no-fund", GLTF_VALIDATOR]
+            run = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+            assert run.returncode == 0, "{} failed:\n{}".format(" ".join(cmd), run.stderr[-3000:])
+            NODE_STAMP.touch()
+    return node
 
 
 def png(path, size=4):
@@ -29,10 +56,8 @@ def png(path, size=4):
 
 
 def gltf_report(document, where):
-    """The Khronos validator's report on a document written at `where` (its images resolve from there).
-    Fails, never skips, when node or the validator is missing: `make test` installs it under .node/."""
-    node = shutil.which("node")
-    assert node and VALIDATOR.is_dir(), "the Khronos glTF validator is missing: run `make test` (npm, .node/)"
+    """The Khronos validator's report on a document written at `where` (its images resolve from there)."""
+    node = ensure_validator()
     where.parent.mkdir(parents=True, exist_ok=True)
     where.write_text(json.dumps(document, indent=2))
     run = subprocess.run(

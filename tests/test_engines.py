@@ -304,13 +304,13 @@ def test_hdrp_on_scaled_objects_writes_the_object_space_size():
     p = p["unity_hdrp"]["parameters"]
     assert p["_HeightPoMAmplitude"] == pytest.approx(4.0) and p["_DisplacementLockObjectScale"] == 1
     assert hdrp_depth(p, tall, 0) == pytest.approx(0.12, rel=1e-6)  # HDRP scales it by 3 along the normal
-    assert not any("primitive size" in c for c in p_entry(tall)["cannot_express"])
+    assert not any("primitive size" in c for c in _hdrp_limits(tall))
     tiny = Plane(a=0.05, b=0.05, tu=10.0, tv=10.0)  # 5 mm per UV unit: under the inspector's 0.01 clamp
-    assert any("primitive size under 0.01 m" in c for c in p_entry(tiny)["cannot_express"])
+    assert any("primitive size under 0.01 m" in c for c in _hdrp_limits(tiny))
 
 
-def p_entry(plane):
-    return engines.engine_parameters(_settings(), plane.density(), "h")["engines"]["unity_hdrp"]
+def _hdrp_limits(plane):
+    return engines.engine_parameters(_settings(), plane.density(), "h")["engines"]["unity_hdrp"]["cannot_express"]
 
 
 @pytest.mark.parametrize("units", ["OBJECT", "WORLD"])

@@ -205,16 +205,25 @@ def test_library_layout_and_report(library):
     for name in ("a/Bricks", "a/Tiles", "b/Bricks_b"):  # Godot resources, Height-group properties only
         _, texture = engine_checks.check_tres((out / "engines" / f"{name}.tres").read_text())
         assert (out / "engines" / name).parent.joinpath(texture).resolve().is_file()
-    # the glTF fragment in the JSON: valid beside the JSON (its EXR image only warned about, and listed)
-    gltf = json.loads((out / "engines" / "a" / "Bricks.json").read_text())["engines"]["gltf"]
-    assert gltf["document"]["materials"][0]["name"] == "Bricks"
-    report = engine_checks.gltf_report(gltf["document"], out / "engines" / "a" / "Bricks.gltf")
-    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
-    assert any("height map is EXR" in c for c in gltf["cannot_express"])
-    (out / "engines" / "a" / "Bricks.gltf").unlink()
     assert (out / "textures" / "a" / "height.exr").is_file() and (out / "textures" / "b" / "height.exr").is_file()
     entries = catalogs.read(str(out))
     assert {p for p, _ in entries.values()} == {"Parallax", "Parallax/a", "Parallax/b"}
+
+
+def test_library_gltf_fragment_validates(library, tmp_path):
+    """The glTF fragment in an exported JSON, written beside it: valid for the Khronos validator (its EXR
+    image only warned about, and listed). A test of its own: without node only this part skips."""
+    _, out, code, _ = library
+    assert code == 0
+    gltf = json.loads((out / "engines" / "a" / "Bricks.json").read_text())["engines"]["gltf"]
+    assert gltf["document"]["materials"][0]["name"] == "Bricks"
+    assert any("height map is EXR" in c for c in gltf["cannot_express"])
+    where = out / "engines" / "a" / "Bricks.gltf"
+    try:
+        report = engine_checks.gltf_report(gltf["document"], where)
+    finally:
+        where.unlink(missing_ok=True)  # the other tests list the library's files
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
 
 
 @pytest.mark.smoke
