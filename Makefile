@@ -4,8 +4,9 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-# The tests install the Khronos glTF validator (npm, pinned in tests/engine_checks.py) under .node/
-# on first use, and skip its checks only where node is absent.
+# The Khronos glTF validator (npm, pinned in tests/engine_checks.py) under .node/, for the engine
+# export's glTF checks: installed before the tests so that they run, never skip (needs node and npm).
+VALIDATOR := $(PY) tests/engine_checks.py install-validator
 
 .PHONY: demo test test-fast test-lts lint stress bench bench-quick bench-numpy bench-build package test-matrix assets clean
 
@@ -19,6 +20,7 @@ demo: $(STAMP)
 	$(PY) -m parallax_addon demo --out out/demo
 
 test: $(STAMP)
+	$(VALIDATOR)
 	$(PY) -m pytest -q
 
 # ruff: lint and format check (CI runs it after the tests)
@@ -27,6 +29,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check .
 
 test-fast: $(STAMP)
+	$(VALIDATOR)
 	$(PY) -m pytest -q -m "not eevee and not slow"
 
 # numerical stress: every method at extreme views, scales and maps (numpy, Cycles, EEVEE)

@@ -1,5 +1,5 @@
 """Checks of the engine files with the engines' own tools: the Khronos glTF validator (npm, installed
-under .node/ on first use) and a Godot resource parser (godot-parser, requirements.txt). Shared by
+under .node/ by `make test`, or on first use) and a Godot resource parser (godot-parser, requirements.txt). Shared by
 test_engines.py and test_library.py. godot_parser is imported where it is used: the LTS smoke runs (bpy,
 numpy and pytest only) collect these modules too."""
 
@@ -8,6 +8,7 @@ import json
 import shutil
 import struct
 import subprocess
+import warnings
 import zlib
 from pathlib import Path
 
@@ -19,26 +20,40 @@ NODE_DIR = ROOT / ".node"  # ignored by git; tests/gltf_validate.js loads the va
 NODE_STAMP = NODE_DIR / (".installed-" + GLTF_VALIDATOR)
 
 
-def ensure_validator():
-    """The path of node, with the pinned validator installed under .node/. Installs it with npm on first
-    use (then cached: the stamp names the version, so later runs need no network and a new pin
-    reinstalls). Skips, with the reason, only where node is absent; a failed install fails the test."""
-    node = shutil.which("node")
-    if node is None:
-        pytest.skip("node is not installed: the Khronos glTF validator ({}) runs on node".format(GLTF_VALIDATOR))
+def install_validator():
+    """Install the pinned validator under .node/ with npm unless the stamp says it is there (the stamp
+    names the version, so later runs need no network and a new pin reinstalls). Returns node's path;
+    raises RuntimeError naming what is missing. `make test` runs it first, so CI cannot skip."""
+    node, npm = shutil.which("node"), shutil.which("npm")
+    if node is None or (npm is None and not NODE_STAMP.is_file()):
+        raise RuntimeError(
+            "{} is missing: install node and npm (the Khronos glTF validator, {}, runs on node)".format(
+                "node" if node is None else "npm", GLTF_VALIDATOR
+            )
+        )
     if NODE_STAMP.is_file():
         return node
-    npm = shutil.which("npm")
-    assert npm, "node is installed but npm is not: install npm to fetch {}".format(GLTF_VALIDATOR)
     NODE_DIR.mkdir(exist_ok=True)
-    with open(NODE_DIR / ".lock", "w") as lock:  # two pytest processes on one checkout install once
+    with open(NODE_DIR / ".lock", "w") as lock:  # two processes on one checkout install once
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not NODE_STAMP.is_file():
-            cmd = [npm, "install", "--prefix", str(NODE_DIR), "--no-audit", "--no-fund", GLTF_VALIDATOR]
+            cmd = [npm, "install", "--prefix", str(NODE_DIR), "--no-audit", "--no-fund", "--save-exact", GLTF_VALIDATOR]
             run = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-            assert run.returncode == 0, "{} failed:\n{}".format(" ".join(cmd), run.stderr[-3000:])
+            if run.returncode != 0:
+                raise RuntimeError("{} failed:\n{}".format(" ".join(cmd), run.stderr[-3000:]))
             NODE_STAMP.touch()
     return node
+
+
+def ensure_validator():
+    """node's path, the validator installed (`make test` does it first; a bare `pytest` installs it here).
+    Skips, with the reason (pytest -ra prints it), only where node is absent; a failed install fails."""
+    if shutil.which("node") is None:
+        pytest.skip("node is not installed: the Khronos glTF validator ({}) runs on node".format(GLTF_VALIDATOR))
+    try:
+        return install_validator()
+    except RuntimeError as error:
+        pytest.fail(str(error))
 
 
 def png(path, size=4):
@@ -90,13 +105,27 @@ GODOT_HEIGHT_GROUP = {
 }
 
 
+def import_godot_parser():
+    """godot_parser, imported here: the LTS smoke venvs collect these modules without it. Its calls to
+    pyparsing's old names warn on every parse (godot-parser 0.1.7); those warnings are not ours."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        import godot_parser
+    return godot_parser
+
+
+def parse_tres(text):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return import_godot_parser().parse(text)
+
+
 def check_tres(text):
     """Parse a .tres with godot_parser and check it is a StandardMaterial3D whose every property is a
     Height-group property (or the resource's name) of the right type, its texture the ext_resource."""
-    import godot_parser
-
+    godot_parser = import_godot_parser()
     types = dict(GODOT_HEIGHT_GROUP, heightmap_texture=godot_parser.ExtResource)
-    resource = godot_parser.parse(text)
+    resource = parse_tres(text)
     sections = resource.get_sections()
     assert sections[0].header.name == "gd_resource"
     assert sections[0].header["type"] == "StandardMaterial3D" and sections[0].header["format"] == 3
@@ -110,3 +139,14 @@ def check_tres(text):
     texture = ext[body.properties["heightmap_texture"].id]
     assert texture["type"] == "Texture2D"
     return body.properties, texture["path"]
+
+
+if __name__ == "__main__":  # `make test`: python tests/engine_checks.py install-validator
+    import sys
+
+    if sys.argv[1:] != ["install-validator"]:
+        sys.exit("usage: python tests/engine_checks.py install-validator")
+    try:
+        print("glTF validator:", GLTF_VALIDATOR, "under", NODE_DIR, "(node", install_validator() + ")", file=sys.stderr)
+    except RuntimeError as error:
+        sys.exit("make test: " + str(error))

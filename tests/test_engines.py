@@ -409,8 +409,7 @@ def test_gltf_limits_of_the_draft():
 
 @pytest.mark.parametrize("method", ["pom", "parallax", "secant"])
 def test_godot_tres_parses_as_a_standard_material(method):
-    import godot_parser  # here, not at the top: the LTS smoke venvs collect this module without it
-    import pyparsing
+    import pyparsing  # here, not at the top: the LTS smoke venvs collect this module without it
 
     godot = engines.engine_parameters(_settings(method=method), TWO_METRE_PLANE, "../../textures/a/h.png")
     props, path = engine_checks.check_tres(engines.godot_tres('Bricks "old"', godot["engines"]["godot"]))
@@ -418,4 +417,4 @@ def test_godot_tres_parses_as_a_standard_material(method):
     assert props["heightmap_scale"] == pytest.approx(2.0)
     assert props["heightmap_deep_parallax"] is (method != "parallax")
     with pytest.raises(pyparsing.ParseException):  # the parser is strict: a stray line is refused
-        godot_parser.parse(engines.godot_tres("x", godot["engines"]["godot"]) + "heightmap_scale 2.0\n")
+        engine_checks.parse_tres(engines.godot_tres("x", godot["engines"]["godot"]) + "heightmap_scale 2.0\n")
