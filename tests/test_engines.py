@@ -8,9 +8,10 @@ import uuid
 from typing import NamedTuple
 
 import engine_checks
+import numpy as np
 import pytest
 
-from parallax_addon import engines
+from parallax_addon import engines, numpy_parallax
 from parallax_addon.tools import catalogs
 
 
@@ -339,7 +340,10 @@ def test_hdrp_adaptive_samples_are_flagged_with_hdrps_own_count():
     amp = p["_HeightPoMAmplitude"] * 0.01
     view_uv_z = math.cos(theta) / math.hypot(math.sin(theta) * amp / p["_PPDPrimitiveLength"], math.cos(theta))
     hdrp = int(8 + (64 - 8) * min(max(math.acos(view_uv_z) / (math.pi / 2), 0.0), 1.0))
-    addon = 64 + (8 - 64) * math.cos(theta)
+    # the add-on's count as its numpy march takes it (V.z in UV units is cos of the angle on this plane)
+    view = np.array([[math.sin(theta), 0.0, math.cos(theta)]], np.float32)
+    addon = float(numpy_parallax.layer_count(view, min_layers=8, max_layers=64)[0])
+    assert engines.addon_layers(8, 64, 45.0) == pytest.approx(addon, rel=1e-5)
     assert hdrp == engines.hdrp_steps(8, 64, 45.0, 0.04) == 9 and round(addon) == 24
     (line,) = [c for c in out["cannot_express"] if c.startswith("adaptive samples")]
     assert "at 45 degrees HDRP runs 9 steps where the add-on runs 24" in line
