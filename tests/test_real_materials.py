@@ -232,9 +232,9 @@ def check_renders(path, output, material, frame=None):
 def check_true_displacement(output, material, folder, renders, frame=None, tile_edges=False):
     """The batch's output with api.use_true_displacement on renders the file's own Displacement (the
     `renders` check_renders kept): the add-on's Displacement samples the height where the user's did
-    (the mapped, tiled UV). `tile_edges` (a UDIM): the add-on clamps its reads into each tile, which the
-    user's Displacement does not, so they may differ along a tile edge (measured: 0.8% of the frame),
-    nowhere else."""
+    (the mapped, tiled UV). `tile_edges` (a UDIM): the add-on clamps its reads into the tiles' rectangle,
+    where the user's Displacement (Repeat) wraps, so they may differ in a band along the rectangle's
+    border (measured: the plane's near edge, rows 48-54 of 64, 0.8% of the frame), nowhere else."""
     real_renders.open_file(output)
     api.use_true_displacement(bpy.data.materials[material], True)
     switched = os.path.join(str(folder), "true_displacement.blend")
@@ -244,7 +244,7 @@ def check_true_displacement(output, material, folder, renders, frame=None, tile_
     if tile_edges:
         differs = np.abs(true - ref).mean(axis=-1) > real_renders.RELIEF
         assert differs.mean() <= 0.02, "true displacement differs beyond the tile edges: {}".format(differs.mean())
-        band = differs.any(axis=1)  # the rows the tile edge crosses
+        band = differs.any(axis=1)  # the rows the border crosses
         true, ref, flat = true[~band], ref[~band], flat[~band]
     assert real_renders.error(true, ref) <= 0.05 * real_renders.error(flat, ref)
 
