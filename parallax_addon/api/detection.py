@@ -47,7 +47,8 @@ def find_height(material, fallback=None):
         except ParallaxError as err:
             displacement_error = str(err)
         else:
-            return HeightFound(taken["height"], "displacement", settings={"from_displacement": True})
+            height = getattr(taken["height"], "image_node", taken["height"])  # a chain: the image it reads
+            return HeightFound(height, "displacement", settings={"from_displacement": True})
     candidates = height_candidates(tree)
     # One image read by several nodes (a Bump's and an unlinked one, say) is one candidate.
     candidates = [n for i, n in enumerate(candidates) if n.image not in [c.image for c in candidates[:i]]]

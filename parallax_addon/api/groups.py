@@ -7,7 +7,7 @@ import uuid
 import bpy
 
 from .._deps import node_groups
-from . import cones
+from . import cones, height_chain
 from .errors import ParallaxError, depth_scale, whole
 
 DEFAULT_REFINE = node_groups.DEFAULT_REFINE
@@ -278,6 +278,7 @@ def height_source(height, channel, convention, invert, interpolation, extension)
     group = ""
     image = ""
     image_uid = ""
+    chain = height if isinstance(height, height_chain.Chain) else None  # from_displacement, through nodes
     if isinstance(height, bpy.types.ShaderNodeTexImage):
         interpolation = interpolation or height.interpolation
         extension = extension or height.extension
@@ -291,6 +292,8 @@ def height_source(height, channel, convention, invert, interpolation, extension)
             )
         image = height.name
         image_uid = height.get(node_groups.IMAGE_UID_PROP, "")
+    elif chain is not None:
+        group = chain.group_name  # built by tagged(), in the changing phase
     elif isinstance(height, bpy.types.NodeTree):
         if height.bl_idname != "ShaderNodeTree":
             raise ParallaxError(
@@ -348,7 +351,11 @@ def tagged(spec, height):
     """`spec` with its image identified by the tag on the datablock `height` (an Image or Image Texture
     node), tagging the image first when it has no tag: a write, for the changing phase of apply /
     update / build_group. Image.copy() copies the tag too: of the images sharing one, the image the
-    existing groups sample keeps it and the others get new tags."""
+    existing groups sample keeps it and the others get new tags. A height chain (height_chain.Chain)
+    has its generated height group built here instead."""
+    if isinstance(height, height_chain.Chain):
+        height.ensure()
+        return spec
     if isinstance(height, bpy.types.ShaderNodeTexImage):
         height = height.image
     if not isinstance(height, bpy.types.Image) or not spec.height.image:

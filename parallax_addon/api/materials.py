@@ -53,9 +53,10 @@ def apply(
     reference = 1 - midlevel.
 
     from_displacement=True takes height, channel, units, scale and midlevel from the Displacement node
-    that feeds the Material Output (its Height read from an Image Texture, directly or through a
-    Separate Color), and unlinks it from the output (remove() links it back): the material then shows
-    with parallax the relief it showed with displacement. use_true_displacement() switches back.
+    that feeds the Material Output (its Height read from an Image Texture, directly, through a
+    Separate Color, or through scalar and colour nodes: api/height_chain.py), and unlinks it from the
+    output (remove() links it back): the material then shows with parallax the relief it showed with
+    displacement. use_true_displacement() switches back.
 
     rays: which rays trace the relief. "ALL"; "CAMERA" (every other ray sees the surface flat);
     "CAMERA_GLOSSY" (camera, glossy and transmission rays trace; diffuse bounces and shadow rays see it
@@ -96,7 +97,8 @@ def apply(
     sun = _check_shadow(material, tree, spec.shadow, light) if spec.shadow else None
     found = consumers.uv_consumers(tree, uv_map or "")
     if displacement_link is not None:  # the height texture stays on its own UV, for true displacement
-        found = [(n, sock) for n, sock in found if n != height]
+        kept = getattr(height, "image_node", height)  # a height chain's: its Image Texture
+        found = [(n, sock) for n, sock in found if n != kept]
     output = clip.surface_output(tree) if clip_edges else None
     unrouted = consumers.inside_groups(tree)
     lod_distance = switch.check_lod(lod_distance)

@@ -1,6 +1,7 @@
 """Reading what a material already has: its active Material Output, and the settings of a Displacement
 node that feeds it (for apply(from_displacement=True))."""
 
+from . import height_chain
 from .errors import ParallaxError
 
 
@@ -32,31 +33,15 @@ def from_displacement(tree):
             "from_displacement: the Material Output's Displacement is not fed by a Displacement node; {}".format(hint)
         )
     disp = sock.links[0].from_node
-    for name in ("Midlevel", "Scale"):
-        if disp.inputs[name].is_linked:
-            raise ParallaxError(
-                "from_displacement: the Displacement node's {} is linked, not a value; {}".format(name, hint)
-            )
+    # Scale and Midlevel: the node's values, or a Value node's (height_chain.constant_input)
+    values = {name: height_chain.constant_input(disp, name, hint) for name in ("Midlevel", "Scale")}
     if disp.space not in ("OBJECT", "WORLD"):
         raise ParallaxError(
             "from_displacement: Displacement space {!r} is not supported (Object or World); {}".format(disp.space, hint)
         )
-    height = disp.inputs["Height"]
-    link = height.links[0] if height.is_linked else None
-    # Color into Height is Blender's colour-to-float (luminance): channel L is exactly that.
-    src, channel = (link.from_node, "A" if link.from_socket.identifier == "Alpha" else "L") if link else (None, "L")
-    if src is not None and src.bl_idname in ("ShaderNodeSeparateColor", "ShaderNodeSeparateRGB"):
-        channel = {"Red": "R", "Green": "G", "Blue": "B", "R": "R", "G": "G", "B": "B"}.get(link.from_socket.name, "R")
-        if getattr(src, "mode", "RGB") != "RGB":
-            raise ParallaxError(
-                "from_displacement: the Separate Color node is in {} mode; use RGB, {}".format(src.mode, hint)
-            )
-        inner = src.inputs[0].links[0] if src.inputs[0].is_linked else None
-        src = inner.from_node if inner is not None else None
-    if src is None or src.bl_idname != "ShaderNodeTexImage" or src.image is None:
-        raise ParallaxError(
-            "from_displacement: the Displacement node's Height does not come from an Image Texture; {}".format(hint)
-        )
+    # The height source: an Image Texture, directly or through an RGB Separate Color (an image
+    # height), or through scalar and colour nodes (a Chain: a generated height group; api/height_chain.py)
+    src, channel, chain = height_chain.read_height(disp, hint)
     vector = src.inputs["Vector"]
     if vector.is_linked and vector.links[0].from_node.bl_idname not in ("ShaderNodeTexCoord", "ShaderNodeUVMap"):
         raise ParallaxError(
@@ -64,10 +49,10 @@ def from_displacement(tree):
             "parallax samples heights on the plain UV, {}".format(src.name, vector.links[0].from_node.name, hint)
         )
     settings = dict(
-        height=src,
+        height=src if chain is None else chain,
         channel=channel,
         units=disp.space,
-        scale=disp.inputs["Scale"].default_value,
-        midlevel=disp.inputs["Midlevel"].default_value,
+        scale=values["Scale"],
+        midlevel=values["Midlevel"],
     )
     return settings, sock.links[0]
