@@ -40,9 +40,10 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
+from .. import chain_numpy, scenes
 from .. import numpy_parallax as npx
-from .. import scenes
 from .._deps import node_groups
+from . import height_chain
 from . import shadow as shadows
 
 LAYERED = node_groups.LAYERED
@@ -404,9 +405,54 @@ def height_field(image, channel="R", convention="HEIGHT", invert=False, interpol
     return _memo(("field", key, convention, invert, interpolation, extension), field)
 
 
+def chain_field(group):
+    """chain_numpy.ChainField of a generated height-chain group (api/height_chain.py): the chain on
+    the image's interpolated samples, as the render runs it."""
+    chain, image = height_chain.chain_of(group), height_chain.chain_image(group)
+    props = chain["nodes"][[n["type"] for n in chain["nodes"]].index("ShaderNodeTexImage")]["props"]
+
+    def field():
+        w, h = image.size
+        buf = np.empty(w * h * image.channels, np.float32)
+        image.pixels.foreach_get(buf)
+        px = buf.reshape(h, w, image.channels)
+        if image.channels != 4:  # as Blender hands them to the node: grey or RGB, alpha 1
+            rgb = px[..., :1].repeat(3, axis=2) if image.channels < 3 else px[..., :3]
+            px = np.concatenate([rgb, np.ones((h, w, 1), np.float32)], axis=2)
+        return chain_numpy.ChainField(chain, px, props["interpolation"], props["extension"])
+
+    return _memo(("chain", group.get("px_key"), image_key(image)), field)
+
+
+def _chain_reason(height):
+    """Why a height-chain group cannot be predicted, or "" (also for any other height)."""
+    chain = height_chain.chain_of(height) if isinstance(height, bpy.types.NodeTree) else None
+    if chain is None:
+        return ""
+    image = height_chain.chain_image(height)
+    if image is None or 0 in tuple(image.size):
+        return "the height chain {!r} reads no image with pixels".format(height.name)
+    why = chain_numpy.unsupported(chain)
+    return "prediction does not model the height chain's {} (the render does)".format(why) if why else ""
+
+
+def _field(height, s):
+    """The numpy height of the source `height` with the settings `s`, and its cache key."""
+    if height_chain.chain_of(height) is not None:
+        field = chain_field(height)
+        return field, (height.name, height.get("px_key"), image_key(height_chain.chain_image(height)))
+    field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension)
+    return field, (height.name, image_key(height))
+
+
 def quick_reason(height, cameras):
     """Why no prediction can be made for `height` (the height source) and the cameras, from what costs
     nothing to check (the panel shows it), or ""."""
+    if isinstance(height, bpy.types.NodeTree) and height_chain.chain_of(height) is not None:
+        reason = _chain_reason(height)
+        if reason:
+            return reason
+        height = height_chain.chain_image(height)
     if not isinstance(height, bpy.types.Image):
         return "prediction needs a height image (node-group heights cannot be read as pixels)"
     if height.size[0] == 0 or height.size[1] == 0:
@@ -435,13 +481,12 @@ def _inputs(material, s, height, cameras, scene, max_points):
     if all(x["bend"] is not None for x in found):
         bend = tuple(np.concatenate([x["bend"][i] for x in found]) for i in (0, 1))
     curved = bend is not None and max(float(np.max(np.abs(b), initial=0.0)) for b in bend) > FLAT_BEND
-    field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension)
+    field, height_key = _field(height, s)
     exact_key = (
         "exact",
         keys,
-        height.name,
+        height_key,
         field.values.shape,
-        image_key(height),
         s.channel,
         s.convention,
         s.invert,

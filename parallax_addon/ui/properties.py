@@ -301,6 +301,8 @@ def adopt_applied(material):
     h = a["height"]
     if h["image"]:
         s.height_source, s.height_image = "IMAGE", bpy.data.images[h["image"]]
+    elif h["group"]:  # a height through scalar nodes: its generated group (api/height_chain.py)
+        s.height_source, s.height_group = "GROUP", bpy.data.node_groups[h["group"]]
     for key in ("channel", "convention", "invert", "interpolation", "extension"):
         setattr(s, key, h[key])
     s.units, s.scale, s.reference, s.rays = a["units"], a["scale"], a["reference"], a["rays"]
