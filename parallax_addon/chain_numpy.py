@@ -184,6 +184,8 @@ def _node(n, get):
         return {"X": v[:, 0], "Y": v[:, 1], "Z": v[:, 2]}
     if kind == "ShaderNodeMix":
         return _mix(p, get)
+    if kind == "ShaderNodeRGBToBW":  # Cycles' colour-to-float conversion node: luminance
+        return {"Val": convert(get("Color", "RGBA"), "RGBA", "VALUE")}
     raise Unsupported(kind)
 
 

@@ -73,6 +73,17 @@ def _separate_green(t, s):
     return mul.outputs[0]
 
 
+def _bw_map_range(t, s):
+    """RGB to BW (luminance of all three channels) into a smooth-stepped Map Range."""
+    bw = t.nodes.new("ShaderNodeRGBToBW")
+    t.links.new(s, bw.inputs["Color"])
+    node = t.nodes.new("ShaderNodeMapRange")
+    node.interpolation_type = "SMOOTHSTEP"
+    node.inputs["From Min"].default_value, node.inputs["From Max"].default_value = 0.3, 0.8
+    t.links.new(bw.outputs["Val"], node.inputs["Value"])
+    return node.outputs["Result"]
+
+
 def _curves(t, s):
     curve = t.nodes.new("ShaderNodeFloatCurve")
     curve.mapping.curves[0].points.new(0.5, 0.3)
@@ -94,6 +105,7 @@ CHAINS = {
     "invert": _invert,
     "clamp": _clamp,
     "separate_green": _separate_green,
+    "bw_map_range": _bw_map_range,
     "curves_gamma": _curves,
 }
 
@@ -248,7 +260,8 @@ def test_remove_restores_and_identical_chains_share_one_group(fresh):
     api.apply(b, from_displacement=True, method="pom", layers=8)
     chains = [g for g in bpy.data.node_groups if height_chain.chain_of(g) is not None]
     assert len(chains) == 1, [g.name for g in chains]
-    assert not a.node_tree.nodes["Height Map"].inputs["Vector"].links[0].from_node.name.startswith("Parallax")
+    # the user's height texture stays on the untraced UV (for true displacement), not the group's
+    assert a.node_tree.nodes["Height Map"].inputs["Vector"].links[0].from_node != api.parallax_node(a)
     api.remove(a)
     assert api.snapshot(a) == before
     assert chains[0].name in bpy.data.node_groups, "b still uses it"

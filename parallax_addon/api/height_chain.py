@@ -1,6 +1,6 @@
 """A height through scalar nodes: the chain that feeds a Displacement node's Height from exactly one
 Image Texture (ColorRamp, Math, Map Range, Invert, Clamp, Float / RGB Curves, Separate Color / XYZ,
-Gamma, Bright/Contrast, Mix, with Reroutes and Value nodes), read into a plain description and rebuilt
+Gamma, Bright/Contrast, Mix, RGB to BW, with Reroutes and Value nodes), read into a plain description and rebuilt
 as a generated height group (UV in, value out) that the parallax group reads like any node-group height.
 
 Reading (read_height, constant_input) changes nothing; Chain.ensure() builds the group, in the
@@ -29,13 +29,14 @@ CHAIN_NODES = {
     "ShaderNodeGamma",
     "ShaderNodeBrightContrast",
     "ShaderNodeMix",
+    "ShaderNodeRGBToBW",
 }
 _SEPARATE = {"Red": "R", "Green": "G", "Blue": "B"}
 _BASE_PROPS = None  # the props every node has (name, location...): not part of what a node computes
 TABLE_SIZE = 257  # Cycles bakes ramps and curves to this many entries (measured: 256 is 1e-3 off a ramp)
 _WHAT_TO_DO = (
     "parallax follows one Image Texture through ColorRamp, Math, Map Range, Invert, Clamp, Curves, "
-    "Separate Color/XYZ, Gamma, Bright/Contrast, Mix, Reroute and Value nodes; bake the height to an "
+    "Separate Color/XYZ, Gamma, Bright/Contrast, Mix, RGB to BW, Reroute and Value nodes; bake the height to an "
     "image, or pass height= an image or a node group (UV in, value out)"
 )
 
@@ -201,11 +202,7 @@ def _check_image(node, hint):
         raise ParallaxError(
             "from_displacement: the height texture {!r} has no image; pick one, {}".format(node.name, hint)
         )
-    if node.projection != "FLAT":
-        raise ParallaxError(
-            "from_displacement: the height texture {!r} uses {} projection; parallax traces a flat "
-            "projection on the UV: set it to Flat, {}".format(node.name, node.projection.title(), hint)
-        )
+    # Its projection and coordinates: layout.coordinates, as for a plain image height.
 
 
 def _check_not_animated(node, hint):

@@ -1,7 +1,7 @@
 """Reading what a material already has: its active Material Output, and the settings of a Displacement
 node that feeds it (for apply(from_displacement=True))."""
 
-from . import height_chain
+from . import height_chain, layout
 from .errors import ParallaxError
 
 
@@ -42,12 +42,9 @@ def from_displacement(tree):
     # The height source: an Image Texture, directly or through an RGB Separate Color (an image
     # height), or through scalar and colour nodes (a Chain: a generated height group; api/height_chain.py)
     src, channel, chain = height_chain.read_height(disp, hint)
-    vector = src.inputs["Vector"]
-    if vector.is_linked and vector.links[0].from_node.bl_idname not in ("ShaderNodeTexCoord", "ShaderNodeUVMap"):
-        raise ParallaxError(
-            "from_displacement: the height texture {!r} reads a transformed UV ({!r}); "
-            "parallax samples heights on the plain UV, {}".format(src.name, vector.links[0].from_node.name, hint)
-        )
+    coords = layout.coordinates(src)
+    if coords.problem:
+        raise ParallaxError("from_displacement: {}; {}".format(coords.problem, hint))
     settings = dict(
         height=src if chain is None else chain,
         channel=channel,
