@@ -206,7 +206,7 @@ def _render_uv(rig, mat):
     return px[..., :2].reshape(-1, 2), px[..., 3].reshape(-1) > 0.5
 
 
-@pytest.mark.parametrize("chain", ["ramp", "power", "separate_green"])
+@pytest.mark.parametrize("chain", ["ramp", "power", "map_range", "bw_map_range", "separate_green"])
 def test_parallax_on_a_chain_matches_numpy(rig, chain):
     image, rgba = _image("h_" + chain)
     mat = _material(image, chain, "trace_" + chain)
@@ -223,6 +223,41 @@ def test_parallax_on_a_chain_matches_numpy(rig, chain):
     moved = npx.texel_error(rig.uv[c], want.uv, (64, 64))
     assert moved.mean() > 0.5, "the relief must move the UVs for this check to mean anything"
     assert np.percentile(err, 99) < 0.02, npx.error_summary(err)
+
+
+def test_chain_behind_a_mapping_and_reroute_matches_numpy(rig):
+    """Node Wrangler's layout with a chain: UV > Mapping (scale 2, offset) > Reroute > the height
+    texture > Map Range > Displacement, the surface reading the same Reroute. The trace goes behind
+    the Mapping, the generated group samples the mapped vector, and the render matches numpy traced
+    in mapped space (the view's u and v parts scale with the Mapping)."""
+    image, rgba = _image("h_mapped")
+    mat = _material(image, "map_range", "mapped", emit_uv=False)
+    nt = mat.node_tree
+    mapping = nt.nodes.new("ShaderNodeMapping")
+    mapping.inputs["Scale"].default_value = (2.0, 2.0, 1.0)
+    mapping.inputs["Location"].default_value = (0.1, 0.3, 0.0)
+    reroute = nt.nodes.new("NodeReroute")
+    nt.links.new(nt.nodes["Texture Coordinate"].outputs["UV"], mapping.inputs["Vector"])
+    nt.links.new(mapping.outputs[0], reroute.inputs[0])
+    nt.links.new(reroute.outputs[0], nt.nodes["Height Map"].inputs["Vector"])
+    emit = nt.nodes.new("ShaderNodeEmission")
+    nt.links.new(reroute.outputs[0], emit.inputs["Color"])
+    nt.links.new(emit.outputs[0], nt.nodes["Material Output"].inputs["Surface"])
+    api.apply(mat, from_displacement=True, method="pom", layers=16)
+    assert api.parallax_node(mat).inputs["UV"].links[0].from_node == mapping
+    uv, covered = _render_uv(rig, mat)
+    c = rig.cover & covered
+    mapped = (rig.uv[c] * 2.0 + np.array([0.1, 0.3])).astype(np.float32)
+    view = geometry.plane_surface_view(rig.plane, rig.camera, rig.uv, "OBJECT")[c] * np.float32([2, 2, 1])
+    field = chain_numpy.ChainField(
+        height_chain.chain_of(bpy.data.node_groups[api.settings(mat)["height"]["group"]]), rgba
+    )
+    want = npx.trace("pom", mapped, view, field, DEPTH, layers=16, reference=1.0 - MIDLEVEL)
+    assert npx.texel_error(mapped, want.uv, (64, 64)).mean() > 0.5, "the relief must move the UVs"
+    err = npx.texel_error(uv[c], want.uv, (64, 64))
+    assert np.percentile(err, 99) < 0.02, npx.error_summary(err)
+    before_remove = nt.nodes["Height Map"].inputs["Vector"].links[0].from_node
+    assert before_remove in (reroute, mapping), before_remove.name  # the displacement keeps the mapped vector
 
 
 @pytest.mark.slow
@@ -333,3 +368,36 @@ def test_prediction_and_detection_see_the_chain(fresh):
     assert p.ok, p.reason
     group = bpy.data.node_groups[api.settings(mat)["height"]["group"]]
     assert prediction.quick_reason(group, [bpy.context.scene.camera]) == ""
+
+
+def test_batch_applies_a_chain_and_fails_what_it_cannot_follow(fresh, tmp_path):
+    """The batch command with no hints, as a pipeline runs it: the ramped height is applied (its chain
+    group saved in the output), the one mixing in a Noise Texture fails with the node named, and the
+    exit status says so."""
+    import json
+
+    import blendfiles
+    from test_batch import batch
+
+    blendfiles.scene_with_camera()
+    height = blendfiles.height_image(tmp_path, "chain_h", blendfiles.field(5))
+    ramped = blendfiles.with_displacement("Ramped", height, scenes.plane("Ramped"))
+    nt = ramped.node_tree
+    tex = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeTexImage")
+    nt.links.new(_ramp(nt, tex.outputs["Color"]), _displacement(ramped).inputs["Height"])
+    noisy = blendfiles.with_displacement("Noisy", height, scenes.plane("Noisy", location=(0, 0, -5)))
+    nt = noisy.node_tree
+    tex = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeTexImage")
+    mix = _math("ADD", 0.0)(nt, tex.outputs["Color"])
+    nt.links.new(nt.nodes.new("ShaderNodeTexNoise").outputs[0], mix.node.inputs[1])
+    nt.links.new(mix, _displacement(noisy).inputs["Height"])
+    path = blendfiles.save(tmp_path / "chains.blend")
+    code, err = batch(path, "--out", tmp_path / "out", "--layers", "8")
+    assert code == 1, err
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    got = {m["material"]: m for m in report["files"][0]["materials"]}
+    assert got["Ramped"]["status"] == "applied", got["Ramped"]
+    assert got["Noisy"]["status"] == "failed" and "'Noise Texture'" in got["Noisy"]["reason"], got["Noisy"]
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "out" / "chains.blend"), load_ui=False, use_scripts=False)
+    group = bpy.data.node_groups[api.settings(bpy.data.materials["Ramped"])["height"]["group"]]
+    assert height_chain.chain_of(group)["nodes"][-1]["type"] == "ShaderNodeValToRGB"
