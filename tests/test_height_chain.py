@@ -363,6 +363,11 @@ def test_prediction_and_detection_see_the_chain(fresh):
     plane.data.materials.append(mat)
     found = api.find_height(mat)
     assert (found.how, found.height.name) == ("displacement", "Height Map")
+    ramp = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeValToRGB")
+    assert found.through == [ramp.name] and found.settings == {"from_displacement": True}
+    from parallax_addon.ui import properties
+
+    assert properties.detect_height_image(mat) is None, "the panel must not apply the image without its ramp"
     api.apply(mat, from_displacement=True, method="pom", layers=8)
     p = api.predict_error(mat)
     assert p.ok, p.reason

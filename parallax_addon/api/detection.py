@@ -44,13 +44,15 @@ class HeightFound:
     `how` ("displacement", "bump", "image", "fallback", "none", "refused" or "ambiguous"), a `reason`
     when none, refused or ambiguous, the `candidates` (image names) rules 2-3 considered, and
     `settings`: the api keyword arguments that apply the height ({"from_displacement": True} or
-    {"height": ...})."""
+    {"height": ...}). `through`: for a Displacement height read through scalar nodes (ColorRamp, Math...:
+    api/height_chain.py), their names; the image alone is then not the height, from_displacement is."""
 
     height: object = None
     how: str = "none"
     reason: str = ""
     candidates: list = field(default_factory=list)
     settings: dict = field(default_factory=dict)
+    through: list = field(default_factory=list)
 
     @property
     def ok(self):
@@ -73,8 +75,10 @@ def find_height(material, fallback=None):
         except ParallaxError as err:
             refused = "its Displacement node has a height the add-on cannot take: {}".format(err)
         else:
-            height = getattr(taken["height"], "image_node", taken["height"])  # a chain: the image it reads
-            return HeightFound(height, "displacement", settings={"from_displacement": True})
+            chain = taken["height"] if hasattr(taken["height"], "image_node") else None  # through nodes
+            height = chain.image_node if chain is not None else taken["height"]
+            through = chain.names if chain is not None else []
+            return HeightFound(height, "displacement", settings={"from_displacement": True}, through=through)
     bumped = _unique([n for n in height_candidates(tree) if _uses(n) and _uses(n) <= {"ShaderNodeBump"}])
     candidates = bumped or _unique(height_candidates(tree))
     names = [node.image.name for node in candidates]

@@ -43,11 +43,13 @@ _WHAT_TO_DO = (
 
 class Chain:
     """A height chain found by read_height: `description` (plain data, see chain_numpy), the Image
-    Texture node it reads (`image_node`) and the generated group's name (`group_name`)."""
+    Texture node it reads (`image_node`), the names of the user's nodes it follows (`names`, nearest
+    the image first) and the generated group's name (`group_name`)."""
 
-    def __init__(self, description, image_node):
+    def __init__(self, description, image_node, names=()):
         self.description = description
         self.image_node = image_node
+        self.names = list(names)
         self.key = chain_groups.key_of(description)
 
     @property
@@ -101,7 +103,8 @@ def read_height(disp, hint):
         "nodes": reader.entries,
         "output": [index, from_socket.identifier, from_socket.type],
     }
-    return reader.image, "R", Chain(description, reader.image)
+    names = [n for n in sorted(reader.index, key=reader.index.get) if n != reader.image.name]
+    return reader.image, "R", Chain(description, reader.image, names)
 
 
 def constant_input(disp, name, hint):

@@ -73,7 +73,12 @@ def draw_settings(layout, context, material):
                 box.label(text="Using {}".format(detected.name), icon="INFO")
             else:  # the reason api.find_height gives (ambiguous candidates, a Displacement it cannot take...)
                 box.label(text="No height image found", icon="INFO")
-                reason = api.find_height(material).reason if material.node_tree is not None else ""
+                found = api.find_height(material) if material.node_tree is not None else None
+                reason = found.reason if found is not None else ""
+                if found is not None and found.through:  # a height through ColorRamp, Math... nodes
+                    reason = "The height goes through {}: use Parallax from Displacement".format(
+                        ", ".join(found.through)
+                    )
                 if reason:
                     box.label(text=reason[:120])
         box.prop(s, "channel")

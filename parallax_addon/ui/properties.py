@@ -223,6 +223,8 @@ def detect_height_image(material):
     if material.node_tree is None:
         return None
     found = api.find_height(material)
+    if found.through:  # the image alone is not the height: Parallax from Displacement traces the chain
+        return None
     height = found.height
     if isinstance(height, bpy.types.ShaderNodeTexImage):
         return height.image
