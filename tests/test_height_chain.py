@@ -206,7 +206,9 @@ def _render_uv(rig, mat):
     return px[..., :2].reshape(-1, 2), px[..., 3].reshape(-1) > 0.5
 
 
-@pytest.mark.parametrize("chain", ["ramp", "power", "map_range", "bw_map_range", "separate_green"])
+@pytest.mark.parametrize(
+    "chain", ["ramp", "multiply", "power", "map_range", "invert", "clamp", "separate_green", "bw_map_range"]
+)
 def test_parallax_on_a_chain_matches_numpy(rig, chain):
     image, rgba = _image("h_" + chain)
     mat = _material(image, chain, "trace_" + chain)
@@ -328,6 +330,8 @@ def test_scale_and_midlevel_from_value_nodes(fresh):
         ("ShaderNodeTexNoise", r"'Noise Texture'.*procedural texture"),
         ("ShaderNodeNewGeometry", r"'Geometry'.*per-object or per-point"),
         ("ShaderNodeAttribute", r"'Attribute'.*per-object or per-point"),
+        ("ShaderNodeTexCoord", r"'Texture Coordinate[.\d]*'.*coordinates, which change"),
+        ("group", r"'Group'.*node group: ungroup it"),
         ("second_texture", r"two textures, 'Height Map' and 'Second'"),
         ("driver", r"'Math' in the height chain is driven"),
     ],
@@ -342,12 +346,19 @@ def test_what_the_chain_cannot_follow_is_refused_by_name(fresh, insert, match):
         other.name = "Second"
         other.image = _image("h2")[0]
         nt.links.new(other.outputs["Color"], math.inputs[1])
+    elif insert == "group":
+        node = nt.nodes.new("ShaderNodeGroup")
+        node.node_tree = bpy.data.node_groups.new("Users Group", "ShaderNodeTree")
+        node.node_tree.interface.new_socket("Value", in_out="OUTPUT", socket_type="NodeSocketFloat")
+        nt.links.new(node.outputs[0], math.inputs[1])
     elif insert == "driver":
         fcurve = math.inputs[1].driver_add("default_value")
         fcurve.driver.expression = "0.5"
     else:
         node = nt.nodes.new(insert)
-        nt.links.new(node.outputs[1 if insert == "ShaderNodeNewGeometry" else 0], math.inputs[1])
+        nt.links.new(
+            node.outputs[1 if insert in ("ShaderNodeNewGeometry", "ShaderNodeTexCoord") else 0], math.inputs[1]
+        )
     before = api.snapshot(mat)
     with pytest.raises(api.ParallaxError, match=match):
         api.apply(mat, from_displacement=True)

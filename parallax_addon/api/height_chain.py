@@ -32,6 +32,19 @@ CHAIN_NODES = {
     "ShaderNodeRGBToBW",
 }
 _SEPARATE = {"Red": "R", "Green": "G", "Blue": "B"}
+_PER_POINT = {
+    "ShaderNodeNewGeometry",
+    "ShaderNodeObjectInfo",
+    "ShaderNodeAttribute",
+    "ShaderNodeVertexColor",
+    "ShaderNodeLightPath",
+    "ShaderNodeFresnel",
+    "ShaderNodeLayerWeight",
+    "ShaderNodeCameraData",
+    "ShaderNodeAmbientOcclusion",
+    "ShaderNodeParticleInfo",
+    "ShaderNodeHairInfo",
+}
 _BASE_PROPS = None  # the props every node has (name, location...): not part of what a node computes
 TABLE_SIZE = 257  # Cycles bakes ramps and curves to this many entries (measured: 256 is 1e-3 off a ramp)
 _WHAT_TO_DO = (
@@ -186,9 +199,11 @@ class _Reader:
 
 def _refusal(node, hint):
     kind = node.bl_idname
-    if kind.startswith("ShaderNodeTex"):
+    if kind in ("ShaderNodeTexCoord", "ShaderNodeUVMap", "ShaderNodeMapping", "ShaderNodeVectorMath"):
+        what = "coordinates, which change along the trace: the chain can only mirror constant inputs"
+    elif kind.startswith("ShaderNodeTex"):
         what = "a procedural texture, not an image: parallax needs the height as pixels"
-    elif kind in ("ShaderNodeNewGeometry", "ShaderNodeObjectInfo", "ShaderNodeAttribute", "ShaderNodeVertexColor"):
+    elif kind in _PER_POINT:
         what = "per-object or per-point data, which a height map cannot hold"
     elif kind == "ShaderNodeGroup":
         what = "a node group: ungroup it (Ctrl Alt G) so its nodes can be followed"
