@@ -43,7 +43,7 @@ def _material_or_message(cls, context, applied):
 
 
 def _has_height(cls, material):
-    if properties.height_of(material) is None:
+    if properties.height_of(material) is None and not properties.chain_height(material):
         cls.poll_message_set(
             "Material {!r} has no height source: pick a height image or node group in the Parallax panel".format(
                 material.name
@@ -86,7 +86,11 @@ class PARALLAX_OT_apply(bpy.types.Operator):
 
         def apply_all():
             for material in materials:
-                api.apply(material, **properties.api_kwargs(material))
+                if properties.chain_height(material):  # through ColorRamp, Math...: as batch, from the node
+                    api.apply(material, **properties.from_displacement_kwargs(material))
+                    properties.adopt_applied(material)
+                else:
+                    api.apply(material, **properties.api_kwargs(material))
                 done.append(material)
 
         def undo():  # all or nothing: a cancelled operator leaves no undo step
@@ -126,26 +130,9 @@ class PARALLAX_OT_from_displacement(bpy.types.Operator):
 
     def execute(self, context):
         material = properties.active_material(context)
-        s = material.parallax
-        keep = {
-            k: v
-            for k, v in properties.spec_kwargs(material).items()
-            if k
-            in (
-                "method",
-                "layers",
-                "adaptive",
-                "min_layers",
-                "max_layers",
-                "refine_steps",
-                "uv_map",
-                "shading_normal",
-                "curvature",
-            )
-        }
 
         def apply():
-            api.apply(material, from_displacement=True, clip_edges=s.clip_edges, rays=s.rays, **keep)
+            api.apply(material, **properties.from_displacement_kwargs(material))
             properties.adopt_applied(material)  # the panel now shows what was read from the node
 
         return _run(self, apply)

@@ -69,16 +69,14 @@ def draw_settings(layout, context, material):
         box.prop(s, "height_image")
         if s.height_image is None:
             detected = properties.detect_height_image(material)
+            through = properties.chain_height(material)
             if detected is not None:
                 box.label(text="Using {}".format(detected.name), icon="INFO")
+            elif through:  # Apply reads it from the Displacement node, as batch does
+                box.label(text="Using the Displacement height through {}".format(", ".join(through))[:120], icon="INFO")
             else:  # the reason api.find_height gives (ambiguous candidates, a Displacement it cannot take...)
                 box.label(text="No height image found", icon="INFO")
-                found = api.find_height(material) if material.node_tree is not None else None
-                reason = found.reason if found is not None else ""
-                if found is not None and found.through:  # a height through ColorRamp, Math... nodes
-                    reason = "The height goes through {}: use Parallax from Displacement".format(
-                        ", ".join(found.through)
-                    )
+                reason = api.find_height(material).reason if material.node_tree is not None else ""
                 if reason:
                     box.label(text=reason[:120])
         box.prop(s, "channel")

@@ -231,6 +231,37 @@ def detect_height_image(material):
     return height if isinstance(height, bpy.types.Image) else None
 
 
+def chain_height(material):
+    """The names of the scalar nodes (ColorRamp, Math...) the detected height goes through on its way to
+    the Displacement node, when the panel names no height of its own; else []. Apply then takes the
+    height from the Displacement node, as batch does (api.find_height's settings)."""
+    s = material.parallax
+    if s.height_source != "IMAGE" or s.height_image is not None or material.node_tree is None:
+        return []
+    return api.find_height(material).through
+
+
+FROM_DISPLACEMENT_KEEPS = (
+    "method",
+    "layers",
+    "adaptive",
+    "min_layers",
+    "max_layers",
+    "refine_steps",
+    "uv_map",
+    "shading_normal",
+    "curvature",
+)
+
+
+def from_displacement_kwargs(material):
+    """api.apply's keyword arguments for a height read from the Displacement node: the panel's trace
+    settings; height, units, scale and midlevel come from the node."""
+    s = material.parallax
+    keep = {k: v for k, v in spec_kwargs(material).items() if k in FROM_DISPLACEMENT_KEEPS}
+    return dict(keep, from_displacement=True, clip_edges=s.clip_edges, rays=s.rays)
+
+
 def height_of(material):
     """The height source the settings name (image or node group), else a detected height image, else the
     one the applied group reads; None if none is known."""

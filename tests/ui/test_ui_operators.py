@@ -362,6 +362,48 @@ def test_parallax_from_displacement_operator_adopts_the_node(scene):
     assert api.snapshot(mat) == before
 
 
+def _ramped_displacement(mat, image, name="Ramp"):
+    """image > ColorRamp > Displacement on the Material Output: a height through a scalar node."""
+    nt = mat.node_tree
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    ramp = nt.nodes.new("ShaderNodeValToRGB")
+    ramp.name = name
+    ramp.color_ramp.elements[0].position = 0.3
+    disp = nt.nodes.new("ShaderNodeDisplacement")
+    disp.inputs["Scale"].default_value = 0.04
+    nt.links.new(tex.outputs["Color"], ramp.inputs["Fac"])
+    nt.links.new(ramp.outputs["Color"], disp.inputs["Height"])
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    nt.links.new(disp.outputs[0], out.inputs["Displacement"])
+
+
+def test_apply_takes_a_height_through_scalar_nodes_as_batch_does(scene):
+    """The panel detects a height through a ColorRamp by the API's rule, says so, and Apply takes it from
+    the Displacement node (its generated chain group), as batch does with api.find_height's settings."""
+    mat, image = scene["mat"], scene["image"]
+    _ramped_displacement(mat, image)
+    twin = mat.copy()  # the batch path, on an identical material
+    before = api.snapshot(mat)
+    with override(scene):
+        labels = draw(panels.PARALLAX_PT_material, bpy.context).names("label")
+        assert "Using the Displacement height through Ramp" in labels, labels
+        assert properties.detect_height_image(mat) is None, "not the image alone: the ramp shapes it"
+        assert bpy.ops.parallax.apply.poll()
+        assert bpy.ops.parallax.apply() == {"FINISHED"}
+        assert api.snapshot(mat) != before
+        found = api.find_height(twin)
+        assert found.settings == {"from_displacement": True}
+        api.apply(twin, **found.settings)
+        ours, theirs = api.settings(mat), api.settings(twin)
+        assert ours["height"] == theirs["height"] and ours["height"]["group"].startswith("Height Chain")
+        assert (ours["units"], round(ours["scale"], 6)) == (theirs["units"], 0.04)
+        assert mat.parallax.height_group.name == ours["height"]["group"]
+        assert properties.pending_changes(mat) is False, "the panel shows what is applied"
+        assert bpy.ops.parallax.remove() == {"FINISHED"}
+    assert api.snapshot(mat) == before
+
+
 @pytest.mark.smoke
 def test_loop_setting_in_the_panel_and_update(scene):
     """The Loop control (layered methods only) starts from the version's default; switching it is a
