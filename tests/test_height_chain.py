@@ -306,6 +306,32 @@ def test_remove_restores_and_identical_chains_share_one_group(fresh):
     assert set(bpy.data.node_groups.keys()) == groups_before, "the generated groups are purged"
 
 
+def test_true_displacement_reads_the_chain_and_remove_is_exact(fresh):
+    """use_true_displacement drives the output by the chain's generated group (not the bare image), at
+    the traced UV; remove() with it still on puts back the user's Displacement, its chain and the
+    displacement method exactly, and purges the group."""
+    image, _ = _image()
+    plane = scenes.plane()
+    mat = _material(image, "invert")
+    plane.data.materials.append(mat)
+    before, method = api.snapshot(mat), mat.displacement_method
+    groups_before = set(bpy.data.node_groups.keys())
+    api.apply(mat, from_displacement=True, method="pom", layers=8)
+    group = bpy.data.node_groups[api.settings(mat)["height"]["group"]]
+    api.use_true_displacement(mat, True, dicing_rate=1.0)
+    nt = mat.node_tree
+    out = nt.nodes["Material Output"].inputs["Displacement"].links[0].from_node
+    assert out.name == "Parallax Displacement" and out.space == "OBJECT"
+    assert (out.inputs["Scale"].default_value, out.inputs["Midlevel"].default_value) == pytest.approx((DEPTH, MIDLEVEL))
+    readers = [n for n in nt.nodes if n.bl_idname == "ShaderNodeGroup" and n.node_tree == group]
+    assert len(readers) == 1 and readers[0].name.startswith("Parallax Displacement"), [n.name for n in readers]
+    assert readers[0].inputs[0].links[0].from_node == api.parallax_node(mat).inputs["UV"].links[0].from_node
+    assert plane.modifiers.get("Parallax Dicing") is not None
+    api.remove(mat)
+    assert api.snapshot(mat) == before and mat.displacement_method == method
+    assert not plane.modifiers and set(bpy.data.node_groups.keys()) == groups_before
+
+
 def test_scale_and_midlevel_from_value_nodes(fresh):
     image, _ = _image()
     mat = _material(image, "clamp")
