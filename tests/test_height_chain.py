@@ -332,6 +332,20 @@ def test_true_displacement_reads_the_chain_and_remove_is_exact(fresh):
     assert not plane.modifiers and set(bpy.data.node_groups.keys()) == groups_before
 
 
+def test_the_bare_image_of_a_chain_is_refused(fresh):
+    """height= the image a Displacement reads through a ColorRamp would drop the ramp silently: refused
+    with the way out, nothing changed; an image no chain reads is still taken."""
+    image, _ = _image()
+    mat = _material(image, "ramp")
+    before = api.snapshot(mat)
+    with pytest.raises(api.ParallaxError, match=r"reads 'h' through 'Color Ramp'.*from_displacement=True"):
+        api.apply(mat, height=image, units="OBJECT", scale=DEPTH)
+    assert api.snapshot(mat) == before
+    other, _ = _image("other")
+    api.apply(mat, height=other)
+    assert api.settings(mat)["height"]["image"] == "other"
+
+
 def test_scale_and_midlevel_from_value_nodes(fresh):
     image, _ = _image()
     mat = _material(image, "clamp")
@@ -415,7 +429,7 @@ def test_prediction_and_detection_see_the_chain(fresh):
 def test_batch_applies_a_chain_and_fails_what_it_cannot_follow(fresh, tmp_path):
     """The batch command with no hints, as a pipeline runs it: the ramped height is applied (its chain
     group saved in the output), the one mixing in a Noise Texture fails with the node named, and the
-    exit status says so."""
+    exit status says so; the failed material is saved as it was."""
     import json
 
     import blendfiles
@@ -433,6 +447,7 @@ def test_batch_applies_a_chain_and_fails_what_it_cannot_follow(fresh, tmp_path):
     mix = _math("ADD", 0.0)(nt, tex.outputs["Color"])
     nt.links.new(nt.nodes.new("ShaderNodeTexNoise").outputs[0], mix.node.inputs[1])
     nt.links.new(mix, _displacement(noisy).inputs["Height"])
+    untouched = api.snapshot(noisy)
     path = blendfiles.save(tmp_path / "chains.blend")
     code, err = batch(path, "--out", tmp_path / "out", "--layers", "8")
     assert code == 1, err
@@ -441,5 +456,6 @@ def test_batch_applies_a_chain_and_fails_what_it_cannot_follow(fresh, tmp_path):
     assert got["Ramped"]["status"] == "applied", got["Ramped"]
     assert got["Noisy"]["status"] == "failed" and "'Noise Texture'" in got["Noisy"]["reason"], got["Noisy"]
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "out" / "chains.blend"), load_ui=False, use_scripts=False)
+    assert api.snapshot(bpy.data.materials["Noisy"]) == untouched, "a failed material is left as it was"
     group = bpy.data.node_groups[api.settings(bpy.data.materials["Ramped"])["height"]["group"]]
     assert height_chain.chain_of(group)["nodes"][-1]["type"] == "ShaderNodeValToRGB"

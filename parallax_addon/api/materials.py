@@ -102,6 +102,8 @@ def apply(
         # The Displacement shaded the relief (Bump Only, Blender's default, or Both): keep a look of it.
         if material.displacement_method in ("BUMP", "BOTH") and options.get("shading_normal") is None:
             options["shading_normal"] = True
+    else:
+        _check_chain_kept(tree, height)
     scale = depth_scale(scale)
     reference = reference_plane(reference, midlevel, 0.0)
     texture = _height_texture(tree, height)
@@ -585,6 +587,21 @@ def _height_texture(tree, height):
         return ("ShaderNodeDisplacement" in feeds or "ShaderNodeBump" in feeds, bool(feeds))
 
     return max(textures, key=rank)
+
+
+def _check_chain_kept(tree, height):
+    """height= the image a Displacement node reads through a ColorRamp, Math...: tracing the bare image
+    would silently drop them (issue 17), so it is refused with the way to keep them."""
+    image = _image_of(height)
+    through = reading.chain_bypassed(tree, image)
+    if through:
+        raise ParallaxError(
+            "the Displacement node reads {!r} through {}, which shape the height; height={!r} alone would "
+            "trace the image without them: pass from_displacement=True (the chain is traced too; in "
+            "batch and library leave --height out), or height= a node group (UV in, value out)".format(
+                image.name, ", ".join(map(repr, through)), image.name
+            )
+        )
 
 
 def _image_of(height):

@@ -53,3 +53,16 @@ def from_displacement(tree):
         midlevel=values["Midlevel"],
     )
     return settings, sock.links[0]
+
+
+def chain_bypassed(tree, image):
+    """The names of the scalar nodes (ColorRamp, Math...) through which the output's Displacement node
+    reads `image`, or []: then height=`image` alone would drop them (apply refuses it). Reads only."""
+    if image is None or not has_displacement_node(tree):
+        return []
+    try:
+        taken, _link = from_displacement(tree)
+    except ParallaxError:  # a height the add-on cannot take: not a chain on this image
+        return []
+    chain = taken["height"]
+    return chain.names if isinstance(chain, height_chain.Chain) and chain.image_node.image == image else []
