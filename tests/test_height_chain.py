@@ -374,6 +374,7 @@ def test_scale_and_midlevel_from_value_nodes(fresh):
         ("group", r"'Group'.*node group: ungroup it"),
         ("second_texture", r"two textures, 'Height Map' and 'Second'"),
         ("driver", r"'Math' in the height chain is driven"),
+        ("udim", r"reads 'h_udim', a UDIM: parallax follows scalar nodes only on a still image"),
     ],
 )
 def test_what_the_chain_cannot_follow_is_refused_by_name(fresh, insert, match):
@@ -391,6 +392,8 @@ def test_what_the_chain_cannot_follow_is_refused_by_name(fresh, insert, match):
         node.node_tree = bpy.data.node_groups.new("Users Group", "ShaderNodeTree")
         node.node_tree.interface.new_socket("Value", in_out="OUTPUT", socket_type="NodeSocketFloat")
         nt.links.new(node.outputs[0], math.inputs[1])
+    elif insert == "udim":
+        nt.nodes["Height Map"].image = bpy.data.images.new("h_udim", 8, 8, tiled=True)
     elif insert == "driver":
         fcurve = math.inputs[1].driver_add("default_value")
         fcurve.driver.expression = "0.5"

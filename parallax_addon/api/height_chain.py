@@ -192,6 +192,13 @@ class _Reader:
                 "one height map: bake the combination to one image, {}".format(self.image.name, node.name, self.hint)
             )
         _check_image(node, self.hint)
+        kind = {"TILED": "a UDIM", "SEQUENCE": "an image sequence", "MOVIE": "a movie"}.get(node.image.source)
+        if kind is not None:  # the generated group reads one still image (its tiles and frames are not mirrored)
+            raise ParallaxError(
+                "from_displacement: the height chain reads {!r}, {}: parallax follows scalar nodes only on a "
+                "still image; bake the chain to an image, or link the image to the Displacement node directly, "
+                "{}".format(node.image.name, kind, self.hint)
+            )
         self.image = node
         props = {"interpolation": node.interpolation, "extension": node.extension, "projection": node.projection}
         return {"type": "ShaderNodeTexImage", "props": props, "inputs": {}}
