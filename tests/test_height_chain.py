@@ -346,6 +346,27 @@ def test_the_bare_image_of_a_chain_is_refused(fresh):
     assert api.settings(mat)["height"]["image"] == "other"
 
 
+def test_a_bump_of_the_chain_gives_way_to_the_relief_normal(fresh):
+    """The ramped height also feeds a Bump into the shader's Normal (a common layout): the Bump gives way
+    to the group's Normal output, which reads the chain; remove() relinks it."""
+    image, _ = _image()
+    mat = _material(image, "ramp", emit_uv=False)
+    nt = mat.node_tree
+    ramp = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeValToRGB")
+    bump, bsdf = nt.nodes.new("ShaderNodeBump"), nt.nodes.new("ShaderNodeBsdfPrincipled")
+    nt.links.new(ramp.outputs["Color"], bump.inputs["Height"])
+    nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    nt.links.new(bsdf.outputs[0], nt.nodes["Material Output"].inputs["Surface"])
+    before = api.snapshot(mat)
+    api.apply(mat, **api.find_height(mat).settings)
+    s = api.settings(mat)
+    assert s["replaced_bumps"] == [bump.name] and s["shading_normal"], s["replaced_bumps"]
+    assert s["height"]["group"].startswith("Height Chain")
+    assert bsdf.inputs["Normal"].links[0].from_node == api.parallax_node(mat)
+    api.remove(mat)
+    assert api.snapshot(mat) == before
+
+
 def test_scale_and_midlevel_from_value_nodes(fresh):
     image, _ = _image()
     mat = _material(image, "clamp")
