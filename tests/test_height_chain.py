@@ -227,6 +227,33 @@ def test_parallax_on_a_chain_matches_numpy(rig, chain):
     assert np.percentile(err, 99) < 0.02, npx.error_summary(err)
 
 
+def test_a_chain_into_a_bump_alone_is_the_height_and_matches_numpy(rig):
+    """No Displacement: the Map Range chain feeds a Bump. Detection takes the chain (not the bare image),
+    the Bump gives way to the relief's normal, and the traced UVs match numpy on the chain's heights."""
+    image, rgba = _image("h_bump")
+    mat = _material(image, "map_range", "bump_only")
+    nt = mat.node_tree
+    disp = _displacement(mat)
+    chain_out = disp.inputs["Height"].links[0].from_socket
+    nt.nodes.remove(disp)
+    bump, bsdf = nt.nodes.new("ShaderNodeBump"), nt.nodes.new("ShaderNodeBsdfPrincipled")
+    nt.links.new(chain_out, bump.inputs["Height"])
+    nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    found = api.find_height(mat)
+    assert (found.how, found.through) == ("bump", [chain_out.node.name]), (found.how, found.through)
+    api.apply(mat, **found.settings, method="pom", layers=16, units="OBJECT", scale=DEPTH, midlevel=MIDLEVEL)
+    s = api.settings(mat)
+    assert s["height"]["group"].startswith("Height Chain (h_bump)") and s["replaced_bumps"] == [bump.name]
+    uv, covered = _render_uv(rig, mat)
+    c = rig.cover & covered
+    view = geometry.plane_surface_view(rig.plane, rig.camera, rig.uv, "OBJECT")
+    field = chain_numpy.ChainField(height_chain.chain_of(bpy.data.node_groups[s["height"]["group"]]), rgba)
+    want = npx.trace("pom", rig.uv[c], view[c], field, DEPTH, layers=16, reference=1.0 - MIDLEVEL)
+    assert npx.texel_error(rig.uv[c], want.uv, (64, 64)).mean() > 0.5, "the relief must move the UVs"
+    err = npx.texel_error(uv[c], want.uv, (64, 64))
+    assert np.percentile(err, 99) < 0.02, npx.error_summary(err)
+
+
 def test_chain_behind_a_mapping_and_reroute_matches_numpy(rig):
     """Node Wrangler's layout with a chain: UV > Mapping (scale 2, offset) > Reroute > the height
     texture > Map Range > Displacement, the surface reading the same Reroute. The trace goes behind

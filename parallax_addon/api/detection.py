@@ -5,7 +5,8 @@ The rule, in order:
    midlevel are taken (apply(from_displacement=True)). When the add-on cannot read it (a procedural
    height, coordinates it cannot trace...), the material has a height all the same: `how` is "refused"
    with the reason, and commands report it failed, never skipped.
-2. Else the one image whose texture feeds a Bump node's Height (through Reroutes and scalar nodes).
+2. Else the one image whose texture feeds a Bump node's Height (through Reroutes and scalar nodes: a
+   chain the add-on can follow is the height, api/height_chain.py).
 3. Else the one Non-Color image, in Image Textures, whose outputs feed nothing, or only Bump and
    Displacement heights. A texture that feeds a shader or a Normal Map (albedo, roughness, metallic,
    AO, normal...) is never a height, nor is an unlinked one named like those maps. Two or more such
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 
 import bpy
 
-from . import reading, record
+from . import height_chain, reading, record
 from .errors import ParallaxError
 
 # Words of image names that say what a map is (split at anything not a letter or digit, and at case changes).
@@ -92,6 +93,9 @@ def find_height(material, fallback=None):
         return HeightFound(how="refused", reason=refused, candidates=names)
     if len(candidates) == 1:
         how = "bump" if bumped else "image"
+        chain = _bump_chain(tree, candidates[0]) if bumped else None
+        if chain is not None:  # the Bump shows the image through a ColorRamp, Math...: trace that
+            return HeightFound(candidates[0], how, candidates=names, settings={"height": chain}, through=chain.names)
         return HeightFound(candidates[0], how, candidates=names, settings={"height": candidates[0]})
     if candidates:
         return HeightFound(
@@ -104,6 +108,24 @@ def find_height(material, fallback=None):
         reason="no Displacement node, no Bump of an image and no Non-Color image texture that only a height "
         "could be; pass a height image (--height NAME, or height= in the api)"
     )
+
+
+def _bump_chain(tree, texture):
+    """The height chain (api/height_chain.py) through which the first Bump (by name) that reads
+    `texture` reads it, or None: read directly or through a Separate Color, or through nodes the chain
+    cannot follow (a noise mixed in...), the image alone is the height, as before chains were read."""
+    bumps = sorted(
+        (n for n in tree.nodes if n.bl_idname == "ShaderNodeBump" and not n.mute and n.inputs["Height"].is_linked),
+        key=lambda n: n.name,
+    )
+    for bump in bumps:
+        try:
+            node, _channel, chain = height_chain.read_height(bump, "")
+        except ParallaxError:
+            continue
+        if node == texture:
+            return chain
+    return None
 
 
 def height_candidates(tree):

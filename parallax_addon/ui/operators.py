@@ -86,8 +86,8 @@ class PARALLAX_OT_apply(bpy.types.Operator):
 
         def apply_all():
             for material in materials:
-                if properties.chain_height(material):  # through ColorRamp, Math...: as batch, from the node
-                    api.apply(material, **properties.from_displacement_kwargs(material))
+                if properties.chain_height(material):  # through ColorRamp, Math...: as batch does
+                    api.apply(material, **properties.chain_kwargs(material))
                     properties.adopt_applied(material)
                 else:
                     api.apply(material, **properties.api_kwargs(material))

@@ -72,8 +72,8 @@ def draw_settings(layout, context, material):
             through = properties.chain_height(material)
             if detected is not None:
                 box.label(text="Using {}".format(detected.name), icon="INFO")
-            elif through:  # Apply reads it from the Displacement node, as batch does
-                box.label(text="Using the Displacement height through {}".format(", ".join(through))[:120], icon="INFO")
+            elif through:  # Apply traces that chain, as batch does
+                box.label(text="Using the height through {}".format(", ".join(through))[:120], icon="INFO")
             else:  # the reason api.find_height gives (ambiguous candidates, a Displacement it cannot take...)
                 box.label(text="No height image found", icon="INFO")
                 reason = api.find_height(material).reason if material.node_tree is not None else ""

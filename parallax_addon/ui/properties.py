@@ -233,8 +233,8 @@ def detect_height_image(material):
 
 def chain_height(material):
     """The names of the scalar nodes (ColorRamp, Math...) the detected height goes through on its way to
-    the Displacement node, when the panel names no height of its own; else []. Apply then takes the
-    height from the Displacement node, as batch does (api.find_height's settings)."""
+    the Displacement (or Bump) node, when the panel names no height of its own; else []. Apply then
+    takes that chain, as batch does (chain_kwargs: api.find_height's settings)."""
     s = material.parallax
     if s.height_source != "IMAGE" or s.height_image is not None or material.node_tree is None:
         return []
@@ -260,6 +260,15 @@ def from_displacement_kwargs(material):
     s = material.parallax
     keep = {k: v for k, v in spec_kwargs(material).items() if k in FROM_DISPLACEMENT_KEEPS}
     return dict(keep, from_displacement=True, clip_edges=s.clip_edges, rays=s.rays)
+
+
+def chain_kwargs(material):
+    """api.apply's keyword arguments for a detected height chain: from the Displacement node, or (a
+    Bump's chain) the chain with the panel's own settings."""
+    settings = api.find_height(material).settings
+    if settings.get("from_displacement"):
+        return from_displacement_kwargs(material)
+    return dict(api_kwargs(material), **settings)
 
 
 def height_of(material):

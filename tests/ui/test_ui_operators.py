@@ -387,7 +387,7 @@ def test_apply_takes_a_height_through_scalar_nodes_as_batch_does(scene):
     before = api.snapshot(mat)
     with override(scene):
         labels = draw(panels.PARALLAX_PT_material, bpy.context).names("label")
-        assert "Using the Displacement height through Ramp" in labels, labels
+        assert "Using the height through Ramp" in labels, labels
         assert properties.detect_height_image(mat) is None, "not the image alone: the ramp shapes it"
         assert bpy.ops.parallax.apply.poll()
         assert bpy.ops.parallax.apply() == {"FINISHED"}
