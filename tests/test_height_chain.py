@@ -479,8 +479,8 @@ def test_prediction_and_detection_see_the_chain(fresh):
 
 def test_batch_applies_a_chain_and_fails_what_it_cannot_follow(fresh, tmp_path):
     """The batch command with no hints, as a pipeline runs it: the ramped height is applied (its chain
-    group saved in the output), the one mixing in a Noise Texture fails with the node named, and the
-    exit status says so; the failed material is saved as it was."""
+    group saved in the output), so is a ramp feeding a Bump alone, the one mixing in a Noise Texture
+    fails with the node named, and the exit status says so; the failed material is saved as it was."""
     import json
 
     import blendfiles
@@ -498,6 +498,13 @@ def test_batch_applies_a_chain_and_fails_what_it_cannot_follow(fresh, tmp_path):
     mix = _math("ADD", 0.0)(nt, tex.outputs["Color"])
     nt.links.new(nt.nodes.new("ShaderNodeTexNoise").outputs[0], mix.node.inputs[1])
     nt.links.new(mix, _displacement(noisy).inputs["Height"])
+    bumped = blendfiles.material("Bumped", scenes.plane("Bumped", location=(0, 0, -10)))
+    nt = bumped.node_tree
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = height
+    bump = nt.nodes.new("ShaderNodeBump")
+    nt.links.new(_ramp(nt, tex.outputs["Color"]), bump.inputs["Height"])
+    nt.links.new(bump.outputs["Normal"], nt.nodes["Principled BSDF"].inputs["Normal"])
     untouched = api.snapshot(noisy)
     path = blendfiles.save(tmp_path / "chains.blend")
     code, err = batch(path, "--out", tmp_path / "out", "--layers", "8")
@@ -505,6 +512,7 @@ def test_batch_applies_a_chain_and_fails_what_it_cannot_follow(fresh, tmp_path):
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     got = {m["material"]: m for m in report["files"][0]["materials"]}
     assert got["Ramped"]["status"] == "applied", got["Ramped"]
+    assert got["Bumped"]["status"] == "applied" and got["Bumped"]["settings"]["height"].startswith("Height Chain")
     assert got["Noisy"]["status"] == "failed" and "'Noise Texture'" in got["Noisy"]["reason"], got["Noisy"]
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "out" / "chains.blend"), load_ui=False, use_scripts=False)
     assert api.snapshot(bpy.data.materials["Noisy"]) == untouched, "a failed material is left as it was"
