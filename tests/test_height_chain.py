@@ -326,6 +326,8 @@ def test_remove_restores_and_identical_chains_share_one_group(fresh):
     assert len(chains) == 1, [g.name for g in chains]
     # the user's height texture stays on the untraced UV (for true displacement), not the group's
     assert a.node_tree.nodes["Height Map"].inputs["Vector"].links[0].from_node != api.parallax_node(a)
+    api.update(a, layers=12, method="relief")  # a rebuild keeps the chain group as the height
+    assert (api.settings(a)["height"]["group"], api.settings(a)["layers"]) == (chains[0].name, 12)
     api.remove(a)
     assert api.snapshot(a) == before
     assert chains[0].name in bpy.data.node_groups, "b still uses it"
