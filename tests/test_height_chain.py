@@ -514,6 +514,7 @@ def test_batch_applies_a_chain_and_fails_what_it_cannot_follow(fresh, tmp_path):
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     got = {m["material"]: m for m in report["files"][0]["materials"]}
     assert got["Ramped"]["status"] == "applied", got["Ramped"]
+    assert got["Ramped"]["reason"].endswith("height from its Displacement node through Color Ramp"), got["Ramped"]
     assert got["Bumped"]["status"] == "applied" and got["Bumped"]["settings"]["height"].startswith("Height Chain")
     assert got["Noisy"]["status"] == "failed" and "'Noise Texture'" in got["Noisy"]["reason"], got["Noisy"]
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "out" / "chains.blend"), load_ui=False, use_scripts=False)

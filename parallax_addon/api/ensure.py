@@ -6,7 +6,7 @@ import dataclasses
 import math
 
 from .._deps import node_groups
-from . import materials, record
+from . import height_chain, materials, record
 from .errors import ParallaxError
 
 # Settings that are values on the group node (or clip nodes, the material's outputs, or the shadow's
@@ -48,7 +48,7 @@ def apply_or_update(material, **settings):
         spec = node_groups.spec_of(node.node_tree)
         source = spec.height.image or spec.height.group
         how = "its Displacement node" if settings.get("from_displacement") else repr(source)
-        reason = "{}, height from {}".format(node.node_tree.name, how)
+        reason = "{}, height from {}{}".format(node.node_tree.name, how, height_chain.through(spec.height.group))
         if later:
             reason += "; {} as given, not the node's".format(", ".join(sorted(later)))
         return "applied", reason

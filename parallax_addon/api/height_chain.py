@@ -82,6 +82,16 @@ def chain_of(tree):
     return chain_groups.description_of(tree)
 
 
+def through(group_name):
+    """through Color Ramp, Math" for a generated chain group (what the reports say), else ""."""
+    chain = chain_of(bpy.data.node_groups.get(group_name)) if group_name else None
+    if chain is None:
+        return ""
+    kinds = [n["type"] for n in chain["nodes"] if n["type"] not in ("ShaderNodeTexImage", "ShaderNodeValue")]
+    labels = [getattr(bpy.types, k).bl_rna.name for k in kinds if hasattr(bpy.types, k)]
+    return " through {}".format(", ".join(labels)) if labels else ""
+
+
 def chain_image(tree):
     """The Image a generated chain group reads, or None."""
     return next((n.image for n in tree.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image), None)
