@@ -597,8 +597,8 @@ def _check_chain_kept(tree, height):
     if through:
         raise ParallaxError(
             "the Displacement node reads {!r} through {}, which shape the height; height={!r} alone would "
-            "trace the image without them: pass from_displacement=True (the chain is traced too; in "
-            "batch and library leave --height out), or height= a node group (UV in, value out)".format(
+            "trace the image without them: pass from_displacement=True (the chain is traced too; in the "
+            "panel leave Height Image empty), or height= a node group (UV in, value out)".format(
                 image.name, ", ".join(map(repr, through)), image.name
             )
         )
