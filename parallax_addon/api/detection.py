@@ -46,8 +46,9 @@ class HeightFound:
     `how` ("displacement", "bump", "image", "fallback", "none", "refused" or "ambiguous"), a `reason`
     when none, refused or ambiguous, the `candidates` (image names) rules 2-3 considered, and
     `settings`: the api keyword arguments that apply the height ({"from_displacement": True} or
-    {"height": ...}). `through`: for a Displacement height read through scalar nodes (ColorRamp, Math...:
-    api/height_chain.py), their names; the image alone is then not the height, from_displacement is."""
+    {"height": ...}). `through`: for a height read through scalar nodes (ColorRamp, Math...: api/height_chain.py)
+    by the Displacement or Bump node, their names; the image alone is then not the height, `settings`
+    (from_displacement, or height= the chain) is."""
 
     height: object = None
     how: str = "none"
