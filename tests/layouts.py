@@ -540,6 +540,11 @@ def _chain(kind):
             node = tree.nodes.new("ShaderNodeInvert")
             tree.links.new(sock, node.inputs["Color"])
             return node.outputs["Color"], node
+        elif kind == "procedural":  # detail noise added onto the map: no height image holds it
+            node = tree.nodes.new("ShaderNodeMath")
+            node.operation = "ADD"
+            noise = tree.nodes.new("ShaderNodeTexNoise")
+            tree.links.new(noise.outputs["Fac"], node.inputs[1])
         elif kind == "separate":  # a packed map's channel (Poly Haven's ARM, a height in R)
             node = tree.nodes.new("ShaderNodeSeparateColor")
             tree.links.new(sock, node.inputs["Color"])
@@ -680,6 +685,7 @@ CHAIN_WORDS = {
     "invert": ("invert",),
     "clamp": ("clamp",),
     "separate": ("separate",),
+    "procedural": ("noise",),
 }
 
 BUILDERS = {

@@ -43,7 +43,6 @@ RATIO = 0.5
 # fails until then, in either direction: no xfail hides a pass). Applied rows are rendered.
 APPLIED = ("applied", None, "traced")
 NOT_UV = r"coordinates, which have no UV map to trace; give the textures a UV map"
-CHAIN = r"the Displacement node's Height does not come from an Image Texture"
 EXPECTED = {
     "control": APPLIED,
     "node_wrangler": APPLIED,
@@ -75,11 +74,12 @@ EXPECTED = {
     "reflection": ("failed", r"'Texture Coordinate' > Reflection, and it is no surface parameterisation", "refused"),
     "vector_math": ("failed", r"'Vector Math(\.\d+)?' > Vector, and its second operand is linked", "refused"),
     "no_height": ("skipped", r"^no Displacement node", "no height at all"),
-    "height_ramp": ("failed", CHAIN, "flip: heightchain branch"),
-    "height_math": ("failed", CHAIN, "flip: heightchain branch"),
-    "height_map_range": ("failed", CHAIN, "flip: heightchain branch"),
-    "height_invert": ("failed", CHAIN, "flip: heightchain branch"),
-    "height_clamp": ("failed", CHAIN, "flip: heightchain branch"),
+    "height_ramp": ("applied", r"through Color Ramp$", "traced as a generated height group"),
+    "height_math": ("applied", r"through Math$", "traced as a generated height group"),
+    "height_map_range": ("applied", r"through Map Range$", "traced as a generated height group"),
+    "height_invert": ("applied", r"through Invert Color$", "traced as a generated height group"),
+    "height_clamp": ("applied", r"through Clamp$", "traced as a generated height group"),
+    "height_procedural": ("failed", r"reads 'Noise Texture' \(Noise Texture\), a procedural texture", "refused"),
     "height_separate": ("applied", None, "a channel through Separate Color is read as the height"),
     "file:gray_rocks_1k": APPLIED,
     "file:sand_01_1k": APPLIED,
