@@ -298,17 +298,26 @@ def test_real_file_through_batch(path, fresh, tmp_path):
         check_true_displacement(entry["output"], name, tmp_path, got["keep"])
 
 
-@pytest.mark.parametrize("image", ["nw_bricks_disp_1k.exr", "nw_bricks_ao_1k.png"])
-def test_height_option_on_node_wrangler(image, fresh, tmp_path):
-    """`--height` is for materials detection finds no height in: on a Node Wrangler file the
-    Displacement node's height wins (also over an image that is no height), and the Displacement is
-    unlinked in Bump mode, as without the option (linked, its bump would shade the flat UV's relief)."""
-    layout = layouts.build("node_wrangler", tmp_path / "maps", resolution=RES)
-    path = layouts.save(tmp_path / "nw.blend")
+@pytest.mark.parametrize(
+    "name, image",
+    [
+        ("node_wrangler", "nw_bricks_disp_1k.exr"),
+        ("node_wrangler", "nw_bricks_ao_1k.png"),
+        ("height_ramp", "ctl_disp_1k.exr"),  # the issue's "--height ignores the ramp"
+    ],
+)
+def test_height_option_leaves_no_displacement_linked(name, image, fresh, tmp_path):
+    """`--height` is for materials detection finds no height in: on a Node Wrangler file (or a height
+    through a Color Ramp) the Displacement node's height wins (also over an image that is no height),
+    and the Displacement is unlinked in Bump mode, as without the option (linked, its bump would shade
+    the flat UV's relief)."""
+    layout = layouts.build(name, tmp_path / "maps", resolution=RES)
+    path = layouts.save(tmp_path / (name + ".blend"))
     code, entry = run_batch(path, tmp_path / "out", "--height", image)
     row = entry["materials"][0]
     assert (code, row["status"], row["height_found"]) == (0, "applied", "displacement"), row
-    assert row["settings"]["height"] == "nw_bricks_disp_1k.exr"
+    if name == "node_wrangler":
+        assert row["settings"]["height"] == "nw_bricks_disp_1k.exr"
     real_renders.open_file(entry["output"])
     material = bpy.data.materials[layout.material]
     assert material.displacement_method == "BUMP"
