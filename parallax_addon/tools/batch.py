@@ -366,8 +366,8 @@ class Batch:
             result["reason"] += "; traced on {}".format(applied["vector"])
         if applied["replaced_bumps"]:
             result["replaced_bumps"] = applied["replaced_bumps"]
-            result["reason"] += "; Bump {} gave way to the relief's normal (--bumps KEEP keeps them)".format(
-                ", ".join(applied["replaced_bumps"])
+            result["reason"] += "; Bump node(s) {} gave way to the relief's normal (--bumps KEEP keeps them)".format(
+                ", ".join(repr(n) for n in applied["replaced_bumps"])
             )
         if applied["other_coordinates"]:
             result["other_coordinates"] = applied["other_coordinates"]
