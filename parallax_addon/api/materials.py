@@ -63,9 +63,10 @@ def apply(
     reference = 1 - midlevel.
 
     from_displacement=True takes height, channel, units, scale and midlevel from the Displacement node
-    that feeds the Material Output (its Height read from an Image Texture, directly or through a
-    Separate Color), and unlinks it from the output (remove() links it back): the material then shows
-    with parallax the relief it showed with displacement. use_true_displacement() switches back.
+    that feeds the Material Output (its Height read from an Image Texture, directly, through a
+    Separate Color, or through scalar and colour nodes: api/height_chain.py), and unlinks it from the
+    output (remove() links it back): the material then shows with parallax the relief it showed with
+    displacement. use_true_displacement() switches back.
 
     rays: which rays trace the relief. "ALL"; "CAMERA" (every other ray sees the surface flat);
     "CAMERA_GLOSSY" (camera, glossy and transmission rays trace; diffuse bounces and shadow rays see it
@@ -101,6 +102,8 @@ def apply(
         # The Displacement shaded the relief (Bump Only, Blender's default, or Both): keep a look of it.
         if material.displacement_method in ("BUMP", "BOTH") and options.get("shading_normal") is None:
             options["shading_normal"] = True
+    else:
+        _check_chain_kept(tree, height)
     scale = depth_scale(scale)
     reference = reference_plane(reference, midlevel, 0.0)
     texture = _height_texture(tree, height)
@@ -571,6 +574,7 @@ def _height_texture(tree, height):
     """The Image Texture of `tree` that reads the height: the node given, else the one with the height
     image that feeds the most (a Displacement or Bump first), else None (a node group, or an image no
     texture of the tree shows: the plain UV is traced)."""
+    height = getattr(height, "image_node", height)  # a height chain (api/height_chain.py): its texture
     if isinstance(height, bpy.types.ShaderNodeTexImage):
         return height if height.id_data == tree else None
     if not isinstance(height, bpy.types.Image):
@@ -586,7 +590,23 @@ def _height_texture(tree, height):
     return max(textures, key=rank)
 
 
+def _check_chain_kept(tree, height):
+    """height= the image a Displacement node reads through a ColorRamp, Math...: tracing the bare image
+    would silently drop them (issue 17), so it is refused with the way to keep them."""
+    image = _image_of(height)
+    through = reading.chain_bypassed(tree, image)
+    if through:
+        raise ParallaxError(
+            "the Displacement node reads {!r} through {}, which shape the height; height={!r} alone would "
+            "trace the image without them: pass from_displacement=True (the chain is traced too; in the "
+            "panel leave Height Image empty), or height= a node group (UV in, value out)".format(
+                image.name, ", ".join(map(repr, through)), image.name
+            )
+        )
+
+
 def _image_of(height):
+    height = getattr(height, "image_node", height)  # a height chain: the image it reads
     if isinstance(height, bpy.types.ShaderNodeTexImage):
         return height.image
     return height if isinstance(height, bpy.types.Image) else None
