@@ -23,7 +23,7 @@ import time
 import bpy
 import numpy as np
 
-from .. import api, render, scenes
+from .. import api, max_mip, render, scenes
 from .. import numpy_parallax as npx
 from .._deps import node_groups
 from . import geometry, setups
@@ -426,13 +426,16 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
         label = config_label(method, layers, refine, flags)
         if len(loops) > 1 and method in node_groups.spec.STEPPED and "C" not in flags:
             label += " " + loop.lower()  # a run of both loops: 'pom 16 zone', 'pom 16 unroll'
+        if method == "maxmip" and max_mip.check_size(*size):  # its pyramid needs a power-of-two map
+            log(f"  {scene_def.name}  {name}  {label}: skipped, {max_mip.check_size(*size)}")
+            continue
         setups.use_group_normal(mat, normal)
         t0 = time.perf_counter()
         api.update(
             mat,
             method=method,
             layers=layers,
-            refine_steps=refine if method in ("relief", "secant") else None,
+            refine_steps=refine if method in node_groups.spec.REFINE_COUNTED else None,
             curvature="C" in flags,
             shadow=shadow_mode_of(flags),
             shadow_steps=shadow_steps or None,
