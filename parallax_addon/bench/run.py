@@ -427,7 +427,7 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
         if len(loops) > 1 and method in node_groups.spec.STEPPED and "C" not in flags:
             label += " " + loop.lower()  # a run of both loops: 'pom 16 zone', 'pom 16 unroll'
         if method == "maxmip" and max_mip.check_size(*size):  # its pyramid needs a power-of-two map
-            log(f"  {scene_def.name}  {name}  {label}: skipped, {max_mip.check_size(*size)}")
+            print(f"  {scene_def.name}  {name}  {label}: skipped, {max_mip.check_size(*size)}", flush=True)
             continue
         setups.use_group_normal(mat, normal)
         t0 = time.perf_counter()
