@@ -150,3 +150,22 @@ def test_bench_names_a_missing_height_map_and_exits_2(tmp_path, mode):
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert "nosuchmap" in proc.stderr and "bundled: bricks, toybox" in proc.stderr
     assert not (tmp_path / "bench.csv").exists()
+
+
+def test_bench_runs_max_mip_and_skips_it_on_a_map_that_is_not_a_power_of_two(tmp_path):
+    import numpy as np
+
+    from parallax_addon import scenes
+
+    scenes.reset()
+    odd = scenes.float_image("odd_height", np.random.default_rng(1).random((48, 64)))
+    odd.filepath_raw, odd.file_format = str(tmp_path / "odd_height.png"), "PNG"
+    odd.save()
+    configs = ("--config", "maxmip 8+3", "--config", "pom 16", "--scene", "closeup", "--no-eevee")
+    log = _run("--quick", "--height", "bricks", "--height", str(tmp_path / "odd_height.png"), *configs, out=tmp_path)
+    assert "odd  maxmip 8+3: skipped, the height (48 px) is not a power of two" in log, log
+    with open(tmp_path / "bench.csv") as f:
+        rows = {(r["height"], r["config"]): r for r in csv.DictReader(f)}
+    assert ("odd", "maxmip 8+3") not in rows and ("odd", "pom 16") in rows
+    mm = rows[("bricks", "maxmip 8+3")]
+    assert int(mm["reads"]) == 16 and float(mm["uv_p95"]) <= 0.5, mm
