@@ -6,7 +6,7 @@ change nothing; stale groups are upgraded by the first write (and on file load, 
 import bpy
 
 from .._deps import node_groups
-from . import bumps, clip, cones, consumers, displacement, groups, normals, reading, record
+from . import bumps, clip, cones, consumers, displacement, groups, normals, projection, reading, record
 from . import engine_layers as engines  # the parameter is called engine_layers
 from . import rays as switch  # the parameter is called rays
 from . import shadow as shadows
@@ -76,6 +76,15 @@ def apply(
                 material.name
             )
         )
+    # --- projection branch (issue 17): a height on Object / Generated coordinates or in Box projection
+    layout = _projection_layout(tree, from_displacement, height)
+    if layout is not None:
+        if not from_displacement:
+            options.update(scale=scale, midlevel=midlevel, units=None if units == "UV" else units)
+        given = dict(rays=rays, engine_layers=engine_layers, lod_distance=lod_distance, clip_edges=clip_edges)
+        given.update(uv_map=uv_map, shadow_softness=shadow_softness, light=light, reference=reference)
+        return projection.apply(material, layout, method, layers, **given, **options)
+    # --- end of the projection branch
     displacement_link = None
     if from_displacement:
         taken, displacement_link = reading.from_displacement(tree)
@@ -157,6 +166,8 @@ def remove(material):
     node = record.find_node(tree, state)
     record.sync_node_name(state, node)
     dropped = groups.used_groups([node.node_tree] if node is not None and node.bl_idname == "ShaderNodeGroup" else [])
+    if state.get("projection"):  # projection branch: the box axis, weights and blend groups go too
+        dropped += groups.used_groups(projection.recorded_groups(tree, state))
     dropped += groups.used_groups(switch.band_groups(tree, state))
     switch.take_out(tree, state)
     engines.take_out(tree, state)
@@ -213,6 +224,7 @@ def settings(material):
         true_displacement=bool(state.get("displacement")),
         dicing_rate=(state.get("displacement") or {}).get("dicing_rate"),
         unrouted=list(state.get("unrouted", [])),
+        projection=(state.get("projection") or {}).get("kind"),  # projection branch: FLAT / BOX / None
     )
     return out
 
@@ -255,6 +267,20 @@ def update(
     if scale is not None:
         scale = depth_scale(scale)
     reference = reference_plane(reference, midlevel, None)
+    if state.get("projection"):  # projection branch: every trace takes the change, or it is refused
+        asked = dict(changes, clip_edges=clip_edges, uv_map=uv_map, rays=rays, engine_layers=engine_layers)
+        asked.update(lod_distance=None if lod_distance is ... else lod_distance, shadow_softness=shadow_softness)
+        asked.update(band=None if band is ... else band, light=light)
+        projection.check_update(state, asked)
+        new, height = merged_spec(node, state, changes) if changes else (None, None)
+        group = None
+        if new is not None:
+            spec = groups.tagged(new, height)
+            group = node_groups.find(spec) or groups.build(spec)
+        old = groups.used_groups([node.node_tree]) if group is not None else []
+        projection.sync(material, state, scale, reference, group)
+        groups.purge(old)
+        return node
     if uv_map is not None:
         consumers.check_uv_map(material, uv_map)
         changes["uv_map"] = uv_map
@@ -408,6 +434,7 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
     state = record.load(material)
     record.sync_node_name(state, node)
     dicing_rate = displacement.check_dicing_rate(dicing_rate)
+    projection.check_true_displacement(state)  # projection branch: Box has three traces, refused
     if enabled:
         displacement.check_can_switch_on(material, tree, node.node_tree)
         legacy = merged_spec(node, state, {}) if groups.is_untagged(node.node_tree) else None
@@ -424,6 +451,8 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
         displacement.switch_off(material, tree, state)
         engines.add(tree, node, state, per_engine)
     record.save(material, state)
+    if state.get("projection"):  # projection branch: the Object offset follows the Parallax switch
+        projection.sync(material, state)
     return node
 
 
@@ -497,6 +526,21 @@ def has_displacement_node(material):
         return reading.has_displacement_node(record.material_tree(material))
     except ParallaxError:
         return False
+
+
+def _projection_layout(tree, from_displacement, height):
+    """projection branch: the Layout to trace, when the height is the Displacement node's (taken from it,
+    or given as its texture or image) and reads Object / Generated coordinates or Box projection. With
+    from_displacement an untraceable vector raises (naming the node); otherwise the UV path goes on."""
+    if not from_displacement:
+        try:
+            layout = projection.detect(tree)
+        except ParallaxError:
+            return None
+        if layout is None or height not in (layout.height, layout.height.image):
+            return None
+        return layout
+    return projection.detect(tree)
 
 
 def _require_node(material, repairable=True):
