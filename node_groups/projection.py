@@ -3,8 +3,9 @@ their numpy mirror; the formulas are Cycles' svm_node_tex_image_box):
 
 - box axis (X, Y or Z): the vector a Box texture reads -> that axis's 2D coordinates, flipped by the
   sign of the object-space normal as the Box mapping flips them; a normal parallax group traces them;
-- box weights (per Blend value): the three axes' weights from Texture Coordinate > Normal, which is
-  exactly the object-space shading normal Cycles' Box mapping uses;
+- box weights (per Blend value): the three axes' weights from an object-space normal: Texture
+  Coordinate > Normal is exactly the shading normal Cycles' Box mapping uses (the relief's normal,
+  which true displacement shades with, is what the parallax feeds it);
 - box blend: sum of three samples (colour and alpha) by those weights, in Cycles' order.
 """
 
@@ -62,7 +63,7 @@ def box_weights(blend):
 
     def build(t):
         t.at(0, 0)
-        a = t.vmath("ABSOLUTE", t.add("ShaderNodeTexCoord").outputs["Normal"])
+        a = t.vmath("ABSOLUTE", t.i("Normal"))
         t.at(1, 0)
         sx, sy, sz = t.separate(a)
         t.at(2, 0)
@@ -118,7 +119,7 @@ def box_weights(blend):
         "box_weights",
         {"blend": float(blend)},
         ".PX Box Weights",
-        inputs=[],
+        inputs=[("Normal", "VECTOR", None)],
         outputs=[("X", "FLOAT", None), ("Y", "FLOAT", None), ("Z", "FLOAT", None)],
         build=build,
     )

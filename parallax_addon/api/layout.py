@@ -12,7 +12,7 @@ nodes (Point, Texture, Vector) and Vector Math Add / Subtract / Multiply / Divid
 operand (affine maps), down to an implicit UV, Texture Coordinate > UV or a UV Map node. Anything else
 (Window, Reflection, an Attribute node, a vector built by other nodes) cannot be traced: it is named in
 `problem`, and apply() refuses the material with it. Object and Generated coordinates have no UV map:
-`base` says so, and api/projection.py (when present) traces them. Reads only."""
+`base` says so, and api/projection.py traces them. Reads only."""
 
 from dataclasses import dataclass, field
 
@@ -22,6 +22,13 @@ REROUTE = "NodeReroute"
 _AFFINE_MATH = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "SCALE")
 _UV_SOURCES = ("ShaderNodeTexCoord", "ShaderNodeUVMap")
 _DEPTH = 64  # a chain longer than this is a loop or a hostile file, not a layout
+# Texture Coordinate outputs with no fixed place on the surface, and why
+_NOT_ON_THE_SURFACE = {
+    "Window": "screen coordinates move with the camera, not with the surface",
+    "Camera": "camera coordinates move with the camera, not with the surface",
+    "Reflection": "a reflection direction changes with the view, so it has no fixed frame on the surface",
+    "Normal": "a normal is a direction, not a position on the surface",
+}
 
 
 @dataclass
@@ -84,7 +91,8 @@ def coordinates(texture):
                 )
                 found.base = ""
             elif not found.base:
-                found.problem = _unsupported(node, node_socket, "it is no surface parameterisation")
+                why = _NOT_ON_THE_SURFACE.get(node_socket.identifier, "it is no surface parameterisation")
+                found.problem = _unsupported(node, node_socket, why)
             break
         if node.bl_idname == "ShaderNodeUVMap":
             found.uv_map = node.uv_map
@@ -177,10 +185,12 @@ def trace_point(tree, height_texture, uv_map=None, keep_flat=()):
     if coords.problem:
         raise ParallaxError(coords.problem)
     if coords.base != "UV":
-        # A planar or box projection of object space has no UV tangent frame to step in.
+        # api/projection.py traces these, with the depth, midlevel and space of the Displacement node
+        # the height feeds; a height given without one has none of them.
         raise ParallaxError(
-            "the height texture {!r} reads {} coordinates{}, which have no UV map to trace; give the "
-            "textures a UV map (Texture Coordinate > UV) to use parallax".format(
+            "the height texture {!r} reads {} coordinates{}: parallax traces them from the Displacement "
+            "node the height feeds (its Scale, Midlevel and space); link the height into a Displacement "
+            "node on the Material Output, or give the textures a UV map".format(
                 height_texture.name,
                 coords.base.title(),
                 " in Box projection" if height_texture.projection == "BOX" else "",

@@ -86,15 +86,16 @@ def apply(
                 material.name
             )
         )
-    # --- projection branch (issue 17): a height on Object / Generated coordinates or in Box projection
-    layout = _projection_layout(tree, from_displacement, height)
-    if layout is not None:
+    # A height on Object / Generated coordinates, or in Box projection: api/projection.py traces it. Bumps
+    # of the height stay: they read the height texture, which then reads the traced coordinate.
+    projected = _projection_layout(tree, from_displacement, height)
+    if projected is not None:
+        bump_nodes.check_mode(bumps)
         if not from_displacement:
             options.update(scale=scale, midlevel=midlevel, units=None if units == "UV" else units)
         given = dict(rays=rays, engine_layers=engine_layers, lod_distance=lod_distance, clip_edges=clip_edges)
         given.update(uv_map=uv_map, shadow_softness=shadow_softness, light=light, reference=reference)
-        return projection.apply(material, layout, method, layers, **given, **options)
-    # --- end of the projection branch
+        return projection.apply(material, projected, method, layers, **given, **options)
     displacement_link = None
     if from_displacement:
         taken, displacement_link = reading.from_displacement(tree)
@@ -273,6 +274,8 @@ def settings(material):
         replaced_bumps=list((state.get("bumps") or {}).get("names", [])),
         projection=(state.get("projection") or {}).get("kind"),  # FLAT / BOX / None (api/projection.py)
     )
+    if state.get("projection"):  # a Box trace always has a Normal (its Box weights read the relief's)
+        out["shading_normal"] = bool(state.get("normal"))
     return out
 
 
@@ -318,7 +321,8 @@ def update(
         asked = dict(changes, clip_edges=clip_edges, uv_map=uv_map, rays=rays, engine_layers=engine_layers)
         asked.update(lod_distance=None if lod_distance is ... else lod_distance, shadow_softness=shadow_softness)
         asked.update(band=None if band is ... else band, light=light)
-        projection.check_update(state, asked)
+        projection.check_update(state, asked, node_groups.spec_of(node.node_tree).units)
+        changes.pop("shading_normal", None)  # as applied (check_update refuses a change)
         new, height = merged_spec(node, state, changes) if changes else (None, None)
         group = None
         if new is not None:
@@ -583,9 +587,9 @@ def has_displacement_node(material):
 
 
 def _projection_layout(tree, from_displacement, height):
-    """projection branch: the Layout to trace, when the height is the Displacement node's (taken from it,
-    or given as its texture or image) and reads Object / Generated coordinates or Box projection. With
-    from_displacement an untraceable vector raises (naming the node); otherwise the UV path goes on."""
+    """The projection.Layout to trace, when the height is the Displacement node's (taken from it, or given
+    as its texture or image) and reads Object / Generated coordinates or Box projection; None: the UV
+    path goes on (and refuses what layout.coordinates cannot trace, with its reason)."""
     if not from_displacement:
         try:
             layout = projection.detect(tree)

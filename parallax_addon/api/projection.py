@@ -28,20 +28,12 @@ from .._deps import (
     node_groups,
     projection_groups,  # node_groups.projection
 )
-from . import groups, record
+from . import groups, layout, normals, record
 from .errors import ParallaxError, depth_scale, reference_plane
 from .reading import output_node
 
 KINDS = ("FLAT", "BOX")
-# Texture Coordinate outputs a planar trace follows, and why the others cannot be traced
-TRACEABLE = ("Object", "Generated")
-UNTRACEABLE = {
-    "Window": "screen coordinates move with the camera, not with the surface",
-    "Reflection": "a reflection direction changes with the view, so it has no fixed frame on the surface",
-    "Camera": "camera coordinates move with the camera, not with the surface",
-    "Normal": "a normal is not a position on the surface",
-    "From Instancer": "an instancer's coordinate is constant over the surface",
-}
+TRACEABLE = ("OBJECT", "GENERATED")  # layout.Coordinates bases this module traces
 # Options a projection cannot take (three traces, or a vector the option's machinery cannot copy)
 _REFUSED = {
     "rays": ("ALL", "one flat twin per trace is not built; keep rays='ALL'"),
@@ -55,14 +47,13 @@ _REFUSED = {
     "shadow_softness": (None, "the shadow is not traced for projections; leave shadow_softness out"),
     "light": (None, "the shadow is not traced for projections; leave light out"),
 }
-_BOX_REFUSED = {"shading_normal": (False, "three traces give three normals, not blended yet; leave shading_normal off")}
 
 
 @dataclass
 class Layout:
     """Where a material's height texture takes its vector: `kind` FLAT or BOX, the Texture Coordinate
-    `origin` output (Object / Generated), the Mapping nodes between (`chain`, nearest the texture
-    first), `vector` the output socket the textures read (through Reroutes), `textures` every Image
+    `origin` output (Object / Generated), the affine nodes between (`chain`, layout.Coordinates'
+    transforms, nearest the Texture Coordinate first), `vector` the output socket the textures read (through Reroutes), `textures` every Image
     Texture that reads it, `height` the Displacement node's texture and the node's own settings."""
 
     kind: str
@@ -73,60 +64,6 @@ class Layout:
     chain: list = field(default_factory=list)
     textures: list = field(default_factory=list)
     channel: str = "L"
-
-
-def through_reroutes(socket):
-    """The output socket an input reads, past Reroute nodes (None if unlinked)."""
-    while socket.is_linked:
-        src = socket.links[0].from_socket
-        if src.node.bl_idname != "NodeReroute":
-            return src
-        socket = src.node.inputs[0]
-    return None
-
-
-def vector_origin(texture):
-    """(origin, chain, vector) for an Image Texture: origin is the Texture Coordinate output name
-    (or 'UV' when unlinked); chain the Mapping nodes after it; vector the socket the texture reads.
-    ParallaxError naming the node when the vector is built by something a trace cannot follow."""
-    vector = through_reroutes(texture.inputs["Vector"])
-    if vector is None:
-        return "UV", [], None
-    chain, sock = [], vector
-    while True:
-        node = sock.node
-        if node.bl_idname == "ShaderNodeTexCoord":
-            return sock.name, chain, vector
-        if node.bl_idname == "ShaderNodeUVMap":
-            return "UV", chain, vector
-        if node.bl_idname == "ShaderNodeMapping":
-            if node.vector_type == "NORMAL":
-                raise ParallaxError(
-                    "texture {!r} reads Mapping {!r} of type Normal, which normalises the vector (not a "
-                    "position on the surface); use Point, Texture or Vector".format(texture.name, node.name)
-                )
-            linked = [s.name for s in node.inputs[1:] if s.enabled and s.is_linked]
-            if linked:
-                raise ParallaxError(
-                    "texture {!r} reads Mapping {!r} whose {} is linked: the trace copies the mapping's "
-                    "values; set them as values".format(texture.name, node.name, ", ".join(linked))
-                )
-            chain.append(node)
-            sock = through_reroutes(node.inputs["Vector"])
-            if sock is None:
-                raise ParallaxError(
-                    "Mapping {!r} has no vector in: the texture reads a constant; link a Texture Coordinate".format(
-                        node.name
-                    )
-                )
-            continue
-        what = "an Attribute node" if node.bl_idname == "ShaderNodeAttribute" else "node {!r}".format(node.name)
-        raise ParallaxError(
-            "texture {!r} reads its vector from {} ({}), which parallax cannot follow: it traces UVs, and "
-            "Object or Generated coordinates through Mapping nodes; rebuild the vector from those".format(
-                texture.name, what, node.bl_idname
-            )
-        )
 
 
 def _height_texture(tree):
@@ -152,43 +89,38 @@ def _height_texture(tree):
 
 def detect(tree):
     """The projection Layout of the material's Displacement height, or None when there is nothing for
-    this module (no image-fed Displacement, or a Flat texture on a UV: the UV path traces it).
-    ParallaxError naming the node and the reason when the height's vector cannot be traced."""
+    this module: no image-fed Displacement, or coordinates layout.coordinates() calls UV or cannot
+    trace (the UV path traces those, or refuses them with layout's reason). ParallaxError when an
+    Object coordinate reaches the texture through a Mapping whose values are linked (the relief's
+    offset copies them)."""
     found = _height_texture(tree)
     if found is None:
         return None
     disp, tex, channel = found
-    if tex.projection in ("TUBE", "SPHERE"):
-        raise ParallaxError(
-            "height texture {!r} uses {} projection, which wraps the image around an axis with no fixed "
-            "frame on the surface; parallax traces Flat and Box projections".format(tex.name, tex.projection.title())
-        )
-    origin, chain, vector = vector_origin(tex)
-    if origin == "UV" and tex.projection == "FLAT":
+    coords = layout.coordinates(tex)
+    if coords.problem or coords.base not in TRACEABLE:
         return None
-    if origin in UNTRACEABLE:
-        raise ParallaxError(
-            "height texture {!r} reads Texture Coordinate > {} ({!r}): {}; parallax traces UV, Object and "
-            "Generated coordinates".format(tex.name, origin, vector.node.name, UNTRACEABLE[origin])
-        )
-    if origin not in TRACEABLE:
-        raise ParallaxError(
-            "height texture {!r} uses Box projection on UV coordinates; use Object or Generated "
-            "coordinates, or Flat projection".format(tex.name)
-        )
-    textures = [n for n in tree.nodes if n.bl_idname == "ShaderNodeTexImage" and _reads(n, vector)]
-    return Layout(tex.projection, origin, vector, tex, disp, chain, textures, channel)
-
-
-def _reads(texture, vector):
-    sock = through_reroutes(texture.inputs["Vector"])
-    return sock is not None and sock == vector
+    chain = [tree.nodes[name] for name in coords.transforms]  # nearest the Texture Coordinate first
+    if coords.base == "OBJECT":
+        for node in chain:
+            linked = [s.name for s in node.inputs[1:] if s.enabled and s.is_linked]
+            if linked:
+                raise ParallaxError(
+                    "texture {!r} reads Object coordinates through {!r} whose {} is linked: the trace "
+                    "copies that node's values to follow the relief; set them as values".format(
+                        tex.name, node.name, ", ".join(linked)
+                    )
+                )
+    vector = coords.socket
+    textures = [
+        n for n in tree.nodes if n.bl_idname == "ShaderNodeTexImage" and layout.upstream(n.inputs["Vector"]) == vector
+    ]
+    return Layout(tex.projection, coords.base.title(), vector, tex, disp, chain, textures, channel)
 
 
 def check_options(kind, options):
     """ParallaxError for an option this projection cannot take (before anything changes)."""
-    refused = dict(_REFUSED, **(_BOX_REFUSED if kind == "BOX" else {}))
-    for name, (ok, why) in refused.items():
+    for name, (ok, why) in _REFUSED.items():
         value = options.get(name, ok)
         if value is not None and value != ok and not (ok is False and not value):
             raise ParallaxError("{} projection: {}={!r} is not supported: {}".format(kind.title(), name, value, why))
@@ -226,6 +158,11 @@ def apply(
         midlevel = disp.inputs["Midlevel"].default_value
     reference = reference_plane(reference, midlevel, 0.0)
     options.setdefault("channel", layout.channel)
+    # The Displacement shaded the relief (Bump Only, Blender's default, or Both): keep a look of it.
+    shading = options.get("shading_normal")
+    if shading is None:
+        shading = material.displacement_method in ("BUMP", "BOTH")
+    options["shading_normal"] = bool(shading) or layout.kind == "BOX"  # Box: the relief's normal picks the axes
     spec = groups.make_spec(method, layers, layout.height, units=units, **options)
     groups.upgrade_groups()
     group = groups.build(groups.tagged(spec, layout.height))
@@ -242,9 +179,9 @@ def apply(
             traced = _follow_offset(tree, layout, node, units, (x, y - 300), added)
         for tex in layout.textures:
             _rewire(tree, tex.inputs["Vector"], traced, rewired)
-        traces = [node.name]
+        traces, relief = [node.name], node.outputs["Normal"] if shading else None
     else:
-        node, traces = _box(tree, layout, group, (x, y), scale, reference, added, rewired)
+        node, traces, relief = _box(tree, layout, group, (x, y), scale, reference, added, rewired)
     dl = output_node(tree).inputs["Displacement"].links[0]
     rewired.append(record.link_record(dl.to_socket, dl.from_socket))
     tree.links.remove(dl)
@@ -256,9 +193,29 @@ def apply(
         "clip": [],
         "unrouted": [],
         "projection": {"kind": layout.kind, "origin": layout.origin, "traces": traces},
+        "vector": [layout.vector.node.name, layout.vector.identifier, describe(layout)],
     }
+    if shading:  # every free shader Normal reads the relief's (world-space) normal; remove() frees them
+        state["normal"] = _wire_normal(tree, relief, rewired)
     record.save(material, state)
     return node
+
+
+def describe(layout):
+    """What the trace follows, for reports (as layout.describe says it for UVs)."""
+    where = "{} coordinates".format(layout.origin)
+    if layout.chain:
+        where += " through {}".format(", ".join(repr(n.name) for n in layout.chain))
+    return where + (" in Box projection (three traces)" if layout.kind == "BOX" else "")
+
+
+def _wire_normal(tree, socket, rewired):
+    added = []
+    for free in normals.free_normal_inputs(tree, None):
+        added.append(record.link_record(free, None))
+        tree.links.new(socket, free)
+    rewired += added
+    return added
 
 
 def _trace(tree, group, vector, location, name, scale, reference, added):
@@ -293,11 +250,14 @@ def _follow_offset(tree, layout, node, units, location, added):
     mapped = []
     for k, start in enumerate((w, None)):
         sock = start
-        for j, mapping in enumerate(reversed(layout.chain)):
-            copy = _new(tree, "ShaderNodeMapping", (x + 320 + 180 * j, y - 200 * k), None, added)
-            copy.vector_type = mapping.vector_type
+        for j, mapping in enumerate(layout.chain):
+            copy = _new(tree, mapping.bl_idname, (x + 320 + 180 * j, y - 200 * k), None, added)
+            for prop in ("vector_type", "operation"):  # Mapping, or Vector Math (layout's affine nodes)
+                if hasattr(mapping, prop):
+                    setattr(copy, prop, getattr(mapping, prop))
             for a, b in zip(mapping.inputs[1:], copy.inputs[1:]):
-                b.default_value = a.default_value
+                if hasattr(a, "default_value"):
+                    b.default_value = a.default_value
             if sock is not None:
                 tree.links.new(sock, copy.inputs["Vector"])
             else:
@@ -333,7 +293,7 @@ def _follow_offset(tree, layout, node, units, location, added):
 def _box(tree, layout, group, location, scale, reference, added, rewired):
     ng = projection_groups
     x, y = location
-    traced = {}
+    traced, traces_of = {}, {}
     first = None
     names = []
     for k, axis in enumerate(ng.AXES):
@@ -344,8 +304,10 @@ def _box(tree, layout, group, location, scale, reference, added, rewired):
         node = _trace(tree, group, ax.outputs["UV"], (x, y - 260 * k), name, scale, reference, added)
         node[record.NODE_TAG] = "parallax" if k == 0 else "box"
         traced[axis] = node.outputs["UV"]
+        traces_of[axis] = node
         names.append(node.name)
         first = first or node
+    relief, relief_object = _relief_normal(tree, layout, traces_of, (x + 240, y + 520), added)
     weights = {}
     for tex in layout.textures:
         if tex.projection != "BOX":
@@ -354,6 +316,7 @@ def _box(tree, layout, group, location, scale, reference, added, rewired):
         if blend not in weights:
             wn = _new(tree, "ShaderNodeGroup", (x + 240, y + 200 + 160 * len(weights)), None, added)
             wn.node_tree = ng.box_weights(blend)
+            tree.links.new(relief_object, wn.inputs["Normal"])
             wn.label = "Box Weights {:g}".format(blend)
             weights[blend] = wn
         mix = _new(tree, "ShaderNodeGroup", (tex.location.x + 300, tex.location.y), None, added)
@@ -374,7 +337,30 @@ def _box(tree, layout, group, location, scale, reference, added, rewired):
         for out_name in ("Color", "Alpha"):
             for link in list(tex.outputs[out_name].links):
                 _rewire(tree, link.to_socket, mix.outputs[out_name], rewired)
-    return first, names
+    return first, names, relief
+
+
+def _relief_normal(tree, layout, traces_of, location, added):
+    """The relief's object-space normal, which true displacement shades (and so picks Box axes) with:
+    the traces' Normal outputs blended by the height texture's own Box weights (those the Displacement
+    node's height is blended with, from the undisplaced normal). Returns (world, object) sockets."""
+    ng = projection_groups
+    x, y = location
+    coords = _new(tree, "ShaderNodeTexCoord", (x - 200, y), None, added)
+    hw = _new(tree, "ShaderNodeGroup", (x, y), None, added)
+    hw.node_tree = ng.box_weights(round(float(layout.height.projection_blend), 6))
+    hw.label = "Height Box Weights"
+    tree.links.new(coords.outputs["Normal"], hw.inputs["Normal"])
+    mix = _new(tree, "ShaderNodeGroup", (x + 200, y), None, added)
+    mix.node_tree = ng.box_blend()
+    mix.label = "Relief Normal"
+    for axis in ng.AXES:
+        tree.links.new(traces_of[axis].outputs["Normal"], mix.inputs["Color {}".format(axis)])
+        tree.links.new(hw.outputs[axis], mix.inputs[axis])
+    to_obj = _new(tree, "ShaderNodeVectorTransform", (x + 400, y), None, added)
+    to_obj.vector_type, to_obj.convert_from, to_obj.convert_to = "NORMAL", "WORLD", "OBJECT"
+    tree.links.new(mix.outputs["Color"], to_obj.inputs[0])
+    return mix.outputs["Color"], to_obj.outputs[0]
 
 
 def traces(material, tree, state):
@@ -402,12 +388,20 @@ def sync(material, state, scale=None, reference=None, group=None):
         rise.inputs[0].default_value = first.inputs["Reference"].default_value
 
 
-def check_update(state, changes):
-    """ParallaxError for an update() a projection cannot take."""
+def check_update(state, changes, units):
+    """ParallaxError for an update() a projection cannot take (`units`: the trace's now)."""
     kind = state["projection"]["kind"]
     check_options(kind, changes)
-    if changes.get("units") is not None and changes["units"] not in ("OBJECT", "WORLD"):
-        raise ParallaxError("{} projection: units must stay OBJECT or WORLD".format(kind.title()))
+    if changes.get("units") not in (None, units):
+        raise ParallaxError(
+            "{} projection: units stay {} (the relief's offset is built for them); api.remove() and apply again".format(
+                kind.title(), units
+            )
+        )
+    if changes.get("shading_normal") is not None and bool(changes["shading_normal"]) != bool(state.get("normal")):
+        raise ParallaxError(
+            "{} projection: shading_normal is wired at apply; api.remove() and apply again with it".format(kind.title())
+        )
 
 
 def spec_of_first(material):

@@ -1,0 +1,286 @@
+"""Parallax on Object / Generated coordinates (Flat projection, through a Mapping) and on Box-projected
+Image Textures: the numpy mirror of Cycles' Box mapping, renders against true displacement of the
+material's own Displacement node, remove() exact, and the refusals (64 px, 1 sample)."""
+
+import math
+
+import numpy as np
+import pytest
+from harness import smooth_field, steep_field
+
+from parallax_addon import api, render, scenes
+from parallax_addon import projection_math as pm
+
+RES = 64
+
+
+def _scene():
+    scene = scenes.reset()
+    render.configure(scene, resolution=(RES, RES))
+    scene.render.film_transparent = True
+    return scene
+
+
+def _tilted_plane(tilt):
+    """A 2 m plane whose mesh (not object) is tilted about x, so the projection axis z is off its normal."""
+    obj = scenes.plane(size=2.0)
+    c, s = math.cos(math.radians(tilt)), math.sin(math.radians(tilt))
+    for v in obj.data.vertices:
+        v.co.y, v.co.z = v.co.y * c, v.co.y * s
+    obj.data.update()
+    return obj
+
+
+def _cube():
+    import bpy
+
+    bpy.ops.mesh.primitive_cube_add(size=1.6)
+    obj = bpy.context.active_object
+    obj.rotation_euler = (0.0, 0.0, 0.3)
+    return obj
+
+
+def _images():
+    albedo = scenes.float_image("albedo", steep_field(64) * 0.6 + 0.4 * smooth_field(64)[::-1])
+    return albedo, scenes.float_image("height", smooth_field(64))
+
+
+def layout_material(coord="Object", projection="FLAT", blend=0.0, mapping=True, depth=0.08, midlevel=0.5):
+    """What an artist builds: Texture Coordinate > coord (> Mapping) > an albedo and a height Image
+    Texture, the height into a Displacement node (Object space), the albedo emitted (only where the
+    texture lands is compared)."""
+    import bpy
+
+    albedo_img, height_img = _images()
+    mat = bpy.data.materials.new("Layout")
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    vector = nt.nodes.new("ShaderNodeTexCoord").outputs[coord]
+    if mapping:
+        mp = nt.nodes.new("ShaderNodeMapping")
+        mp.inputs["Scale"].default_value = (1.5, 1.5, 1.5)
+        mp.inputs["Rotation"].default_value = (0.0, 0.0, 0.4)
+        mp.inputs["Location"].default_value = (0.1, -0.2, 0.0)
+        nt.links.new(vector, mp.inputs["Vector"])
+        vector = mp.outputs[0]
+    textures = []
+    for name, image in (("Albedo", albedo_img), ("Height", height_img)):
+        tex = nt.nodes.new("ShaderNodeTexImage")
+        tex.name = name
+        tex.image = image
+        tex.projection = projection
+        tex.projection_blend = blend
+        nt.links.new(vector, tex.inputs["Vector"])
+        textures.append(tex)
+    disp = nt.nodes.new("ShaderNodeDisplacement")
+    disp.space = "OBJECT"
+    disp.inputs["Scale"].default_value = depth
+    disp.inputs["Midlevel"].default_value = midlevel
+    nt.links.new(textures[1].outputs["Color"], disp.inputs["Height"])
+    nt.links.new(disp.outputs[0], out.inputs["Displacement"])
+    emit = nt.nodes.new("ShaderNodeEmission")
+    nt.links.new(textures[0].outputs["Color"], emit.inputs["Color"])
+    nt.links.new(emit.outputs[0], out.inputs["Surface"])
+    mat.displacement_method = "DISPLACEMENT"
+    return mat
+
+
+def _errors(scene, obj, mat, **kwargs):
+    """(flat, parallax) mean abs albedo error against true displacement (0.5 px dicing) of the
+    material's own Displacement node, over the pixels both cover; and the parallax render."""
+    obj.data.materials.clear()
+    obj.data.materials.append(mat)
+    out = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    disp_link = out.inputs["Displacement"].links[0]
+    disp_node = disp_link.from_node
+    mat.node_tree.links.remove(disp_link)
+    flat, _ = render.render_array(scene)
+    mat.node_tree.links.new(disp_node.outputs[0], out.inputs["Displacement"])
+    before = api.snapshot(mat)
+    api.apply(mat, from_displacement=True, **kwargs)
+    traced, _ = render.render_array(scene)
+    api.remove(mat)
+    assert api.snapshot(mat) == before, "remove() restores the material exactly"
+    api.adaptive_subdivision(obj, 0.5)
+    true, _ = render.render_array(scene)
+    obj.modifiers.clear()
+    both = (flat[..., 3] > 0.5) & (true[..., 3] > 0.5) & (traced[..., 3] > 0.5)
+    err = lambda px: float(np.abs(px[..., 0][both] - true[..., 0][both]).mean())
+    return err(flat), err(traced), traced
+
+
+# -- the numpy mirror of Cycles' Box mapping ----------------------------------------------------------
+
+
+def test_box_mirror_matches_cycles_box_texture(fresh):
+    """numpy box_sample on the rendered Object coordinate and object normal = Cycles' Box texture, and
+    the node weights = numpy's, on a smooth rotated, non-uniformly scaled sphere (every zone)."""
+    import bpy
+
+    from node_groups import projection as groups
+
+    scene = _scene()
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=24, ring_count=12, radius=0.8)
+    obj = bpy.context.active_object
+    bpy.ops.object.shade_smooth()
+    obj.rotation_euler, obj.scale = (0.3, 0.2, 0.5), (1.0, 1.3, 0.9)
+    scenes.camera(elevation=30, azimuth=20, distance=4.0)
+    values = smooth_field(32)
+    image = scenes.float_image("h", values)
+
+    def show(connect):
+        mat = scenes.emission_material("probe", connect)
+        obj.data.materials.clear()
+        obj.data.materials.append(mat)
+        px, _ = render.render_array(scene)
+        return px[..., :3].reshape(-1, 3), px[..., 3].reshape(-1) > 0.5
+
+    co, cover = show(lambda t: t.nodes.new("ShaderNodeTexCoord").outputs["Object"])
+    normal, _ = show(lambda t: t.nodes.new("ShaderNodeTexCoord").outputs["Normal"])
+    for blend in (0.0, 0.2):
+
+        def box(t, blend=blend):
+            tex = t.nodes.new("ShaderNodeTexImage")
+            tex.image, tex.projection, tex.projection_blend = image, "BOX", blend
+            t.links.new(t.nodes.new("ShaderNodeTexCoord").outputs["Object"], tex.inputs["Vector"])
+            return tex.outputs["Color"]
+
+        def weights(t, blend=blend):
+            node = t.nodes.new("ShaderNodeGroup")
+            node.node_tree = groups.box_weights(blend)
+            t.links.new(t.nodes.new("ShaderNodeTexCoord").outputs["Normal"], node.inputs["Normal"])
+            comb = t.nodes.new("ShaderNodeCombineXYZ")
+            for k in range(3):
+                t.links.new(node.outputs[k], comb.inputs[k])
+            return comb.outputs[0]
+
+        got, _ = show(box)
+        want = pm.box_sample(values, co[cover], normal[cover], blend)
+        assert np.abs(got[cover, 0] - want).max() < 1e-6
+        w = pm.box_weights(normal[cover], blend)
+        assert np.array_equal(show(weights)[0][cover], w), "the node weights are Cycles' bit for bit"
+        mixed = (w > 0).sum(axis=1) > 1
+        assert mixed.any() == (blend > 0), "Blend 0.2 mixes axes somewhere on the sphere, Blend 0 nowhere"
+
+
+def test_box_weights_zones_sum_to_one():
+    rng = np.random.default_rng(3)
+    n = rng.normal(size=(5000, 3)).astype(np.float32)
+    for blend in (0.0, 0.2, 1.0):
+        w = pm.box_weights(n, blend)
+        assert np.all(w >= 0) and np.allclose(w.sum(axis=1), 1.0, atol=1e-6)
+    axis = pm.box_weights(np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0]], np.float32), 0.2)
+    assert axis.tolist() == [[0, 0, 1], [1, 0, 0]]
+
+
+# -- planar: Flat projection of Object / Generated coordinates ---------------------------------------
+
+
+@pytest.mark.parametrize("coord,tilt", [("Generated", 35.0), ("Object", 0.0), ("Object", 35.0)])
+def test_planar_projection_against_true_displacement(fresh, coord, tilt):
+    scene = _scene()
+    obj = _tilted_plane(tilt)
+    scenes.camera(elevation=40, azimuth=25, distance=3.0)
+    flat, traced, px = _errors(scene, obj, layout_material(coord), method="pom", layers=32)
+    assert np.isfinite(px).all()
+    assert traced <= 0.5 * flat, (flat, traced)
+
+
+def test_planar_projection_is_finite_and_flat_on_edge_on_faces(fresh):
+    """On a cube under a z projection the side faces are edge-on to the axis: their coordinate's
+    gradient along the face vanishes in one direction, and the trace must stay finite."""
+    scene = _scene()
+    obj = _cube()
+    scenes.camera(elevation=25, azimuth=35, distance=4.0)
+    mat = layout_material("Object", mapping=False)
+    obj.data.materials.append(mat)
+    api.apply(mat, from_displacement=True, method="pom", layers=16)
+    px, _ = render.render_array(scene)
+    assert np.isfinite(px).all()
+    assert api.settings(mat)["projection"] == "FLAT"
+
+
+# -- Box ----------------------------------------------------------------------------------------------
+
+
+def test_box_on_a_cube_against_true_displacement(fresh):
+    scene = _scene()
+    obj = _cube()
+    scenes.camera(elevation=30, azimuth=35, distance=4.0)
+    mat = layout_material("Object", "BOX", blend=0.0)
+    flat, traced, px = _errors(scene, obj, mat, method="pom", layers=32)
+    assert np.isfinite(px).all()
+    assert traced <= 0.5 * flat, (flat, traced)
+
+
+def test_box_blend_on_a_bent_face_against_true_displacement(fresh):
+    """A face tilted 40 degrees: Blend 0.2 mixes the Y and Z projections (0.28 / 0.72) there."""
+    scene = _scene()
+    obj = _tilted_plane(40.0)
+    scenes.camera(elevation=45, azimuth=25, distance=3.0)
+    mat = layout_material("Generated", "BOX", blend=0.2)
+    flat, traced, px = _errors(scene, obj, mat, method="pom", layers=32)
+    assert np.isfinite(px).all()
+    assert traced <= 0.5 * flat, (flat, traced)
+
+
+def test_box_record_settings_update_and_refusals(fresh):
+    _scene()
+    obj = _cube()
+    mat = layout_material("Object", "BOX", blend=0.2)
+    obj.data.materials.append(mat)
+    before = api.snapshot(mat)
+    for bad, word in (
+        (dict(rays="CAMERA"), "rays"),
+        (dict(engine_layers="DYNAMIC", adaptive=True, min_layers=4, max_layers=16), "engine_layers"),
+        (dict(shadow="HARD"), "shadow"),
+        (dict(clip_edges=True), "clip_edges"),
+    ):
+        with pytest.raises(api.ParallaxError, match=word):
+            api.apply(mat, from_displacement=True, **bad)
+        assert api.snapshot(mat) == before and not api.has_record(mat)
+    node = api.apply(mat, from_displacement=True, method="pom", layers=8)
+    s = api.settings(mat)
+    assert (s["projection"], s["units"], s["layers"]) == ("BOX", "OBJECT", 8)
+    assert s["scale"] == pytest.approx(0.08) and s["midlevel"] == pytest.approx(0.5)
+    traces = [n for n in mat.node_tree.nodes if n.get("px_node") in ("parallax", "box")]
+    assert len(traces) == 3 and {n.node_tree for n in traces} == {node.node_tree}
+    api.update(mat, scale=0.05, layers=12)
+    assert [n.inputs["Scale"].default_value for n in traces] == pytest.approx([0.05] * 3)
+    assert {n.node_tree for n in traces} == {node.node_tree} and api.settings(mat)["layers"] == 12
+    with pytest.raises(api.ParallaxError, match="rays"):
+        api.update(mat, rays="CAMERA")
+    with pytest.raises(api.ParallaxError, match="use_true_displacement"):
+        api.use_true_displacement(mat, True)
+    api.remove(mat)
+    assert api.snapshot(mat) == before
+    assert not [g for g in __import__("bpy").data.node_groups if g.name.startswith(".PX Box")]
+
+
+@pytest.mark.parametrize(
+    "build,word",
+    [
+        (lambda nt, tex: nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["Window"], tex.inputs[0]), "Window"),
+        (
+            lambda nt, tex: nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["Reflection"], tex.inputs[0]),
+            "Reflection",
+        ),
+        (lambda nt, tex: nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["Camera"], tex.inputs[0]), "Camera"),
+        (lambda nt, tex: nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["Normal"], tex.inputs[0]), "Normal"),
+        (
+            lambda nt, tex: nt.links.new(nt.nodes.new("ShaderNodeAttribute").outputs["Vector"], tex.inputs[0]),
+            "Attribute",
+        ),
+        (lambda nt, tex: setattr(tex, "projection", "TUBE"), "Tube"),
+        (lambda nt, tex: setattr(tex, "projection", "SPHERE"), "Sphere"),
+    ],
+)
+def test_untraceable_coordinates_are_refused_by_name(fresh, build, word):
+    mat = layout_material("Object")
+    nt = mat.node_tree
+    build(nt, nt.nodes["Height"])
+    before = api.snapshot(mat)
+    with pytest.raises(api.ParallaxError, match=word):
+        api.apply(mat, from_displacement=True)
+    assert api.snapshot(mat) == before and not api.has_record(mat)
