@@ -53,8 +53,9 @@ _REFUSED = {
 class Layout:
     """Where a material's height texture takes its vector: `kind` FLAT or BOX, the Texture Coordinate
     `origin` output (Object / Generated), the affine nodes between (`chain`, layout.Coordinates'
-    transforms, nearest the Texture Coordinate first), `vector` the output socket the textures read (through Reroutes), `textures` every Image
-    Texture that reads it, `height` the Displacement node's texture and the node's own settings."""
+    transforms, nearest the Texture Coordinate first), `vector` the output socket the textures read
+    (through Reroutes), `textures` every Image Texture that reads it, `height` the Displacement node's
+    texture and the node's own settings."""
 
     kind: str
     origin: str
