@@ -284,3 +284,153 @@ def test_untraceable_coordinates_are_refused_by_name(fresh, build, word):
     with pytest.raises(api.ParallaxError, match=word):
         api.apply(mat, from_displacement=True)
     assert api.snapshot(mat) == before and not api.has_record(mat)
+
+
+# -- renders against the numpy mirror (the trace of each planar projection, the Box blend) -----------
+
+
+def _emit(scene, mat, socket):
+    """Render `mat` emitting `socket` instead of its albedo: (H*W, 3) values and the coverage."""
+    nt = mat.node_tree
+    emit = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeEmission")
+    old = emit.inputs["Color"].links[0].from_socket
+    nt.links.new(socket, emit.inputs["Color"])
+    px, _ = render.render_array(scene)
+    nt.links.new(old, emit.inputs["Color"])
+    return px[..., :3].reshape(-1, 3).astype(np.float64), px[..., 3].reshape(-1) > 0.5
+
+
+def _mapping_affine(mat):
+    """(L, t): the layout's Mapping (Point) as v -> L @ v + t."""
+    from mathutils import Euler, Matrix
+
+    mp = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeMapping")
+    inp = mp.inputs
+    full = Matrix.LocRotScale(
+        inp["Location"].default_value, Euler(inp["Rotation"].default_value), inp["Scale"].default_value
+    )
+    full = np.array(full, np.float64)
+    return full[:3, :3], full[:3, 3]
+
+
+def _box_affine(axis, n_obj):
+    """Per point (a (N, 2, 3), b (N, 2)): the Box mapping's 2D coordinates of axis `axis` as a @ v + b."""
+    n = len(n_obj)
+    a, b = np.zeros((n, 2, 3)), np.zeros((n, 2))
+    flip = {0: n_obj[:, 0] < 0, 1: n_obj[:, 1] > 0, 2: n_obj[:, 2] > 0}[axis]
+    u_of, v_of = {0: (1, 2), 1: (0, 2), 2: (1, 0)}[axis]
+    a[:, 0, u_of] = np.where(flip, -1.0, 1.0)
+    b[:, 0] = np.where(flip, 1.0, 0.0)
+    a[:, 1, v_of] = 1.0
+    return a, b
+
+
+def _planar_trace(obj, camera, co, n_obj, a, b, field, depth, midlevel, layers):
+    """numpy: the POM trace (OBJECT units) of the planar coordinates uv = a @ co + b (a: (N, 2, 3)
+    on the Object coordinate co, b: (N, 2)), with the view vector from the geometry alone: the world
+    gradients of u and v on each face, the face normal and Cycles' Object-space displacement direction."""
+    from parallax_addon import numpy_parallax as npx
+
+    m4 = np.array(obj.matrix_world, np.float64)
+    m, inv = m4[:3, :3], np.linalg.inv(m4[:3, :3])
+    pts = co @ m.T + m4[:3, 3]
+    inc = np.array(camera.matrix_world.translation) - pts
+    inc /= np.linalg.norm(inc, axis=1, keepdims=True)
+    unit = n_obj / np.linalg.norm(n_obj, axis=1, keepdims=True)
+    normal = unit @ inv  # M^-T n
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    w = unit @ m.T  # M @ normalize(M^T N): the object normal carried to the world
+    grads = []
+    for row in (0, 1):
+        g = a[:, row] @ inv  # M^-T a: the world gradient of a @ co, then along the face
+        grads.append(g - np.einsum("ij,ij->i", g, normal)[:, None] * normal)
+    view = npx.surface_view(inc, grads[0], grads[1], normal, w)
+    _planar_trace.view = view
+    uv0 = np.einsum("nij,nj->ni", a, co) + b
+    ref = 1.0 - midlevel
+    got = npx.trace(
+        "pom", uv0, view, field, depth, layers=layers, refine_steps=api.DEFAULT_REFINE.get("pom", 0), reference=ref
+    )
+    return uv0, got
+
+
+def test_object_planar_trace_matches_numpy(fresh):
+    """Object coordinates through a rotating, scaling Mapping on a tilted plane: the traced coordinate
+    (with the relief's own Object offset) is numpy's POM of the mapped xy, plus (L @ N).xy * Scale *
+    (Reference - Depth)."""
+    from parallax_addon import numpy_parallax as npx
+
+    scene = _scene()
+    obj = _tilted_plane(35.0)
+    cam = scenes.camera(elevation=40, azimuth=25, distance=3.0)
+    mat = layout_material("Object")
+    obj.data.materials.append(mat)
+    nt = mat.node_tree
+    coords = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeTexCoord")
+    co, cover = _emit(scene, mat, coords.outputs["Object"])
+    n_obj, _ = _emit(scene, mat, coords.outputs["Normal"])
+    lin, t = _mapping_affine(mat)
+    depth, midlevel = 0.08, 0.5
+    api.apply(mat, from_displacement=True, method="pom", layers=32)
+    traced, _ = _emit(scene, mat, nt.nodes["Albedo"].inputs["Vector"].links[0].from_socket)
+    c = cover
+    a = np.broadcast_to(lin[:2], (c.sum(), 2, 3))
+    field = npx.HeightField(scenes.image_channel(nt.nodes["Height"].image, "L"))
+    uv0, want = _planar_trace(
+        obj, cam, co[c], n_obj[c], a, np.broadcast_to(t[:2], (c.sum(), 2)), field, depth, midlevel, 32
+    )
+    unit = n_obj[c] / np.linalg.norm(n_obj[c], axis=1, keepdims=True)
+    expected = want.uv + (unit @ lin.T)[:, :2] * (depth * ((1.0 - midlevel) - want.depth))[:, None]
+    size = nt.nodes["Height"].image.size[:]
+    err = npx.texel_error(traced[c, :2], expected, size)
+    moved = npx.texel_error(uv0, expected, size)
+    assert c.sum() > 1000 and moved.mean() > 0.5, "the relief must move the coordinates for this to mean anything"
+    assert np.percentile(err, 99) < 0.02, npx.error_summary(err)
+    print("object planar", npx.error_summary(err), moved.mean())
+
+
+def test_box_material_matches_numpy(fresh):
+    """Box projection (Object coordinates through the Mapping) on a rotated cube, three faces in view:
+    each face's trace is numpy's POM of that face's Box coordinates, and the emitted albedo is the
+    (smooth) albedo image read at numpy's traced coordinates of the face's axis (Blend 0)."""
+    from parallax_addon import numpy_parallax as npx
+
+    scene = _scene()
+    obj = _cube()
+    cam = scenes.camera(elevation=30, azimuth=35, distance=4.0)
+    mat = layout_material("Object", "BOX", blend=0.0)
+    obj.data.materials.append(mat)
+    nt = mat.node_tree
+    albedo = scenes.image_channel(nt.nodes["Albedo"].image, "R")
+    smooth = scenes.float_image("smooth albedo", smooth_field(64)[::-1].copy())
+    nt.nodes["Albedo"].image = smooth
+    albedo = scenes.image_channel(smooth, "R")
+    coords = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeTexCoord")
+    co, cover = _emit(scene, mat, coords.outputs["Object"])
+    n_obj, _ = _emit(scene, mat, coords.outputs["Normal"])
+    lin, t = _mapping_affine(mat)
+    depth, midlevel = 0.08, 0.5
+    node = api.apply(mat, from_displacement=True, method="pom", layers=32)
+    traces = [node] + [nt.nodes["Parallax {}".format(axis)] for axis in "YZ"]
+    shown, _ = _emit(scene, mat, nt.nodes["Albedo"].outputs["Color"])
+    field = npx.HeightField(scenes.image_channel(nt.nodes["Height"].image, "L"))
+    size = nt.nodes["Height"].image.size[:]
+    dominant = np.argmax(np.abs(n_obj), axis=1)
+    faces = 0
+    for k in range(3):
+        c = cover & (dominant == k)
+        if c.sum() < 100:
+            continue
+        faces += 1
+        traced, _ = _emit(scene, mat, traces[k].outputs["UV"])
+        a, b = _box_affine(k, n_obj[c])
+        a_co = a @ lin  # the axis's coordinates of the mapped vector, on the Object coordinate
+        b_co = np.einsum("nij,j->ni", a, t) + b
+        uv0, want = _planar_trace(obj, cam, co[c], n_obj[c], a_co, b_co, field, depth, midlevel, 32)
+        err = npx.texel_error(traced[c, :2], want.uv, size)
+        assert npx.texel_error(uv0, want.uv, size).mean() > 1.0, "the relief moves this face's coordinates"
+        assert np.percentile(err, 99) < 0.02, (k, npx.error_summary(err))
+        expected = npx.sample_image(albedo, want.uv.astype(np.float32))
+        diff = np.abs(shown[c, 0] - expected)
+        assert np.percentile(diff, 99) < 2e-3 and diff.mean() < 2e-4, (k, diff.mean(), diff.max())
+    assert faces == 3, "three faces, three axes in view"
