@@ -354,39 +354,47 @@ def _planar_trace(obj, camera, co, n_obj, a, b, field, depth, midlevel, layers):
     return uv0, got
 
 
-def test_object_planar_trace_matches_numpy(fresh):
-    """Object coordinates through a rotating, scaling Mapping on a tilted plane: the traced coordinate
-    (with the relief's own Object offset) is numpy's POM of the mapped xy, plus (L @ N).xy * Scale *
-    (Reference - Depth)."""
+@pytest.mark.parametrize("coord,depth", [("Object", 0.08), ("Generated", 0.2)])  # Generated: 1 unit across
+def test_planar_trace_matches_numpy(fresh, coord, depth):
+    """Object / Generated coordinates through a rotating, scaling Mapping on a tilted plane: the traced
+    coordinate is numpy's POM of the mapped xy; for Object coordinates (which follow the displaced
+    point) plus the relief's own offset (L @ N).xy * Scale * (Reference - Depth)."""
     from parallax_addon import numpy_parallax as npx
 
     scene = _scene()
     obj = _tilted_plane(35.0)
     cam = scenes.camera(elevation=40, azimuth=25, distance=3.0)
-    mat = layout_material("Object")
+    midlevel = 0.5
+    mat = layout_material(coord, depth=depth, midlevel=midlevel)
     obj.data.materials.append(mat)
     nt = mat.node_tree
     coords = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeTexCoord")
+    lin, t = _mapping_affine(mat)
+    api.apply(mat, from_displacement=True, method="pom", layers=32)
+    # the geometry once apply() unlinked the Displacement (linked, Cycles displaces the mesh's vertices)
     co, cover = _emit(scene, mat, coords.outputs["Object"])
     n_obj, _ = _emit(scene, mat, coords.outputs["Normal"])
-    lin, t = _mapping_affine(mat)
-    depth, midlevel = 0.08, 0.5
-    api.apply(mat, from_displacement=True, method="pom", layers=32)
     traced, _ = _emit(scene, mat, nt.nodes["Albedo"].inputs["Vector"].links[0].from_socket)
     c = cover
+    if coord == "Generated":  # the texture space: an affine map of the Object coordinate, fitted
+        gen, _ = _emit(scene, mat, coords.outputs["Generated"])
+        fit = np.linalg.lstsq(np.c_[co[c], np.ones(c.sum())], gen[c], rcond=None)[0]
+        assert np.abs(np.c_[co[c], np.ones(c.sum())] @ fit - gen[c]).max() < 1e-5
+        lin, t = lin @ fit[:3].T, lin @ fit[3] + t
     a = np.broadcast_to(lin[:2], (c.sum(), 2, 3))
     field = npx.HeightField(scenes.image_channel(nt.nodes["Height"].image, "L"))
     uv0, want = _planar_trace(
         obj, cam, co[c], n_obj[c], a, np.broadcast_to(t[:2], (c.sum(), 2)), field, depth, midlevel, 32
     )
-    unit = n_obj[c] / np.linalg.norm(n_obj[c], axis=1, keepdims=True)
-    expected = want.uv + (unit @ lin.T)[:, :2] * (depth * ((1.0 - midlevel) - want.depth))[:, None]
+    expected = want.uv.astype(np.float64)
+    if coord == "Object":
+        unit = n_obj[c] / np.linalg.norm(n_obj[c], axis=1, keepdims=True)
+        expected += (unit @ lin.T)[:, :2] * (depth * ((1.0 - midlevel) - want.depth))[:, None]
     size = nt.nodes["Height"].image.size[:]
     err = npx.texel_error(traced[c, :2], expected, size)
     moved = npx.texel_error(uv0, expected, size)
     assert c.sum() > 1000 and moved.mean() > 0.5, "the relief must move the coordinates for this to mean anything"
-    assert np.percentile(err, 99) < 0.02, npx.error_summary(err)
-    print("object planar", npx.error_summary(err), moved.mean())
+    assert np.percentile(err, 99) < 2e-3 and err.max() < 0.02, npx.error_summary(err)
 
 
 def test_box_material_matches_numpy(fresh):
@@ -401,18 +409,17 @@ def test_box_material_matches_numpy(fresh):
     mat = layout_material("Object", "BOX", blend=0.0)
     obj.data.materials.append(mat)
     nt = mat.node_tree
-    albedo = scenes.image_channel(nt.nodes["Albedo"].image, "R")
     smooth = scenes.float_image("smooth albedo", smooth_field(64)[::-1].copy())
     nt.nodes["Albedo"].image = smooth
     albedo = scenes.image_channel(smooth, "R")
     coords = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeTexCoord")
-    co, cover = _emit(scene, mat, coords.outputs["Object"])
-    n_obj, _ = _emit(scene, mat, coords.outputs["Normal"])
     lin, t = _mapping_affine(mat)
     depth, midlevel = 0.08, 0.5
     node = api.apply(mat, from_displacement=True, method="pom", layers=32)
+    co, cover = _emit(scene, mat, coords.outputs["Object"])  # undisplaced, as in the test above
+    n_obj, _ = _emit(scene, mat, coords.outputs["Normal"])
     traces = [node] + [nt.nodes["Parallax {}".format(axis)] for axis in "YZ"]
-    shown, _ = _emit(scene, mat, nt.nodes["Albedo"].outputs["Color"])
+    shown = render.render_array(scene)[0][..., :3].reshape(-1, 3)  # the Box blend of the three traced reads
     field = npx.HeightField(scenes.image_channel(nt.nodes["Height"].image, "L"))
     size = nt.nodes["Height"].image.size[:]
     dominant = np.argmax(np.abs(n_obj), axis=1)
@@ -429,7 +436,7 @@ def test_box_material_matches_numpy(fresh):
         uv0, want = _planar_trace(obj, cam, co[c], n_obj[c], a_co, b_co, field, depth, midlevel, 32)
         err = npx.texel_error(traced[c, :2], want.uv, size)
         assert npx.texel_error(uv0, want.uv, size).mean() > 1.0, "the relief moves this face's coordinates"
-        assert np.percentile(err, 99) < 0.02, (k, npx.error_summary(err))
+        assert np.percentile(err, 99) < 2e-3 and err.max() < 0.02, (k, npx.error_summary(err))
         expected = npx.sample_image(albedo, want.uv.astype(np.float32))
         diff = np.abs(shown[c, 0] - expected)
         assert np.percentile(diff, 99) < 2e-3 and diff.mean() < 2e-4, (k, diff.mean(), diff.max())
