@@ -31,12 +31,23 @@ def _tilted_plane(tilt):
     return obj
 
 
-def _cube():
+def _cube(split=False):
+    """A rotated cube; split=True gives each face its own vertices. Cycles displaces along the smooth
+    vertex normal, so on shared vertices true displacement swells the faces toward the corners and its
+    Box height blends axes across them at Blend > 0 (measured: 1128 of 2091 pixels change with Blend
+    0.2), while the parallax follows the face normal it shades with."""
+    import bmesh
     import bpy
 
     bpy.ops.mesh.primitive_cube_add(size=1.6)
     obj = bpy.context.active_object
     obj.rotation_euler = (0.0, 0.0, 0.3)
+    if split:
+        bm = bmesh.new()
+        bm.from_mesh(obj.data)
+        bmesh.ops.split_edges(bm, edges=bm.edges[:])
+        bm.to_mesh(obj.data)
+        bm.free()
     return obj
 
 
@@ -204,14 +215,17 @@ def test_planar_projection_is_finite_and_flat_on_edge_on_faces(fresh):
 # -- Box ----------------------------------------------------------------------------------------------
 
 
-def test_box_on_a_cube_against_true_displacement(fresh):
+@pytest.mark.parametrize("split,blend,ratio", [(False, 0.0, 0.5), (True, 0.0, 0.3), (True, 0.2, 0.3)])
+def test_box_on_a_cube_against_true_displacement(fresh, split, blend, ratio):
+    """Measured (64 px): shared vertices, Blend 0: 0.37 of the flat error; split faces: 0.21 at Blend 0
+    and 0.2 (shared vertices at Blend 0.2: 0.50, see _cube)."""
     scene = _scene()
-    obj = _cube()
+    obj = _cube(split)
     scenes.camera(elevation=30, azimuth=35, distance=4.0)
-    mat = layout_material("Object", "BOX", blend=0.0)
+    mat = layout_material("Object", "BOX", blend=blend)
     flat, traced, px = _errors(scene, obj, mat, method="pom", layers=32)
     assert np.isfinite(px).all()
-    assert traced <= 0.5 * flat, (flat, traced)
+    assert traced <= ratio * flat, (flat, traced)
 
 
 def test_box_blend_on_a_bent_face_against_true_displacement(fresh):
@@ -441,3 +455,92 @@ def test_box_material_matches_numpy(fresh):
         diff = np.abs(shown[c, 0] - expected)
         assert np.percentile(diff, 99) < 2e-3 and diff.mean() < 2e-4, (k, diff.mean(), diff.max())
     assert faces == 3, "three faces, three axes in view"
+
+
+# -- batch, with no hints -----------------------------------------------------------------------------
+
+
+def _layout_file(folder, stem, build_object, coord, projection="FLAT", blend=0.0, camera=None):
+    """<stem>.blend: one object with a layout_material whose images are EXR files beside it."""
+    import blendfiles
+    import bpy
+
+    scene = blendfiles.scene_with_camera()
+    scene.render.film_transparent = True
+    scenes.camera(**(camera or dict(elevation=40, azimuth=25, distance=3.0)))
+    obj = build_object()
+    mat = layout_material(coord, projection, blend)
+    mat.name = stem
+    nt = mat.node_tree
+    for name, values in (
+        ("Albedo", steep_field(64) * 0.6 + 0.4 * smooth_field(64)[::-1]),
+        ("Height", smooth_field(64)),
+    ):
+        nt.nodes[name].image = blendfiles.height_image(folder, "{}_{}".format(stem, name.lower()), values)
+    obj.data.materials.append(mat)
+    bpy.data.orphans_purge()
+    return blendfiles.save(folder / (stem + ".blend"))
+
+
+def _albedo_errors(source, output):
+    """(flat, parallax) mean abs albedo error against the source file's own Displacement as true
+    displacement (0.5 px dicing): the source rendered flat and displaced, the batch output as saved."""
+    import bpy
+
+    def load(path):
+        bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False, use_scripts=False)
+        return bpy.context.scene, next(o for o in bpy.context.scene.objects if o.type == "MESH")
+
+    scene, obj = load(source)
+    mat = obj.data.materials[0]
+    out = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    link = out.inputs["Displacement"].links[0]
+    disp = link.from_node
+    mat.node_tree.links.remove(link)
+    flat, _ = render.render_array(scene)
+    mat.node_tree.links.new(disp.outputs[0], out.inputs["Displacement"])
+    api.adaptive_subdivision(obj, 0.5)
+    true, _ = render.render_array(scene)
+    scene, obj = load(output)
+    traced, _ = render.render_array(scene)
+    both = (flat[..., 3] > 0.5) & (true[..., 3] > 0.5) & (traced[..., 3] > 0.5)
+    err = lambda px: float(np.abs(px[..., 0][both] - true[..., 0][both]).mean())
+    return err(flat), err(traced), traced
+
+
+def test_batch_applies_projections_with_no_hints_and_fails_the_untraceable(fresh, tmp_path):
+    import json
+
+    from test_batch import batch, statuses
+
+    src = tmp_path / "in"
+    src.mkdir()
+    files = {
+        "object": _layout_file(src, "object", lambda: _tilted_plane(35.0), "Object"),
+        "generated": _layout_file(src, "generated", lambda: _tilted_plane(35.0), "Generated"),
+        "box": _layout_file(
+            src, "box", _cube, "Object", "BOX", 0.0, camera=dict(elevation=30, azimuth=35, distance=4.0)
+        ),
+    }
+    code, err = batch(*files.values(), "--out", tmp_path / "out")
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert code == 0 and report["ok"] is True, err
+    for stem, where in (("object", "Object coordinates"), ("generated", "Generated coordinates"), ("box", "Box")):
+        assert statuses(report, stem) == {stem: "applied"}
+        entry = next(f for f in report["files"] if f["input"].endswith(stem + ".blend"))["materials"][0]
+        assert entry["height_found"] == "displacement" and where in entry["reason"], entry
+        flat, traced, px = _albedo_errors(files[stem], tmp_path / "out" / (stem + ".blend"))
+        assert np.isfinite(px).all() and traced <= 0.5 * flat, (stem, flat, traced)
+
+    import bpy
+
+    bpy.ops.wm.open_mainfile(filepath=files["object"], load_ui=False, use_scripts=False)
+    nt = bpy.data.materials["object"].node_tree
+    window = nt.nodes.new("ShaderNodeTexCoord").outputs["Window"]
+    nt.links.new(window, nt.nodes["Height"].inputs["Vector"])
+    refused = str(src / "window.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=refused, check_existing=False)
+    code, err = batch(refused, "--out", tmp_path / "out2")
+    report = json.loads((tmp_path / "out2" / "report.json").read_text())
+    entry = report["files"][0]["materials"][0]
+    assert code == 1 and entry["status"] == "failed" and "Window" in entry["reason"], (code, entry)
