@@ -544,3 +544,35 @@ def test_batch_applies_projections_with_no_hints_and_fails_the_untraceable(fresh
     report = json.loads((tmp_path / "out2" / "report.json").read_text())
     entry = report["files"][0]["materials"][0]
     assert code == 1 and entry["status"] == "failed" and "Window" in entry["reason"], (code, entry)
+
+
+@pytest.mark.parametrize("coord", ["Object", "Generated"])
+def test_flat_projection_switches_to_true_displacement_and_back(fresh, coord):
+    """use_true_displacement on a Flat projection: the render is the material's own Displacement as
+    true displacement (the height reads the untraced vector), and off again the parallax render
+    comes back; remove() exact after both."""
+    scene = _scene()
+    obj = _tilted_plane(35.0)
+    scenes.camera(elevation=40, azimuth=25, distance=3.0)
+    mat = layout_material(coord)
+    obj.data.materials.append(mat)
+    before = api.snapshot(mat)
+    api.adaptive_subdivision(obj, 0.5)
+    own, _ = render.render_array(scene)
+    obj.modifiers.clear()
+    api.apply(mat, from_displacement=True, method="pom", layers=16)
+    traced, _ = render.render_array(scene)
+    api.use_true_displacement(mat, True, dicing_rate=0.5)
+    assert api.settings(mat)["true_displacement"]
+    switched, _ = render.render_array(scene)
+    both = (own[..., 3] > 0.5) & (switched[..., 3] > 0.5)
+    assert both.sum() > 0.9 * (own[..., 3] > 0.5).sum()
+    diff = np.abs(switched[..., 0] - own[..., 0])[both]
+    assert diff.mean() < 2e-3 and np.percentile(diff, 95) < 1e-2, (diff.mean(), diff.max())
+    assert np.abs(switched[..., 0] - traced[..., 0])[both].mean() > 10 * diff.mean(), "the switch changed the render"
+    api.use_true_displacement(mat, False)
+    obj.modifiers.clear()
+    again, _ = render.render_array(scene)
+    assert np.array_equal(again, traced)
+    api.remove(mat)
+    assert api.snapshot(mat) == before
