@@ -272,6 +272,14 @@ def test_box_record_settings_update_and_refusals(fresh):
     assert not [g for g in __import__("bpy").data.node_groups if g.name.startswith(".PX Box")]
 
 
+def _through_hsv(nt, tex):
+    """The height's Value channel through a Separate Color in HSV mode into the Displacement node."""
+    sep = nt.nodes.new("ShaderNodeSeparateColor")
+    sep.mode = "HSV"
+    nt.links.new(tex.outputs["Color"], sep.inputs[0])
+    nt.links.new(sep.outputs[2], next(n for n in nt.nodes if n.bl_idname == "ShaderNodeDisplacement").inputs["Height"])
+
+
 @pytest.mark.parametrize(
     "build,word",
     [
@@ -286,6 +294,7 @@ def test_box_record_settings_update_and_refusals(fresh):
             lambda nt, tex: nt.links.new(nt.nodes.new("ShaderNodeAttribute").outputs["Vector"], tex.inputs[0]),
             "Attribute",
         ),
+        (lambda nt, tex: _through_hsv(nt, tex), "HSV"),
         (lambda nt, tex: setattr(tex, "projection", "TUBE"), "Tube"),
         (lambda nt, tex: setattr(tex, "projection", "SPHERE"), "Sphere"),
     ],

@@ -80,6 +80,8 @@ def _height_texture(tree):
     if link is None:
         return None
     src, channel = link.from_node, "A" if link.from_socket.identifier == "Alpha" else "L"
+    if getattr(src, "mode", "RGB") != "RGB":  # an HSV / HSL channel is no image channel: reading refuses it
+        return None
     if src.bl_idname in ("ShaderNodeSeparateColor", "ShaderNodeSeparateRGB") and src.inputs[0].is_linked:
         channel = {"Red": "R", "Green": "G", "Blue": "B", "R": "R", "G": "G", "B": "B"}.get(link.from_socket.name)
         src = src.inputs[0].links[0].from_node
