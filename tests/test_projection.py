@@ -585,3 +585,56 @@ def test_flat_projection_switches_to_true_displacement_and_back(fresh, coord):
     assert np.array_equal(again, traced)
     api.remove(mat)
     assert api.snapshot(mat) == before
+
+
+@pytest.mark.parametrize("projection", ["FLAT", "BOX"])
+def test_bump_of_the_height_gives_way_to_the_relief_normal(fresh, projection):
+    """A lit layout (Principled BSDF, its Normal from a Bump of the height, Displacement in Bump mode,
+    Blender's default): the Bump gives way to the relief's normal, so no used Bump runs the traces
+    three times; the lit render changes where the relief is; remove() exact; bumps='KEEP' keeps it."""
+    import bpy
+
+    scene = _scene()
+    obj = _cube()
+    scenes.camera(elevation=30, azimuth=35, distance=4.0)
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.rotation_euler = (0.6, 0.2, 0.8)
+    scene.collection.objects.link(sun)
+    mat = layout_material("Object", projection)
+    mat.displacement_method = "BUMP"
+    nt = mat.node_tree
+    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
+    nt.links.new(nt.nodes["Albedo"].outputs["Color"], bsdf.inputs["Base Color"])
+    bump = nt.nodes.new("ShaderNodeBump")
+    bump.inputs["Distance"].default_value = 0.08
+    nt.links.new(nt.nodes["Height"].outputs["Color"], bump.inputs["Height"])
+    nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    nt.links.new(bsdf.outputs[0], out.inputs["Surface"])
+    obj.data.materials.append(mat)
+    before = api.snapshot(mat)
+    disp = out.inputs["Displacement"].links[0]
+    nt.links.remove(disp)
+    nt.links.remove(bsdf.inputs["Normal"].links[0])
+    flat, _ = render.render_array(scene)  # no relief at all
+    nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    nt.links.new(nt.nodes["Displacement"].outputs[0], out.inputs["Displacement"])
+    assert api.snapshot(mat) == before
+
+    api.apply(mat, from_displacement=True, method="pom", layers=16)
+    s = api.settings(mat)
+    assert s["replaced_bumps"] == [bump.name] and s["shading_normal"]
+    assert not bump.outputs["Normal"].is_linked and bsdf.inputs["Normal"].is_linked
+    assert s["traced_bumps"] == []
+    lit, _ = render.render_array(scene)
+    cover = (lit[..., 3] > 0.5) & (flat[..., 3] > 0.5)
+    assert np.isfinite(lit).all()
+    assert np.abs(lit[..., :3] - flat[..., :3])[cover].mean() > 0.01, "the lit render shows the relief"
+    api.remove(mat)
+    assert api.snapshot(mat) == before
+    api.apply(mat, from_displacement=True, method="pom", layers=8, bumps="KEEP")
+    kept = api.settings(mat)
+    assert kept["replaced_bumps"] == [] and bump.outputs["Normal"].is_linked
+    assert kept["traced_bumps"] == [bump.name], "a kept Bump of the traced height is reported (3x the traces)"
+    api.remove(mat)
+    assert api.snapshot(mat) == before

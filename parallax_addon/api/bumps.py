@@ -124,16 +124,17 @@ def _depends_on(socket, image):
     return False
 
 
-def replace(tree, node, found, links):
+def replace(tree, node, found, links, normal=None):
     """Relink what read each Bump of `found` (height_bumps) to its base normal or to `node`'s Normal
-    output; the replaced links are appended to `links` (remove() relinks the Bumps). Returns the records."""
+    output (or the socket `normal`: a Box projection's blended relief normal); the replaced links are
+    appended to `links` (remove() relinks the Bumps). Returns the records."""
     from .layout import upstream
 
     records = []
     for name, _has_base in found:
         bump = tree.nodes[name]
         base = upstream(bump.inputs["Normal"])
-        source = base if base is not None else node.outputs["Normal"]
+        source = base if base is not None else (normal if normal is not None else node.outputs["Normal"])
         for link in list(bump.outputs["Normal"].links):
             records.append(record.link_record(link.to_socket, link.from_socket))
             tree.links.new(source, link.to_socket)

@@ -86,8 +86,8 @@ def apply(
                 material.name
             )
         )
-    # A height on Object / Generated coordinates, or in Box projection: api/projection.py traces it. Bumps
-    # of the height stay: they read the height texture, which then reads the traced coordinate.
+    # A height on Object / Generated coordinates, or in Box projection: api/projection.py traces it (the
+    # Bumps of the height give way to the relief's normal as below, unless bumps="KEEP").
     projected = _projection_layout(tree, from_displacement, height)
     if projected is not None:
         bump_nodes.check_mode(bumps)
@@ -95,7 +95,7 @@ def apply(
             options.update(scale=scale, midlevel=midlevel, units=None if units == "UV" else units)
         given = dict(rays=rays, engine_layers=engine_layers, lod_distance=lod_distance, clip_edges=clip_edges)
         given.update(uv_map=uv_map, shadow_softness=shadow_softness, light=light, reference=reference)
-        return projection.apply(material, projected, method, layers, **given, **options)
+        return projection.apply(material, projected, method, layers, bumps=bumps, **given, **options)
     displacement_link = None
     if from_displacement:
         taken, displacement_link = reading.from_displacement(tree)
@@ -275,7 +275,7 @@ def settings(material):
         projection=(state.get("projection") or {}).get("kind"),  # FLAT / BOX / None (api/projection.py)
     )
     if state.get("projection"):  # a Box trace always has a Normal (its Box weights read the relief's)
-        out["shading_normal"] = bool(state.get("normal"))
+        out["shading_normal"] = projection.shading(state)
     return out
 
 

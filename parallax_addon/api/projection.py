@@ -28,6 +28,7 @@ from .._deps import (
     node_groups,
     projection_groups,  # node_groups.projection
 )
+from . import bumps as bump_nodes  # the parameter is called bumps
 from . import groups, layout, normals, record
 from .errors import ParallaxError, depth_scale, reference_plane
 from .reading import output_node
@@ -139,10 +140,22 @@ def _new(tree, bl_idname, location, name=None, added=None):
 
 
 def apply(
-    material, layout, method="pom", layers=32, *, scale=None, midlevel=None, units=None, reference=None, **options
+    material,
+    layout,
+    method="pom",
+    layers=32,
+    *,
+    scale=None,
+    midlevel=None,
+    units=None,
+    reference=None,
+    bumps="REPLACE",
+    **options,
 ):
     """Parallax for a detected Layout; the Displacement node's scale, midlevel and space unless given.
-    Returns the (first) trace group node. The Displacement is unlinked from the output (recorded)."""
+    Returns the (first) trace group node. The Displacement is unlinked from the output (recorded), and
+    the Bumps of the height give way to the relief's normal (bumps="REPLACE", as on UVs: a Bump left
+    reading the traced height would run every trace three times)."""
     tree = material.node_tree
     check_options(layout.kind, options)
     for name in _REFUSED:
@@ -163,6 +176,14 @@ def apply(
     options.setdefault("channel", layout.channel)
     # The Displacement shaded the relief (Bump Only, Blender's default, or Both): keep a look of it.
     shading = options.get("shading_normal")
+    replaced = bump_nodes.height_bumps(tree, layout.height.image) if bump_nodes.check_mode(bumps) == "REPLACE" else []
+    if any(not has_base for _name, has_base in replaced):
+        if shading is False:
+            raise ParallaxError(
+                "Bump {} read the height and give way to the relief's normal, which needs shading_normal; "
+                "drop shading_normal=False or pass bumps='KEEP'".format(", ".join(repr(n) for n, _ in replaced))
+            )
+        shading = True
     if shading is None:
         shading = material.displacement_method in ("BUMP", "BOTH")
     options["shading_normal"] = bool(shading) or layout.kind == "BOX"  # Box: the relief's normal picks the axes
@@ -195,11 +216,14 @@ def apply(
         "uv_map": "",
         "clip": [],
         "unrouted": [],
-        "projection": {"kind": layout.kind, "origin": layout.origin, "traces": traces},
+        "projection": {"kind": layout.kind, "origin": layout.origin, "traces": traces, "shading": bool(shading)},
         "vector": [layout.vector.node.name, layout.vector.identifier, describe(layout)],
     }
     if shading:  # every free shader Normal reads the relief's (world-space) normal; remove() frees them
         state["normal"] = _wire_normal(tree, relief, rewired)
+    if replaced:
+        records = bump_nodes.replace(tree, node, replaced, rewired, normal=relief)
+        state["bumps"] = {"names": [n for n, _ in replaced], "links": records}
     record.save(material, state)
     return node
 
@@ -366,6 +390,12 @@ def _relief_normal(tree, layout, traces_of, location, added):
     return mix.outputs["Color"], to_obj.outputs[0]
 
 
+def shading(state):
+    """Whether the relief's normal shades the surface (wired to the free shader Normals and in place of
+    the replaced Bumps); records from before it was stored: whether any Normal was wired."""
+    return bool(state["projection"].get("shading", bool(state.get("normal"))))
+
+
 def traces(material, tree, state):
     """The trace group nodes of a projection record (the first is the one record.find_node finds)."""
     return [tree.nodes[n] for n in (state.get("projection") or {}).get("traces", []) if n in tree.nodes]
@@ -401,7 +431,7 @@ def check_update(state, changes, units):
                 kind.title(), units
             )
         )
-    if changes.get("shading_normal") is not None and bool(changes["shading_normal"]) != bool(state.get("normal")):
+    if changes.get("shading_normal") is not None and bool(changes["shading_normal"]) != shading(state):
         raise ParallaxError(
             "{} projection: shading_normal is wired at apply; api.remove() and apply again with it".format(kind.title())
         )
