@@ -638,3 +638,29 @@ def test_bump_of_the_height_gives_way_to_the_relief_normal(fresh, projection):
     assert kept["traced_bumps"] == [bump.name], "a kept Bump of the traced height is reported (3x the traces)"
     api.remove(mat)
     assert api.snapshot(mat) == before
+
+
+def test_box_height_through_separate_color_channel(fresh):
+    """A packed map (the height in green, Poly Haven's ARM style) through Separate Color into the
+    Displacement node, Box on Generated coordinates: the trace reads that channel."""
+    scene = _scene()
+    obj = _cube(split=True)
+    scenes.camera(elevation=30, azimuth=35, distance=4.0)
+    mat = layout_material("Generated", "BOX")
+    nt = mat.node_tree
+    h = smooth_field(64)
+    image = scenes.float_image("packed", h)
+    rgba = np.stack([steep_field(64), h, 1.0 - h, np.ones_like(h)], axis=-1).astype(np.float32)
+    image.pixels.foreach_set(rgba.ravel())
+    image.pack()
+    assert np.array_equal(scenes.image_channel(image, "G"), h.astype(np.float32))
+    nt.nodes["Height"].image = image
+    sep = nt.nodes.new("ShaderNodeSeparateColor")
+    nt.links.new(nt.nodes["Height"].outputs["Color"], sep.inputs[0])
+    nt.links.new(sep.outputs["Green"], nt.nodes["Displacement"].inputs["Height"])
+    flat, traced, px = _errors(scene, obj, mat, method="pom", layers=32)
+    assert np.isfinite(px).all() and traced <= 0.5 * flat, (flat, traced)
+    obj.data.materials.clear()
+    obj.data.materials.append(mat)
+    api.apply(mat, from_displacement=True)
+    assert api.settings(mat)["height"]["channel"] == "G"
