@@ -328,7 +328,7 @@ def pending_changes(material):
     applied.pop("dicing_rate")  # belongs to that switch too
     applied.pop("unrouted")  # a report about the material, not a setting
     applied.pop("traced_bumps")  # a report too
-    for report in ("vector", "other_coordinates", "replaced_bumps"):  # what the trace follows and replaced
+    for report in ("vector", "other_coordinates", "replaced_bumps", "projection"):  # what the trace follows
         applied.pop(report, None)
     applied.pop("lod_distance")  # set through the API (lod_distance=), not from the panel
     applied.pop("band")  # likewise (band=, or Optimize for Scene)
