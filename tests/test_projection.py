@@ -541,6 +541,14 @@ def test_batch_applies_projections_with_no_hints_and_fails_the_untraceable(fresh
         flat, traced, px = _albedo_errors(files[stem], tmp_path / "out" / (stem + ".blend"))
         assert np.isfinite(px).all() and traced <= 0.5 * flat, (stem, flat, traced)
 
+    outputs = [tmp_path / "out" / (stem + ".blend") for stem in files]
+    code, err = batch(*outputs, "--out", tmp_path / "again")
+    report = json.loads((tmp_path / "again" / "report.json").read_text())
+    assert code == 0, err
+    assert [m["status"] for f in report["files"] for m in f["materials"]] == ["skipped"] * 3, (
+        "a second run adds nothing"
+    )
+
     import bpy
 
     bpy.ops.wm.open_mainfile(filepath=files["object"], load_ui=False, use_scripts=False)
