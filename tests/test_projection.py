@@ -672,3 +672,19 @@ def test_box_height_through_separate_color_channel(fresh):
     obj.data.materials.append(mat)
     api.apply(mat, from_displacement=True)
     assert api.settings(mat)["height"]["channel"] == "G"
+
+
+@pytest.mark.parametrize("space", ["OBJECT", "WORLD"])
+@pytest.mark.parametrize("coord", ["Object", "Generated"])
+@pytest.mark.parametrize("projection,ratio", [("FLAT", 0.1), ("BOX", 0.3)])
+def test_rotated_scaled_object_in_both_spaces_against_true_displacement(fresh, space, coord, projection, ratio):
+    """The object rotated and non-uniformly scaled, the Displacement node in Object or World space.
+    Measured (64 px) parallax / flat error: Flat 0.006-0.024, Box 0.06-0.17."""
+    scene = _scene()
+    obj = _tilted_plane(35.0) if projection == "FLAT" else _cube(split=True)
+    obj.rotation_euler, obj.scale = (0.2, -0.15, 0.5), (1.2, 0.8, 1.0)
+    scenes.camera(elevation=40, azimuth=25, distance=3.5 if projection == "FLAT" else 4.5)
+    mat = layout_material(coord, projection)
+    mat.node_tree.nodes["Displacement"].space = space
+    flat, traced, px = _errors(scene, obj, mat, method="pom", layers=32)
+    assert np.isfinite(px).all() and traced <= ratio * flat, (flat, traced)
