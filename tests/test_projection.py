@@ -265,8 +265,6 @@ def test_box_record_settings_update_and_refusals(fresh):
     assert {n.node_tree for n in traces} == {node.node_tree} and api.settings(mat)["layers"] == 12
     with pytest.raises(api.ParallaxError, match="rays"):
         api.update(mat, rays="CAMERA")
-    with pytest.raises(api.ParallaxError, match="use_true_displacement"):
-        api.use_true_displacement(mat, True)
     api.remove(mat)
     assert api.snapshot(mat) == before
     assert not [g for g in __import__("bpy").data.node_groups if g.name.startswith(".PX Box")]
@@ -563,15 +561,15 @@ def test_batch_applies_projections_with_no_hints_and_fails_the_untraceable(fresh
     assert code == 1 and entry["status"] == "failed" and "Window" in entry["reason"], (code, entry)
 
 
-@pytest.mark.parametrize("coord", ["Object", "Generated"])
-def test_flat_projection_switches_to_true_displacement_and_back(fresh, coord):
-    """use_true_displacement on a Flat projection: the render is the material's own Displacement as
-    true displacement (the height reads the untraced vector), and off again the parallax render
-    comes back; remove() exact after both."""
+@pytest.mark.parametrize("coord,projection", [("Object", "FLAT"), ("Generated", "FLAT"), ("Object", "BOX")])
+def test_projection_switches_to_true_displacement_and_back(fresh, coord, projection):
+    """use_true_displacement: the render is the material's own Displacement as true displacement (the
+    height reads the untraced vector; Box: the Box texture's own blend), with the traces' depth after
+    an update; off again the parallax render comes back; remove() exact, also with it on."""
     scene = _scene()
-    obj = _tilted_plane(35.0)
-    scenes.camera(elevation=40, azimuth=25, distance=3.0)
-    mat = layout_material(coord)
+    obj = _tilted_plane(35.0) if projection == "FLAT" else _cube(split=True)
+    scenes.camera(elevation=40, azimuth=25, distance=3.0 if projection == "FLAT" else 4.0)
+    mat = layout_material(coord, projection)
     obj.data.materials.append(mat)
     before = api.snapshot(mat)
     api.adaptive_subdivision(obj, 0.5)
@@ -588,11 +586,15 @@ def test_flat_projection_switches_to_true_displacement_and_back(fresh, coord):
     assert diff.mean() < 2e-3 and np.percentile(diff, 95) < 1e-2, (diff.mean(), diff.max())
     assert np.abs(switched[..., 0] - traced[..., 0])[both].mean() > 10 * diff.mean(), "the switch changed the render"
     api.use_true_displacement(mat, False)
-    obj.modifiers.clear()
+    assert not obj.modifiers, "the dicing modifier goes with the switch"
     again, _ = render.render_array(scene)
     assert np.array_equal(again, traced)
+    api.use_true_displacement(mat, True, dicing_rate=0.5)
+    api.update(mat, scale=0.04)
+    disp = mat.node_tree.nodes["Parallax Displacement"]
+    assert disp.inputs["Scale"].default_value == pytest.approx(0.04)
     api.remove(mat)
-    assert api.snapshot(mat) == before
+    assert api.snapshot(mat) == before and not obj.modifiers
 
 
 @pytest.mark.parametrize("projection", ["FLAT", "BOX"])

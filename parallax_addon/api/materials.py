@@ -492,7 +492,8 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
     state = record.load(material)
     record.sync_node_name(state, node)
     dicing_rate = displacement.check_dicing_rate(dicing_rate)
-    projection.check_true_displacement(state)  # projection branch: Box has three traces, refused
+    if projection.is_box(state):  # projection branch: three traces, the Box texture's own height
+        return projection.box_true_displacement(material, tree, node, state, enabled, dicing_rate)
     if enabled:
         displacement.check_can_switch_on(material, tree, node.node_tree)
         legacy = merged_spec(node, state, {}) if groups.is_untagged(node.node_tree) else None

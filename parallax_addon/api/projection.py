@@ -19,6 +19,9 @@ blended by the Box weights of its Blend value. Where Blend mixes axes, each axis
 projection's relief (what Cycles displaces is the blend of the three heights): exact on faces that
 pick one axis.
 
+use_true_displacement: Flat projections switch as UVs do; Box turns its three traces off and gives the
+height texture's consumers back their Box texture (box_true_displacement).
+
 Everything added is recorded (api/record.py) so api.remove() restores the material exactly.
 """
 
@@ -216,7 +219,14 @@ def apply(
         "uv_map": "",
         "clip": [],
         "unrouted": [],
-        "projection": {"kind": layout.kind, "origin": layout.origin, "traces": traces, "shading": bool(shading)},
+        "projection": {
+            "kind": layout.kind,
+            "origin": layout.origin,
+            "traces": traces,
+            "shading": bool(shading),
+            "height": layout.height.name,
+            "displacement": disp.name,
+        },
         "vector": [layout.vector.node.name, layout.vector.identifier, describe(layout)],
     }
     if shading:  # every free shader Normal reads the relief's (world-space) normal; remove() frees them
@@ -413,6 +423,11 @@ def sync(material, state, scale=None, reference=None, group=None):
         if group is not None and node.node_tree != group:
             node.node_tree = group
     first = traces(material, tree, state)[0]
+    for name in (state.get("displacement") or {}).get("nodes", []):  # true displacement on: same values
+        disp = tree.nodes.get(name)
+        if disp is not None and disp.bl_idname == "ShaderNodeDisplacement":
+            disp.inputs["Scale"].default_value = first.inputs["Scale"].default_value
+            disp.inputs["Midlevel"].default_value = 1.0 - first.inputs["Reference"].default_value
     off = tree.nodes.get("Parallax Object Offset")
     if off is not None and off.name in state["nodes"]:
         amount = off.inputs[1].links[0].from_node  # with true displacement on (Parallax 0) no offset
@@ -449,11 +464,76 @@ def recorded_groups(tree, state):
     return [n.node_tree for n in nodes if n is not None and n.bl_idname == "ShaderNodeGroup" and n.node_tree]
 
 
-def check_true_displacement(state):
-    """use_true_displacement on a Box projection is refused: its Displacement node reads the Box blend of
-    three heights, which api.remove() gives back (Flat projections switch as UVs do)."""
-    if (state.get("projection") or {}).get("kind") == "BOX":
-        raise ParallaxError(
-            "Box projection: use_true_displacement is not built for three traces; api.remove() links the "
-            "material's own Displacement node back"
+def is_box(state):
+    return (state.get("projection") or {}).get("kind") == "BOX"
+
+
+def box_true_displacement(material, tree, node, state, enabled, dicing_rate):
+    """use_true_displacement on a Box projection: every trace passes its coordinates through (Parallax
+    0) and whatever read the height texture before apply() reads it again, so a new Displacement node
+    (the traces' Scale and Reference, their units) displaces by the Box texture's own blend of the
+    untraced heights, as the material did. The Box weights of the other textures read the relief normal,
+    which at Parallax 0 is the displaced surface's shading normal, as Cycles' Box mapping does. Off:
+    all of it undone (recorded in state["displacement"], which api.remove() also undoes)."""
+    from . import displacement
+
+    if enabled:
+        displacement.check_can_switch_on(material, tree, node.node_tree)
+        height = state["projection"].get("height")
+        if height not in tree.nodes:
+            raise ParallaxError(
+                "Box projection: the height texture {!r} is gone or renamed since apply; api.remove() and "
+                "apply again".format(height)
+            )
+        if state.get("displacement"):
+            _box_off(material, tree, state)
+        back = []
+        for rec in state["links"]:  # the consumers of the height texture read the traced blend: give it back
+            if rec[2] == height and rec[0] in tree.nodes:
+                sock = next(s for s in tree.nodes[rec[0]].inputs if s.identifier == rec[1])
+                back.append(record.link_record(sock, sock.links[0].from_socket if sock.is_linked else None))
+                record.restore_link(tree, rec)
+        own = tree.nodes.get(state["projection"].get("displacement", ""))
+        source = (
+            own.inputs["Height"].links[0].from_socket if own is not None and own.inputs["Height"].is_linked else None
         )
+        if source is None:
+            source = tree.nodes[height].outputs["Color"]
+        disp = tree.nodes.new("ShaderNodeDisplacement")
+        disp.name = disp.label = "Parallax Displacement"
+        disp.location = (node.location.x + 620, node.location.y - 320)
+        disp.space = node_groups.spec_of(node.node_tree).units
+        disp.inputs["Midlevel"].default_value = 1.0 - node.inputs["Reference"].default_value
+        disp.inputs["Scale"].default_value = node.inputs["Scale"].default_value
+        tree.links.new(source, disp.inputs["Height"])
+        sock = output_node(tree).inputs["Displacement"]
+        link = record.link_record(sock, sock.links[0].from_socket if sock.is_linked else None)
+        tree.links.new(disp.outputs[0], sock)
+        for trace in traces(material, tree, state):
+            trace.inputs["Parallax"].default_value = 0.0
+        modifiers, legacy = displacement._add_dicing(material, dicing_rate) if dicing_rate is not None else ([], None)
+        state["displacement"] = {
+            "nodes": [disp.name],
+            "link": link,
+            "method": material.displacement_method,
+            "modifiers": modifiers,
+            "dicing_rate": dicing_rate,
+            "legacy": legacy,
+            "box_links": back,
+        }
+        material.displacement_method = "DISPLACEMENT"
+    elif state.get("displacement"):
+        _box_off(material, tree, state)
+    record.save(material, state)
+    sync(material, state)
+    return node
+
+
+def _box_off(material, tree, state):
+    from . import displacement
+
+    for rec in state["displacement"].get("box_links", []):
+        record.restore_link(tree, rec)
+    displacement.switch_off(material, tree, state)
+    for trace in traces(material, tree, state):
+        trace.inputs["Parallax"].default_value = 1.0
