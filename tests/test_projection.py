@@ -292,7 +292,6 @@ def _through_hsv(nt, tex):
             lambda nt, tex: nt.links.new(nt.nodes.new("ShaderNodeAttribute").outputs["Vector"], tex.inputs[0]),
             "Attribute",
         ),
-        (lambda nt, tex: _through_hsv(nt, tex), "HSV"),
         (lambda nt, tex: setattr(tex, "projection", "TUBE"), "Tube"),
         (lambda nt, tex: setattr(tex, "projection", "SPHERE"), "Sphere"),
     ],
@@ -690,3 +689,44 @@ def test_rotated_scaled_object_in_both_spaces_against_true_displacement(fresh, s
     mat.node_tree.nodes["Displacement"].space = space
     flat, traced, px = _errors(scene, obj, mat, method="pom", layers=32)
     assert np.isfinite(px).all() and traced <= ratio * flat, (flat, traced)
+
+
+def _through_math(nt, tex):
+    """height * 0.6 + 0.2 (Math Multiply Add) into the Displacement node."""
+    m = nt.nodes.new("ShaderNodeMath")
+    m.operation = "MULTIPLY_ADD"
+    m.inputs[1].default_value, m.inputs[2].default_value = 0.6, 0.2
+    nt.links.new(tex.outputs["Color"], m.inputs[0])
+    nt.links.new(m.outputs[0], nt.nodes["Displacement"].inputs["Height"])
+
+
+def _through_ramp(nt, tex):
+    ramp = nt.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].position, ramp.color_ramp.elements[1].position = 0.2, 0.9
+    nt.links.new(tex.outputs["Color"], ramp.inputs[0])
+    nt.links.new(ramp.outputs["Color"], nt.nodes["Displacement"].inputs["Height"])
+
+
+@pytest.mark.parametrize("through", [_through_math, _through_ramp, _through_hsv])
+@pytest.mark.parametrize("projection", ["FLAT", "BOX"])
+def test_height_through_scalar_nodes_on_projections(fresh, through, projection):
+    """A height shaped by Math, ColorRamp or an HSV Separate Color before the Displacement node, on
+    Object coordinates: traced as the generated chain group (api/height_chain.py), within half of the
+    flat error against the material's own Displacement; remove() exact."""
+    scene = _scene()
+    obj = _tilted_plane(35.0) if projection == "FLAT" else _cube(split=True)
+    scenes.camera(elevation=40, azimuth=25, distance=3.0 if projection == "FLAT" else 4.0)
+    mat = layout_material("Object", projection)
+    through(mat.node_tree, mat.node_tree.nodes["Height"])
+    # The HSV chain's group is deep on Cycles' SVM stack: Box at 24 layers (Flat at 128) no longer
+    # compiles ("out of SVM stack space", the surface renders black); 16 fit.
+    layers = 16 if through is _through_hsv else 32
+    flat, traced, px = _errors(scene, obj, mat, method="pom", layers=layers)
+    assert np.isfinite(px).all() and traced <= 0.5 * flat, (flat, traced)
+    obj.data.materials.clear()
+    obj.data.materials.append(mat)
+    api.apply(mat, from_displacement=True, layers=8)
+    assert api.settings(mat)["height"]["group"].startswith("Height Chain")
+    with pytest.raises(api.ParallaxError, match="through"):  # the bare image would drop the chain
+        api.remove(mat)
+        api.apply(mat, height=mat.node_tree.nodes["Height"].image)

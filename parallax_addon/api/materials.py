@@ -599,8 +599,8 @@ def _projection_layout(tree, from_displacement, height):
             layout = projection.detect(tree)
         except ParallaxError:
             return None
-        if layout is None or height not in (layout.height, layout.height.image):
-            return None
+        if layout is None or layout.source is not None or height not in (layout.height, layout.height.image):
+            return None  # a chain's bare image: the UV path refuses it (_check_chain_kept)
         return layout
     return projection.detect(tree)
 

@@ -32,7 +32,7 @@ from .._deps import (
     projection_groups,  # node_groups.projection
 )
 from . import bumps as bump_nodes  # the parameter is called bumps
-from . import groups, layout, normals, record
+from . import groups, height_chain, layout, normals, record
 from .errors import ParallaxError, depth_scale, reference_plane
 from .reading import output_node
 
@@ -69,10 +69,18 @@ class Layout:
     chain: list = field(default_factory=list)
     textures: list = field(default_factory=list)
     channel: str = "L"
+    source: object = None  # a height_chain.Chain when the height reaches the Displacement through nodes
+
+    @property
+    def height_source(self):
+        """What the trace samples: the chain (a generated height group) or the texture itself."""
+        return self.source if self.source is not None else self.height
 
 
 def _height_texture(tree):
-    """(Displacement node, its height Image Texture, channel) on the active output, or None."""
+    """(Displacement node, its height Image Texture, channel, height chain or None) on the active
+    output, read as api/reading.py reads it (api/height_chain.py: directly, through an RGB Separate
+    Color, or through scalar nodes), or None (reading then refuses it with the reason)."""
     try:
         sock = output_node(tree).inputs["Displacement"]
     except ParallaxError:
@@ -80,18 +88,11 @@ def _height_texture(tree):
     if not sock.is_linked or sock.links[0].from_node.bl_idname != "ShaderNodeDisplacement":
         return None
     disp = sock.links[0].from_node
-    link = disp.inputs["Height"].links[0] if disp.inputs["Height"].is_linked else None
-    if link is None:
+    try:
+        tex, channel, chain = height_chain.read_height(disp, "")
+    except ParallaxError:
         return None
-    src, channel = link.from_node, "A" if link.from_socket.identifier == "Alpha" else "L"
-    if getattr(src, "mode", "RGB") != "RGB":  # an HSV / HSL channel is no image channel: reading refuses it
-        return None
-    if src.bl_idname in ("ShaderNodeSeparateColor", "ShaderNodeSeparateRGB") and src.inputs[0].is_linked:
-        channel = {"Red": "R", "Green": "G", "Blue": "B", "R": "R", "G": "G", "B": "B"}.get(link.from_socket.name)
-        src = src.inputs[0].links[0].from_node
-    if src.bl_idname != "ShaderNodeTexImage" or src.image is None or channel is None:
-        return None
-    return disp, src, channel
+    return (disp, tex, channel, chain) if tex is not None and tex.image is not None else None
 
 
 def detect(tree):
@@ -103,7 +104,9 @@ def detect(tree):
     found = _height_texture(tree)
     if found is None:
         return None
-    disp, tex, channel = found
+    disp, tex, channel, source = found
+    if source is not None and tex.projection != "FLAT":  # each trace reads its axis's planar coordinates
+        source = _flat_chain(source)
     coords = layout.coordinates(tex)
     if coords.problem or coords.base not in TRACEABLE:
         return None
@@ -122,7 +125,19 @@ def detect(tree):
     textures = [
         n for n in tree.nodes if n.bl_idname == "ShaderNodeTexImage" and layout.upstream(n.inputs["Vector"]) == vector
     ]
-    return Layout(tex.projection, coords.base.title(), vector, tex, disp, chain, textures, channel)
+    return Layout(tex.projection, coords.base.title(), vector, tex, disp, chain, textures, channel, source)
+
+
+def _flat_chain(chain):
+    """The chain with its image read in Flat projection: what each Box trace's height group samples
+    (the chain's own copy of the texture would Box-project the trace's 2D coordinates again)."""
+    import copy
+
+    description = copy.deepcopy(chain.description)
+    for entry in description["nodes"]:
+        if entry.get("type") == "ShaderNodeTexImage":
+            entry.setdefault("props", {})["projection"] = "FLAT"
+    return height_chain.Chain(description, chain.image_node, chain.names)
 
 
 def check_options(kind, options):
@@ -164,17 +179,16 @@ def apply(
     for name in _REFUSED:
         options.pop(name, None)
     disp = layout.displacement
-    for name in ("Midlevel", "Scale"):
-        if disp.inputs[name].is_linked:
-            raise ParallaxError("the Displacement node's {} is linked, not a value; set it as a value".format(name))
+    hint = "or pass scale= and midlevel= yourself"
+    value = lambda name: height_chain.constant_input(disp, name, hint)  # the node's, or a Value node's
     units = units or disp.space
     if units not in ("OBJECT", "WORLD"):
         raise ParallaxError(
             "Displacement space {!r}: a projection traces in Object or World units; set the node's space".format(units)
         )
-    scale = depth_scale(disp.inputs["Scale"].default_value if scale is None else scale)
+    scale = depth_scale(value("Scale") if scale is None else scale)
     if midlevel is None and reference is None:
-        midlevel = disp.inputs["Midlevel"].default_value
+        midlevel = value("Midlevel")
     reference = reference_plane(reference, midlevel, 0.0)
     options.setdefault("channel", layout.channel)
     # The Displacement shaded the relief (Bump Only, Blender's default, or Both): keep a look of it.
@@ -190,9 +204,9 @@ def apply(
     if shading is None:
         shading = material.displacement_method in ("BUMP", "BOTH")
     options["shading_normal"] = bool(shading) or layout.kind == "BOX"  # Box: the relief's normal picks the axes
-    spec = groups.make_spec(method, layers, layout.height, units=units, **options)
+    spec = groups.make_spec(method, layers, layout.height_source, units=units, **options)
     groups.upgrade_groups()
-    group = groups.build(groups.tagged(spec, layout.height))
+    group = groups.build(groups.tagged(spec, layout.height_source))
 
     # From here on nothing fails on bad input: record every change for remove().
     added, rewired = [], []
