@@ -730,3 +730,19 @@ def test_height_through_scalar_nodes_on_projections(fresh, through, projection):
     with pytest.raises(api.ParallaxError, match="through"):  # the bare image would drop the chain
         api.remove(mat)
         api.apply(mat, height=mat.node_tree.nodes["Height"].image)
+
+
+@pytest.mark.parametrize("projection", ["FLAT", "BOX"])
+def test_prediction_refuses_projections_with_the_reason(fresh, projection):
+    """The error prediction samples the mesh's UV map: for a projection it gives no numbers, so no
+    auto layers (batch --auto-layers) are picked from the wrong frame, applied or not."""
+    _scene()
+    obj = _cube(split=True)
+    scenes.camera(elevation=40, azimuth=25, distance=4.0)
+    mat = layout_material("Object", projection)
+    obj.data.materials.append(mat)
+    api.apply(mat, from_displacement=True, layers=8)
+    got = api.predict_error(mat)
+    assert not got.ok and "Object coordinates" in got.reason and "UV map" in got.reason
+    layers, why, _met = api.smallest_layers(mat, 0.5)
+    assert layers is None and why.reason == got.reason

@@ -498,11 +498,35 @@ def quick_reason(height, cameras):
     return ""
 
 
+def _projected(material):
+    """Why nothing is predicted for a height on Object / Generated coordinates or in Box projection
+    (applied or about to be): the samples follow the mesh's UV map, not the projection's frame."""
+    from . import projection, record
+
+    if material is None or material.node_tree is None:
+        return ""
+    try:
+        if record.has_record(material):
+            found = record.load(material).get("projection") or {}
+            kind, origin = found.get("kind"), found.get("origin")
+        else:
+            found = projection.detect(material.node_tree)
+            kind, origin = (found.kind, found.origin) if found is not None else (None, None)
+    except ParallaxError:
+        return ""
+    if kind is None:
+        return ""
+    return (
+        "the prediction samples the mesh's UV map, and this height reads {} coordinates{}; compare a "
+        "render with api.use_true_displacement instead".format(origin, " in Box projection" if kind == "BOX" else "")
+    )
+
+
 def _inputs(material, s, height, cameras, scene, max_points):
     """The points the cameras see and their reference hits, or a reason string: a dict with uv, view,
     cos, frame, bend ((K, M) or None), field, exact (uv), exact_depth, inside (points the reference
     ray does not leave the curved shell at), curved (the reference is the curved one) and key."""
-    reason = quick_reason(height, cameras)
+    reason = quick_reason(height, cameras) or _projected(material)
     if reason:
         return reason
     cameras = [c for c in cameras if c is not None and c.type == "CAMERA"]
