@@ -7,7 +7,7 @@ import bpy
 
 from .._deps import node_groups
 from . import bumps as bump_nodes  # the parameter is called bumps
-from . import clip, cones, consumers, displacement, groups, layout, normals, projection, reading, record
+from . import clip, cones, consumers, displacement, groups, layout, normals, projection, projection_box, reading, record
 from . import engine_layers as engines  # the parameter is called engine_layers
 from . import rays as switch  # the parameter is called rays
 from . import shadow as shadows
@@ -495,8 +495,8 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
     state = record.load(material)
     record.sync_node_name(state, node)
     dicing_rate = displacement.check_dicing_rate(dicing_rate)
-    if projection.is_box(state):  # projection branch: three traces, the Box texture's own height
-        return projection.box_true_displacement(material, tree, node, state, enabled, dicing_rate)
+    if projection_box.is_box(state):  # projection branch: three traces, the Box texture's own height
+        return projection_box.true_displacement(material, tree, node, state, enabled, dicing_rate)
     if enabled:
         displacement.check_can_switch_on(material, tree, node.node_tree)
         legacy = merged_spec(node, state, {}) if groups.is_untagged(node.node_tree) else None
