@@ -42,7 +42,6 @@ RATIO = 0.5
 # was. Rows marked "flip" wait for another branch; when it lands, set them to what it does (the test
 # fails until then, in either direction: no xfail hides a pass). Applied rows are rendered.
 APPLIED = ("applied", None, "traced")
-NOT_UV = r"coordinates, which have no UV map to trace; give the textures a UV map"
 EXPECTED = {
     "control": APPLIED,
     "node_wrangler": APPLIED,
@@ -59,9 +58,9 @@ EXPECTED = {
     "displacement_bump_mode": APPLIED,
     "displacement_both_mode": APPLIED,
     "udim": APPLIED,
-    "generated_flat": ("failed", r"reads Generated " + NOT_UV, "flip: projection branch"),
-    "object_flat": ("failed", r"reads Object " + NOT_UV, "flip: projection branch"),
-    "box_projection": ("failed", r"reads Object coordinates in Box projection", "flip: projection branch"),
+    "generated_flat": ("applied", r"traced on Generated coordinates", "one planar trace (api/projection.py)"),
+    "object_flat": ("applied", r"traced on Object coordinates", "one planar trace, with the relief's offset"),
+    "box_projection": ("applied", r"in Box projection \(three traces\)", "three traces, Box-blended"),
     "sequence": ("applied", None, "traced at the scene's frame (2)"),
     "attribute_uv": ("failed", r"'Attribute' > Vector, and the add-on cannot follow an? Attribute node", "refused"),
     "attribute_example": (
@@ -70,8 +69,8 @@ EXPECTED = {
         "refused; the roughness checker is no candidate",
     ),
     "attribute_example_no_height": ("skipped", r"^no Displacement node", "no height: the checker feeds Roughness"),
-    "window": ("failed", r"'Texture Coordinate' > Window, and it is no surface parameterisation", "refused"),
-    "reflection": ("failed", r"'Texture Coordinate' > Reflection, and it is no surface parameterisation", "refused"),
+    "window": ("failed", r"'Texture Coordinate' > Window, and screen coordinates move with the camera", "refused"),
+    "reflection": ("failed", r"'Texture Coordinate' > Reflection, and a reflection direction changes", "refused"),
     "vector_math": ("failed", r"'Vector Math(\.\d+)?' > Vector, and its second operand is linked", "refused"),
     "no_height": ("skipped", r"^no Displacement node", "no height at all"),
     "height_ramp": ("applied", r"through Color Ramp$", "traced as a generated height group"),
@@ -200,7 +199,13 @@ def check_applied(material, roles):
     tree = material.node_tree
     assert api.has_record(material) and api.parallax_node(material) is not None
     albedo = tree.nodes[roles["albedo"]]
-    assert reads_parallax(material, albedo.inputs["Vector"]), "the albedo texture still reads the flat vector"
+    if api.settings(material)["projection"] == "BOX":  # its reads go to three Flat copies on the traces
+        readers = [link.to_socket for out in albedo.outputs for link in out.links]
+        assert not readers, "a Box albedo's readers read the blend of its traced copies: {}".format(readers)
+        bsdf_color = tree.nodes[roles["principled"]].inputs["Base Color"]
+        assert reads_parallax(material, bsdf_color), "the albedo's blend does not read the traces"
+    else:
+        assert reads_parallax(material, albedo.inputs["Vector"]), "the albedo texture still reads the flat vector"
     bsdf = tree.nodes[roles["principled"]]
     shaded = "bump" in roles or ("displacement" in roles and material.displacement_method in ("BUMP", "BOTH"))
     if shaded:  # the relief shaded the surface: the parallax must shade it now
