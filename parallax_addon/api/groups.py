@@ -8,7 +8,7 @@ import uuid
 import bpy
 
 from .._deps import node_groups
-from . import cones, height_chain
+from . import cones, height_chain, pyramids
 from .errors import ParallaxError, depth_scale, whole
 
 DEFAULT_REFINE = node_groups.DEFAULT_REFINE
@@ -88,12 +88,16 @@ def shadow_mode(value):
 def build_group(method="pom", layers=32, height=None, scale=None, **options):
     """Get or build the parallax node group; returns the bpy.types.ShaderNodeTree.
 
-    method: parallax | offset_limited | steep | pom | relief | secant | cone
+    method: parallax | offset_limited | steep | pom | relief | secant | cone | maxmip
     layers: fixed layer count (1-256), or adaptive=True with min_layers/max_layers (the tutorial's
         mix(max, min, V.z)). For cone: its steps, each one read of the height image's baked cone image
         (api.cone_image, made or rebaked here first), which bisect by themselves once one lands inside;
         it needs an image height with extension REPEAT and Linear or Closest interpolation, and takes
-        no refine_steps, adaptive, curvature or shadow.
+        no refine_steps, adaptive, curvature or shadow. For maxmip: its traversal steps, each one read
+        of the height image's baked max-mip atlas (api.max_mip_image, made or rebaked here first), then
+        a tail of 1 + 4 layer reads and refine_steps secant steps (default 3) for the rays the traversal
+        has not finished; it needs a power-of-two image height with extension REPEAT and Linear
+        interpolation, and takes no adaptive or curvature.
     height: a bpy.types.Image, an Image Texture node (its interpolation and extension are used), or a
         shader node group with a vector input (UV) and a value output.
     refine_steps: relief/secant steps after the linear search (defaults 6 and 3).
@@ -173,8 +177,10 @@ def check_loop(loop):
 
 
 def build(spec, group=None):
-    """node_groups.build with its errors as ParallaxError; the cone method's image baked first."""
+    """node_groups.build with its errors as ParallaxError; the cone method's image or the max-mip
+    method's atlas baked first."""
     cones.ensure_for(spec)
+    pyramids.ensure_for(spec)
     try:
         return node_groups.build(spec, group=group)
     except node_groups.SpecError as err:
@@ -260,7 +266,7 @@ def purge(candidates):
     """Remove those of `candidates` (from used_groups) that no longer have any user. Groups the call did
     not orphan, such as one a script built with build_group for later, are left alone."""
     names = {g.name_full for g in candidates}
-    images = [n.image for g in candidates for n in g.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image]
+    images = {n.image.name_full for g in candidates for n in g.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image}
     while True:
         unused = [g for g in bpy.data.node_groups if g.name_full in names and g.users == 0]
         if not unused:
@@ -268,7 +274,9 @@ def purge(candidates):
         for g in unused:
             names.discard(g.name_full)
             bpy.data.node_groups.remove(g)
-    cones.purge_unused(images)  # a cone image the removed groups alone read
+    # By name, looked up after each purge: one removes what the next would otherwise touch (a removed image)
+    cones.purge_unused([i for i in bpy.data.images if i.name_full in images])  # what the groups alone read
+    pyramids.purge_unused([i for i in bpy.data.images if i.name_full in images])
 
 
 def height_source(height, channel, convention, invert, interpolation, extension):
