@@ -3,7 +3,5 @@ top-level `node_groups` in a source checkout (tests, CLI)."""
 
 try:
     from .. import node_groups  # installed extension
-    from ..node_groups import projection as projection_groups
 except ImportError:  # source checkout: parallax_addon is a top-level package
     import node_groups  # noqa: F401
-    from node_groups import projection as projection_groups  # noqa: F401

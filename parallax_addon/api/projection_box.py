@@ -4,10 +4,15 @@ relief's normal blended from the traces' for those weights, and use_true_displac
 the height texture's consumers given back their Box texture). Everything added is recorded as
 projection.apply records it."""
 
-from .._deps import node_groups, projection_groups
+import importlib
+
+from .._deps import node_groups
 from . import projection, record
 from .errors import ParallaxError
 from .reading import output_node
+
+# node_groups.projection builds nodes (bpy): imported here, not by _deps, which the numpy modules share
+projection_groups = importlib.import_module(node_groups.__name__ + ".projection")
 
 
 def build(tree, layout, group, location, scale, reference, added, rewired):
