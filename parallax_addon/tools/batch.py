@@ -15,7 +15,7 @@ import os
 import sys
 import time
 
-from . import options
+from . import guard, isolate, options
 
 HELP = "apply parallax to every material of .blend files (and render them), with a JSON report"
 
@@ -47,16 +47,28 @@ class Usage(Exception):
 
 def run(args):
     try:
-        job = Batch(args, _plan(args))
-        job.prepare()
-    except Usage as err:
+        plan = _plan(args)
+        lock = guard.claim(plan["out"], [os.path.dirname(plan["report"])])
+    except (Usage, guard.Refused) as err:
         print("error: {}".format(err), file=sys.stderr)
         return 2
-    report = job.run()
-    path = job.plan["report"]
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    with open(path, "w") as f:
-        json.dump(report, f, indent=1)
+    with lock, isolate.Stop() as stop:
+        try:
+            job = Batch(args, plan)
+            job.prepare(stop)
+        except Usage as err:
+            print("error: {}".format(err), file=sys.stderr)
+            return 2
+        report = job.run(stop)
+    path = plan["report"]
+    try:
+        isolate.write_json_atomic(path, report, indent=1)
+    except OSError as err:  # a full disk: the old report (if any) stays whole; say so, never "ok"
+        print("error: cannot write the report {!r}: {}".format(path, guard.why(err)), file=sys.stderr)
+        return 1
+    if stop.signal is not None:
+        _say(args, "report: {} (interrupted by {}: rerun the same command to go on)".format(path, stop.signal.name))
+        return isolate.EXIT_STATUS[stop.signal]
     _say(args, "report: {} ({})".format(path, "ok" if report["ok"] else "something failed"))
     return 0 if report["ok"] else 1
 
@@ -176,68 +188,151 @@ def open_untrusted(path):
 
 
 class Batch:
-    """One run: the shard's share of the (file, frame) work, in a deterministic order."""
+    """One run: the shard's share of the (file, frame) work, in a deterministic order. Each file's work
+    (`_file`) runs in a child process (isolate.run_child), so a file that crashes Blender fails alone."""
 
     def __init__(self, args, plan):
         self.args = args
         self.plan = plan
         self.t0 = time.perf_counter()
         self.done = 0
+        self.total = 0
+        self.jobs = []
+        self.resumed = {}  # input -> its entry in the interrupted run's report (what is complete)
+        self.publish = lambda entry: None  # in a child: hands the entry so far to the parent
 
-    def prepare(self):
+    def prepare(self, stop=None):
         """Split the work and check that the outputs this shard writes (its .blend files, frames and report)
-        do not exist unless --force (Usage: exit status 2, nothing done).
-        Without --frames, --render reads each file's frame range (opening it changes nothing)."""
-        work = self._work()
+        do not exist unless --force (Usage: exit status 2, nothing done). Outputs that the report of an
+        interrupted run with the same settings marks complete are kept and not done again (a resume).
+        Without --frames, --render reads each file's frame range (in a child process; changes nothing)."""
+        previous = self._previous()
+        work = self._work(stop)
         k, n = self.plan["shard"]
         mine = [item for i, item in enumerate(work) if i % n == k - 1]
-        self.total = len(mine)
         first = {}
         for i, (path, _frame) in enumerate(work):
             first.setdefault(path, i)
-        self.jobs = []
         for path in self.plan["files"]:
             frames = [frame for f, frame in mine if f == path and frame is not None]
             owner = first[path] % n == k - 1  # the shard with the file's first item saves its output
             output = self.plan["outputs"][path]
-            if owner and not self.args.dry_run and output != path:
+            before = previous.get(path) or {}
+            saved = owner and bool(before.get("saved")) and before.get("output") == output and os.path.isfile(output)
+            kept = {r["frame"]: r for r in before.get("renders", []) if r.get("path") and not r.get("error")}
+            kept = {f: r for f, r in kept.items() if f in frames and os.path.isfile(r["path"])}
+            if saved or kept:
+                self.resumed[path] = dict(before, renders=[kept[f] for f in frames if f in kept])
+            left = [f for f in frames if f not in kept]
+            if owner and not saved and not self.args.dry_run and output != path:
                 self._not_there(output)
             if not self.args.dry_run:
                 folder = os.path.join(self.plan["out"], self.plan["stems"][path])
-                for frame in frames:
+                for frame in left:
                     for name in glob.glob(os.path.join(glob.escape(folder), "{:04d}.*".format(frame))):
                         self._not_there(name)
             if frames or owner:
-                self.jobs.append((path, frames, owner))
-        self._not_there(self.plan["report"])
+                self.jobs.append((path, left, owner and not saved))
+                self.total += len(left) if left else int(owner and not saved)
+        if not previous and os.path.exists(self.plan["report"]) and os.path.getsize(self.plan["report"]) > 0:
+            self._not_there(self.plan["report"])  # an empty one (a write that failed) never blocks a rerun
+
+    def _previous(self):
+        """{input: entry} of the report an interrupted run of the same settings and shard left at the report
+        path (a rerun resumes it); {} for none, another kind of run, or with --force (everything again)."""
+        try:
+            with open(self.plan["report"], encoding="utf-8") as f:
+                old = json.load(f)
+        except (OSError, ValueError):
+            return {}
+        k, n = self.plan["shard"]
+        same = old.get("settings") == _plain(self.plan["settings"]) and old.get("shard") == "{}/{}".format(k, n)
+        if self.args.force or not old.get("interrupted") or not same or old.get("dry_run") != self.args.dry_run:
+            return {}
+        return {f["input"]: f for f in old.get("files", []) if isinstance(f, dict) and "input" in f}
 
     def _not_there(self, path):
         """Outputs are never overwritten silently: an existing one is bad usage without --force."""
         if os.path.exists(path) and not self.args.force:
             raise Usage("output {!r} exists; pass --force to overwrite it or choose another --out".format(path))
 
-    def run(self):
+    def run(self, stop=None):
         k, n = self.plan["shard"]
-        files = [self._file(path, frames, save=owner) for path, frames, owner in self.jobs]
+        files = []
+        for path, frames, save in self.jobs:
+            stopped = stop.signal if stop is not None else None
+            if stopped is not None:
+                files.append(self._not_run(path, save, stopped))
+            elif not frames and not save:  # complete in the interrupted run's report
+                files.append(dict(self.resumed[path], resumed=True))
+            else:
+                files.append(self._isolated(path, frames, save, stop))
+        interrupted = stop.signal.name if stop is not None and stop.signal is not None else None
         ok = all(not f.get("error") and all(m["status"] != "failed" for m in f["materials"]) for f in files)
-        ok = ok and all(r.get("error") is None for f in files for r in f["renders"])
+        ok = ok and all(r.get("error") is None for f in files for r in f["renders"]) and interrupted is None
         return {
             "ok": ok,
             "dry_run": self.args.dry_run,
             "shard": "{}/{}".format(k, n),
-            "settings": dict(self.plan["settings"]),
+            "settings": _plain(self.plan["settings"]),
             "seconds": round(time.perf_counter() - self.t0, 3),
+            "interrupted": interrupted,
             "files": files,
         }
 
-    def _work(self):
+    def _isolated(self, path, frames, save, stop):
+        """_file(path, frames, save) in a child process, its entry merged with what a resumed run kept; a
+        crash is this file's error (the signal or exit status and the child's last output)."""
+        spec = {
+            "args": vars(self.args),
+            "plan": self.plan,
+            "path": path,
+            "frames": frames,
+            "save": save,
+            "done": self.done,
+            "total": self.total,
+            "elapsed": time.perf_counter() - self.t0,
+        }
+        result, failure = isolate.run_child("batch", spec, stop=stop, relay=_relay(self.args.quiet))
+        result = result or {}
+        entry = result.get("entry") or self._not_run(path, save, None)
+        done = result.get("done", self.done)
+        if failure is not None:
+            entry["error"] = "{}{}".format("" if stop is None or stop.signal is None else "interrupted: ", failure)
+            if stop is not None and stop.signal is not None:
+                entry["interrupted"] = True
+            done = self.done + (len(frames) if frames else int(save))
+            _say(
+                self.args,
+                "[{}/{}] {} failed: {}".format(done, self.total, _printable(self.plan["stems"][path]), failure),
+            )
+        self.done = done
+        before = self.resumed.get(path)
+        if before is not None:  # a resume: what the interrupted run finished, then what this one did
+            if not save and before.get("saved"):
+                entry.update(output=before["output"], saved=True)
+            entry["renders"] = before.get("renders", []) + entry["renders"]
+            entry["resumed"] = True
+        return entry
+
+    def _not_run(self, path, save, stopped):
+        entry = {"input": path, "output": self.plan["outputs"][path] if save else None, "saved": False}
+        entry.update(materials=[], renders=[])
+        if stopped is not None:
+            entry["interrupted"] = True
+        return entry
+
+    def _work(self, stop=None):
         """Every (file, frame) pair in order (frame None without --render): what shards split."""
+        ranges = {}
+        if self.args.render and not self.plan["frames"]:
+            ranges = _scene_ranges(self.plan["files"], stop, quiet=self.args.quiet)
         work = []
         for path in self.plan["files"]:
             if not self.args.render:
                 work.append((path, None))
                 continue
-            frames = self.plan["frames"] or _scene_range(path)
+            frames = self.plan["frames"] or ranges.get(path)
             if frames is None:  # it cannot be opened: one item, that fails with the reason when run
                 work.append((path, None))
                 continue
@@ -249,15 +344,16 @@ class Batch:
         elapsed = time.perf_counter() - self.t0
         eta = elapsed / self.done * (self.total - self.done) if self.done else 0.0
         _say(self.args, "[{}/{}] {}  ETA {:.0f}s".format(self.done, self.total, text, eta))
+        self.publish(self.entry)
 
     def _file(self, path, frames, save):
         import bpy
 
         from .. import api
 
-        stem = self.plan["stems"][path]
+        stem = _printable(self.plan["stems"][path])
         output = self.plan["outputs"][path] if save else None  # None: another shard saves it
-        entry = {"input": path, "output": output, "saved": False, "materials": [], "renders": []}
+        entry = self.entry = {"input": path, "output": output, "saved": False, "materials": [], "renders": []}
         try:
             open_untrusted(path)
         except Exception as err:  # a corrupt or unreadable file fails alone; the others still run
@@ -276,12 +372,21 @@ class Batch:
         # A linked material may share a local one's name: order by name, then library.
         chosen.sort(key=lambda m: (m.name, m.library.filepath if m.library else ""))
         for material in chosen:
+            if isolate.stop_requested():  # a safe point: nothing of this file is saved
+                entry["interrupted"] = True
+                return entry
             result = self._material(material, fallback)
             entry["materials"].append(result)
+            self.publish(entry)
             _say(
                 self.args,
                 "[{}/{}] {} {} {} ({})".format(
-                    self.done + 1, self.total, stem, material.name, result["status"], result["reason"]
+                    self.done + 1,
+                    self.total,
+                    stem,
+                    _printable(material.name),
+                    result["status"],
+                    _printable(result["reason"]),
                 ),
             )
         if self.args.optimize is not None:
@@ -299,13 +404,18 @@ class Batch:
                     entry["rebuilt_unrolled"] = rebuilt
                 os.makedirs(os.path.dirname(output), exist_ok=True)
                 bpy.ops.wm.save_as_mainfile(filepath=output, check_existing=False)
+                guard.check_blend(output)
                 entry["saved"] = True
             except Exception as err:
-                entry["error"] = "cannot save {!r}: {}".format(output, err)
+                entry["error"] = "cannot save {!r}: {}".format(output, guard.why(err))
         if save and not frames:  # with --render the items are frames
-            self._tick("{} {}".format(stem, "checked" if self.args.dry_run else "saved"))
+            self._tick("{} {}".format(stem, "checked" if self.args.dry_run else _saved(entry)))
         for frame in frames:
+            if isolate.stop_requested():  # after each render: Cycles may have swallowed a SIGINT
+                entry["interrupted"] = True
+                break
             entry["renders"].append(self._render(stem, frame))
+            self.publish(entry)
         return entry
 
     def _material(self, material, fallback):
@@ -412,6 +522,60 @@ class Batch:
         return entry
 
 
+def child(spec, publish):
+    """In a child process (isolate.run_child): one file's work (Batch._file), or the frame ranges of
+    files (`probe`); `publish` hands the parent what is done so far."""
+    if "probe" in spec:
+        ranges = {}
+        for path in spec["probe"]:
+            ranges[path] = _scene_range(path)
+            publish({"ranges": ranges})
+        return {"ranges": ranges}
+    plan = dict(spec["plan"], frames=tuple(spec["plan"]["frames"]) if spec["plan"]["frames"] else None)
+    plan["shard"] = tuple(plan["shard"])
+    job = Batch(argparse.Namespace(**spec["args"]), plan)
+    job.done, job.total, job.t0 = spec["done"], spec["total"], job.t0 - spec["elapsed"]
+    job.publish = lambda entry: publish({"entry": entry, "done": job.done})
+    entry = job._file(spec["path"], spec["frames"], spec["save"])
+    return {"entry": entry, "done": job.done}
+
+
+def _scene_ranges(paths, stop, quiet):
+    """{path: (first, last) frame or None} of the scenes the files open with, read in child processes:
+    a file that crashes the reader is None (its one item fails when run) and the reading goes on."""
+    ranges, todo = {}, list(paths)
+    while todo and (stop is None or stop.signal is None):
+        result, failure = isolate.run_child("batch", {"probe": todo}, stop=stop, relay=_relay(quiet))
+        ranges.update({p: tuple(r) if r else None for p, r in ((result or {}).get("ranges") or {}).items()})
+        todo = [p for p in todo if p not in ranges]
+        if failure is None:
+            break
+        if todo:
+            ranges[todo.pop(0)] = None  # the file it crashed on
+    return ranges
+
+
+def _relay(quiet):
+    return (lambda line: None) if quiet else None
+
+
+def _saved(entry):
+    return "saved" if entry["saved"] else "failed to save"
+
+
+def _printable(text):
+    """A name or reason for a progress line: control characters (a newline would forge a line) escaped."""
+    text = str(text)
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
+def _plain(settings):
+    """The settings as the report's JSON holds them (what a resume compares)."""
+    return json.loads(json.dumps(settings))
+
+
 def _scene_range(path):
     """The frame range of the scene a file opens with, or None when it cannot be opened."""
     import bpy
@@ -421,6 +585,8 @@ def _scene_range(path):
     except RuntimeError:
         return None
     scene = bpy.context.scene
+    if scene is None:
+        return None
     return scene.frame_start, scene.frame_end
 
 
