@@ -10,7 +10,6 @@ holds), and the report lists every rename. Report: JSON on stdout; progress on s
 Exit status 0, 1 (an input failed, the others were exported) or 2 (bad usage, nothing done)."""
 
 import argparse
-import contextlib
 import json
 import os
 import sys
@@ -18,7 +17,7 @@ import sys
 import bpy
 
 from .. import api
-from . import library_export, options, previews
+from . import guard, isolate, library_export, options, previews
 
 HELP = "export parallax materials as an Asset Browser library, with engine parameters"
 
@@ -44,67 +43,63 @@ def run(args):
         return 2
     sources = [os.path.abspath(f) for f in args.files]
     lib_names = _library_names(sources)
-    blocked = library_export.refused(args.out, sorted(set(lib_names.values())), args.force)
-    if blocked:
-        print("error: {}".format(library_export.refusal_message(args.out, blocked)), file=sys.stderr)
+    try:
+        folders = [os.path.dirname(os.path.abspath(args.report))] if args.report else []
+        lock = guard.claim(os.path.abspath(args.out), folders)
+    except guard.Refused as err:
+        print("error: {}".format(err), file=sys.stderr)
         return 2
-    settings = options.settings_from_args(args)
-    with _stdout_to_stderr():  # Blender and Cycles print progress on stdout; it carries only the report
-        report = _export_all(args, sources, lib_names, settings)
+    with lock, isolate.Stop() as stop:
+        blocked = library_export.refused(args.out, sorted(set(lib_names.values())), args.force)
+        if blocked:
+            print("error: {}".format(library_export.refusal_message(args.out, blocked)), file=sys.stderr)
+            return 2
+        settings = options.settings_from_args(args)
+        report = _export_all(args, sources, lib_names, settings, stop)
     text = json.dumps(report, indent=2)
     print(text)
     if args.report:
-        with open(args.report, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
+        try:
+            isolate.write_json_atomic(args.report, report, indent=2)
+        except OSError as err:
+            print("error: cannot write the report {!r}: {}".format(args.report, guard.why(err)), file=sys.stderr)
+            return 1
+    if stop.signal is not None:
+        print("library: interrupted by {}: rerun the same command to go on".format(stop.signal.name), file=sys.stderr)
+        return isolate.EXIT_STATUS[stop.signal]
     return 1 if report["failed"] else 0
 
 
-def _export_all(args, sources, lib_names, settings):
+def _export_all(args, sources, lib_names, settings, stop=None):
+    """Each input's export in a child process (isolate.run_child, `child` below): a crash fails that
+    input alone. The names that earlier inputs took travel to each child and back."""
     taken = _assets_kept(args.out, set(lib_names.values()))  # asset name -> input that has it
     images = {}  # image name -> inputs
     report = {"out": os.path.abspath(args.out), "inputs": [], "collisions": [], "failed": 0}
     for i, source in enumerate(sources, 1):
-        print("library: [{}/{}] {}".format(i, len(sources), source), file=sys.stderr)
         entry = {"file": source, "library": lib_names[source], "applied": [], "skipped": []}
+        if stop is not None and stop.signal is not None:
+            report["inputs"].append(dict(entry, interrupted=True))
+            report["interrupted"] = stop.signal.name
+            continue
+        print("library: [{}/{}] {}".format(i, len(sources), source), file=sys.stderr)
+        spec = {"args": vars(args), "source": source, "library": lib_names[source], "settings": settings}
+        spec["taken"] = taken
+        result, failure = isolate.run_child("library", spec, stop=stop)
+        result = result or {}
+        entry = result.get("entry") or entry
         report["inputs"].append(entry)
-        try:
-            bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
-            api.upgrade_groups()  # in memory only: the library holds current groups
-            _apply_options(entry, settings, args.height)
-            rebuilt = options.prepare_for_target(args)
-            if rebuilt:
-                entry["rebuilt_unrolled"] = rebuilt  # zone groups, for --target-blender below 5.0
-            materials = library_export.parallax_materials()
-            for linked in [m for m in bpy.data.materials if m.library is not None and api.has_record(m)]:
-                entry["skipped"].append(
-                    {
-                        "material": linked.name,
-                        "reason": "linked from {}: export that file".format(linked.library.filepath),
-                    }
-                )
-            names = _asset_names(materials, source, taken, report["collisions"])
-            for name in sorted({im.name for m in materials for im in library_export.images_of([m])}):
-                images.setdefault(name, []).append(source)
-            entry.update(
-                library_export.export(
-                    materials,
-                    args.out,
-                    source=lib_names[source],
-                    names=names,
-                    catalog=args.catalog,
-                    preview=args.preview,
-                    preview_size=args.preview_size,
-                    pack=not args.no_pack,
-                    force=args.force,
-                    input_path=args.copy_of or source,
-                )
-            )
-            for asset in names.values():
-                taken[asset] = source
-        except (api.ParallaxError, OSError, RuntimeError) as err:
-            entry["error"] = str(err)
+        report["collisions"] += result.get("collisions", [])
+        taken.update(result.get("taken", {}))
+        for name in result.get("images", []):
+            images.setdefault(name, []).append(source)
+        if failure is not None:
+            entry["error"] = failure
+            if stop is not None and stop.signal is not None:
+                entry["interrupted"] = True
+            print("library: {}: {}".format(os.path.basename(source), failure), file=sys.stderr)
+        if entry.get("error"):
             report["failed"] += 1
-            print("library: {}: {}".format(os.path.basename(source), err), file=sys.stderr)
     for name, where in sorted(images.items()):
         if len(where) > 1:
             report["collisions"].append(
@@ -113,17 +108,58 @@ def _export_all(args, sources, lib_names, settings):
     return report
 
 
-@contextlib.contextmanager
-def _stdout_to_stderr():
-    sys.stdout.flush()
-    saved = os.dup(1)
+def child(spec, publish):
+    """In a child process (isolate.run_child): open one input, apply the options and export it."""
+    args = argparse.Namespace(**spec["args"])
+    source = spec["source"]
+    taken, collisions, images = dict(spec["taken"]), [], []
+    entry = {"file": source, "library": spec["library"], "applied": [], "skipped": []}
+
+    def done():
+        return {"entry": entry, "taken": taken, "collisions": collisions, "images": images}
+
     try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
+        bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
+        api.upgrade_groups()  # in memory only: the library holds current groups
+        _apply_options(entry, spec["settings"], args.height)
+        rebuilt = options.prepare_for_target(args)
+        if rebuilt:
+            entry["rebuilt_unrolled"] = rebuilt  # zone groups, for --target-blender below 5.0
+        materials = library_export.parallax_materials()
+        for linked in [m for m in bpy.data.materials if m.library is not None and api.has_record(m)]:
+            entry["skipped"].append(
+                {
+                    "material": linked.name,
+                    "reason": "linked from {}: export that file".format(linked.library.filepath),
+                }
+            )
+        names = _asset_names(materials, source, taken, collisions)
+        images += sorted({im.name for m in materials for im in library_export.images_of([m])})
+        publish(done())
+        if isolate.stop_requested():  # before the export: nothing of this input written
+            entry["interrupted"] = True
+            entry["error"] = "interrupted before its export"
+            return done()
+        entry.update(
+            library_export.export(
+                materials,
+                args.out,
+                source=spec["library"],
+                names=names,
+                catalog=args.catalog,
+                preview=args.preview,
+                preview_size=args.preview_size,
+                pack=not args.no_pack,
+                force=args.force,
+                input_path=args.copy_of or source,
+            )
+        )
+        for asset in names.values():
+            taken[asset] = source
+    except (api.ParallaxError, OSError, RuntimeError) as err:
+        entry["error"] = str(err)
+        print("library: {}: {}".format(os.path.basename(source), err), file=sys.stderr)
+    return done()
 
 
 def _usage_problem(args):
