@@ -10,12 +10,13 @@ nothing failed, 1 when something failed (the rest still ran), 2 for bad usage fo
 import argparse
 import fnmatch
 import glob
-import json
 import os
+import shutil
 import sys
+import tempfile
 import time
 
-from . import options
+from . import options, safe_io
 
 HELP = "apply parallax to every material of .blend files (and render them), with a JSON report"
 
@@ -55,8 +56,7 @@ def run(args):
     report = job.run()
     path = job.plan["report"]
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    with open(path, "w") as f:
-        json.dump(report, f, indent=1)
+    safe_io.write_json(path, report, replace_link=args.force, indent=1)
     _say(args, "report: {} ({})".format(path, "ok" if report["ok"] else "something failed"))
     return 0 if report["ok"] else 1
 
@@ -84,7 +84,10 @@ def _plan(args):
     if args.frames and not args.render:
         raise Usage("--frames needs --render")
     shard = _shard(args.shard) if args.shard else (1, 1)
-    outputs = {f: f if args.in_place else os.path.join(out, s + ".blend") for f, s in zip(files, stems)}
+    # --in-place writes through a link to the file it points at (the link stays a link)
+    outputs = {
+        f: os.path.realpath(f) if args.in_place else os.path.join(out, s + ".blend") for f, s in zip(files, stems)
+    }
     for f, o in outputs.items():
         if o == f and not args.in_place:
             raise Usage("output {!r} would replace its input; choose another --out or pass --in-place".format(o))
@@ -200,20 +203,30 @@ class Batch:
             frames = [frame for f, frame in mine if f == path and frame is not None]
             owner = first[path] % n == k - 1  # the shard with the file's first item saves its output
             output = self.plan["outputs"][path]
-            if owner and not self.args.dry_run and output != path:
+            if owner and not self.args.dry_run and not self.args.in_place:
                 self._not_there(output)
             if not self.args.dry_run:
                 folder = os.path.join(self.plan["out"], self.plan["stems"][path])
+                if frames and os.path.islink(folder):
+                    raise Usage(safe_io.link_problem(folder))
                 for frame in frames:
                     for name in glob.glob(os.path.join(glob.escape(folder), "{:04d}.*".format(frame))):
                         self._not_there(name)
+                    self._not_there(os.path.join(folder, FILE_OUTPUTS, "{:04d}".format(frame)))
             if frames or owner:
                 self.jobs.append((path, frames, owner))
         self._not_there(self.plan["report"])
 
     def _not_there(self, path):
-        """Outputs are never overwritten silently: an existing one is bad usage without --force."""
-        if os.path.exists(path) and not self.args.force:
+        """Outputs are never overwritten silently: an existing one (or a link, even dangling) is bad usage
+        without --force; with --force a link is replaced, never written through."""
+        if os.path.islink(path) and not self.args.force:
+            raise Usage(
+                "output {!r} is a symbolic link; pass --force to replace the link (its target is never written)".format(
+                    path
+                )
+            )
+        if os.path.lexists(path) and not self.args.force:
             raise Usage("output {!r} exists; pass --force to overwrite it or choose another --out".format(path))
 
     def run(self):
@@ -297,8 +310,7 @@ class Batch:
                 rebuilt = options.prepare_for_target(self.args)  # zone groups, for a 4.x --target-blender
                 if rebuilt:
                     entry["rebuilt_unrolled"] = rebuilt
-                os.makedirs(os.path.dirname(output), exist_ok=True)
-                bpy.ops.wm.save_as_mainfile(filepath=output, check_existing=False)
+                _save(output, self.plan["out"], in_place=self.args.in_place, force=self.args.force)
                 entry["saved"] = True
             except Exception as err:
                 entry["error"] = "cannot save {!r}: {}".format(output, err)
@@ -388,6 +400,10 @@ class Batch:
         )
 
     def _render(self, stem, frame):
+        """Render one frame into a new folder inside OUT/<stem>/, with every compositor File Output node
+        and disk cache pointed inside it too, then move what it wrote to OUT/<stem>/ (the frame) and
+        OUT/<stem>/file_outputs/<frame>/ (the File Outputs): nothing a file asks for lands outside
+        --out, and nothing there is overwritten without --force."""
         import bpy
 
         scene = bpy.context.scene
@@ -397,19 +413,152 @@ class Batch:
             entry["path"] = None
             self._tick("{} frame {} (dry run: not rendered)".format(stem, frame))
             return entry
+        work = None
         try:
-            os.makedirs(folder, exist_ok=True)
+            safe_io.make_dirs(folder, self.plan["out"])
+            work = tempfile.mkdtemp(prefix=".render-{:04d}-".format(frame), dir=folder)
+            redirected = confine_render_outputs(work)
             scene.frame_set(frame)
-            scene.render.filepath = os.path.join(folder, "")
+            scene.render.filepath = os.path.join(work, "")
             path = scene.render.frame_path(frame=frame)
             scene.render.filepath = path
             t = time.perf_counter()
             bpy.ops.render.render(write_still=True)
-            entry.update(path=path, seconds=round(time.perf_counter() - t, 3))
+            entry.update(seconds=round(time.perf_counter() - t, 3))
+            entry.update(_collect(work, path, folder, frame, redirected, self.args.force))
+        except (safe_io.UnsafeOutput, RenderRefused) as err:
+            entry["error"] = str(err)
         except Exception as err:  # one frame failing leaves the others to run
             entry["error"] = str(err)
+        finally:
+            if work is not None:
+                shutil.rmtree(work, ignore_errors=True)
         self._tick("{} frame {} {}".format(stem, frame, "failed" if entry.get("error") else "rendered"))
         return entry
+
+
+FILE_OUTPUTS = "file_outputs"  # OUT/<stem>/file_outputs/<frame>/<node>/: what File Output nodes wrote
+
+
+class RenderRefused(Exception):
+    """A render whose outputs cannot be kept under --out (the frame fails with this reason)."""
+
+
+def _save(output, out, *, in_place, force):
+    """Save the open file to `output`: written as a temp file beside it and renamed (never through a
+    link; --in-place resolved links before), with no `.blend1` backup of an output; --in-place keeps
+    Blender's one `.blend1` backup of the input it replaces."""
+    import bpy
+
+    if in_place:
+        folder = os.path.dirname(output)
+    else:
+        folder = safe_io.make_dirs(os.path.dirname(output), out)
+    filepaths = bpy.context.preferences.filepaths
+    versions = filepaths.save_version
+    filepaths.save_version = 0
+    try:
+        with safe_io.replacing(output, replace_link=force, suffix=".blend") as tmp:
+            bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False)
+            if in_place and os.path.isfile(output):
+                backup = output + "1"
+                if not os.path.islink(backup):
+                    shutil.copy2(output, backup)
+    finally:
+        filepaths.save_version = versions
+    return folder
+
+
+def _file_name(name):
+    """A file-name part with no folder in it: separators and leading dots go."""
+    cleaned = "".join("_" if c in "/\\:" or ord(c) < 32 else c for c in name).lstrip(". ")
+    return cleaned[:100] or "unnamed"
+
+
+def confine_render_outputs(work):
+    """Point every compositor File Output node (in any compositor node tree, groups included) into
+    `work`/<index>_<node>/, with file and slot names that cannot climb out, and every disk cache that
+    a frame change may write into `work` too. Returns {folder name in work: "tree/node"}. Raises
+    RenderRefused for a File Output that cannot be changed (in a linked node tree)."""
+    import bpy
+
+    redirected = {}
+    trees = sorted(
+        (t for t in bpy.data.node_groups if t.bl_idname == "CompositorNodeTree"),
+        key=lambda t: (t.library.filepath if t.library else "", t.name),
+    )
+    index = 0
+    for tree in trees:
+        for node in sorted(tree.nodes, key=lambda n: n.name):
+            if node.bl_idname != "CompositorNodeOutputFile":
+                continue
+            if tree.library is not None or not tree.is_editable:
+                raise RenderRefused(
+                    "File Output node {!r} is in node tree {!r} linked from {!r}: its paths cannot be kept under "
+                    "--out, so the render is refused; make the tree local or remove the node".format(
+                        node.name, tree.name, tree.library.filepath if tree.library else "?"
+                    )
+                )
+            index += 1
+            name = "{:02d}_{}".format(index, _file_name(node.name))
+            node.directory = os.path.join(work, FILE_OUTPUTS, name, "")
+            node.file_name = _file_name(os.path.basename(node.file_name.replace("\\", "/")))
+            for item in node.file_output_items:
+                item.name = _file_name(item.name)
+            redirected[name] = "{}/{}".format(tree.name, node.name)
+    _confine_caches(os.path.join(work, "caches"))
+    return redirected
+
+
+def _confine_caches(folder):
+    """Disk caches (point caches, fluid domains) write as frames change: off, or into `folder`."""
+    import bpy
+
+    for obj in bpy.data.objects:
+        if obj.library is not None:
+            continue
+        for mod in obj.modifiers:
+            cache = getattr(mod, "point_cache", None)
+            if cache is not None and cache.use_disk_cache:
+                cache.use_disk_cache = False
+            domain = getattr(mod, "domain_settings", None)
+            if domain is not None:
+                domain.cache_directory = os.path.join(folder, _file_name(obj.name))
+        for psys in obj.particle_systems:
+            if psys.point_cache.use_disk_cache:
+                psys.point_cache.use_disk_cache = False
+    for scene in bpy.data.scenes:
+        world = scene.rigidbody_world
+        if world is not None and world.point_cache is not None and world.point_cache.use_disk_cache:
+            world.point_cache.use_disk_cache = False
+
+
+def _collect(work, frame_path, folder, frame, redirected, force):
+    """Move what a render wrote in `work` to its place under `folder`; an existing file there is kept
+    (the frame fails) unless force. Returns the report's path and file_outputs."""
+    found = {}
+    final = None
+    if os.path.isfile(frame_path):
+        final = os.path.join(folder, os.path.basename(frame_path))
+        safe_io.move(frame_path, final, replace=force)
+    written = os.path.join(work, FILE_OUTPUTS)
+    target = os.path.join(folder, FILE_OUTPUTS, "{:04d}".format(frame))
+    for root, dirs, files in os.walk(written):
+        dirs.sort()
+        for name in sorted(files):
+            src = os.path.join(root, name)
+            rel = os.path.relpath(src, written)
+            dst = os.path.join(target, rel)
+            safe_io.make_dirs(os.path.dirname(dst), folder)
+            safe_io.move(src, dst, replace=force)
+            node = redirected.get(rel.split(os.sep)[0], "?")
+            found.setdefault(node, []).append(dst)
+    out = {"path": final}
+    if found:
+        out["file_outputs"] = found
+    if final is None:
+        raise RenderRefused("the render wrote no frame at {!r}".format(frame_path))
+    return out
 
 
 def _scene_range(path):
