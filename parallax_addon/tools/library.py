@@ -18,7 +18,7 @@ import sys
 import bpy
 
 from .. import api
-from . import library_export, options, previews
+from . import library_export, names, options, previews, safe_io
 
 HELP = "export parallax materials as an Asset Browser library, with engine parameters"
 
@@ -32,6 +32,20 @@ def add_arguments(parser):
     parser.add_argument("--no-pack", action="store_true", help="images as files under DIR/textures, not packed")
     parser.add_argument("--force", action="store_true", help="overwrite library files changed since the last export")
     parser.add_argument("--report", metavar="PATH", help="also write the JSON report to PATH")
+    parser.add_argument(
+        "--allow-path",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="also copy or pack images from files below DIR (repeatable; the input's folder is always allowed)",
+    )
+    parser.add_argument(
+        "--max-image-mb",
+        type=float,
+        default=library_export.MAX_IMAGE_MB,
+        metavar="MiB",
+        help="images above this size are not copied or packed; their materials fail (default %(default)g)",
+    )
     # The export operator runs this on a copy of the open file: the manifest records the original.
     parser.add_argument("--copy-of", metavar="PATH", help=argparse.SUPPRESS)
     options.add_parallax_arguments(parser)
@@ -43,7 +57,8 @@ def run(args):
         print("error: {}".format(problem), file=sys.stderr)
         return 2
     sources = [os.path.abspath(f) for f in args.files]
-    lib_names = _library_names(sources)
+    earlier = []  # same-named inputs of an earlier run into this folder
+    lib_names = _library_names(sources, library_export.load_manifest(args.out), args.copy_of, earlier)
     blocked = library_export.refused(args.out, sorted(set(lib_names.values())), args.force)
     if blocked:
         print("error: {}".format(library_export.refusal_message(args.out, blocked)), file=sys.stderr)
@@ -51,11 +66,11 @@ def run(args):
     settings = options.settings_from_args(args)
     with _stdout_to_stderr():  # Blender and Cycles print progress on stdout; it carries only the report
         report = _export_all(args, sources, lib_names, settings)
+    report["collisions"] = earlier + report["collisions"]
     text = json.dumps(report, indent=2)
     print(text)
     if args.report:
-        with open(args.report, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
+        safe_io.write_text(args.report, text + "\n", replace_link=args.force)
     return 1 if report["failed"] else 0
 
 
@@ -69,6 +84,9 @@ def _export_all(args, sources, lib_names, settings):
         report["inputs"].append(entry)
         try:
             bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
+            renamed = names.fix_invalid_names()
+            if renamed:
+                entry["renamed_invalid_names"] = renamed
             api.upgrade_groups()  # in memory only: the library holds current groups
             _apply_options(entry, settings, args.height)
             rebuilt = options.prepare_for_target(args)
@@ -82,7 +100,7 @@ def _export_all(args, sources, lib_names, settings):
                         "reason": "linked from {}: export that file".format(linked.library.filepath),
                     }
                 )
-            names = _asset_names(materials, source, taken, report["collisions"])
+            assets = _asset_names(materials, source, taken, report["collisions"])
             for name in sorted({im.name for m in materials for im in library_export.images_of([m])}):
                 images.setdefault(name, []).append(source)
             entry.update(
@@ -90,17 +108,23 @@ def _export_all(args, sources, lib_names, settings):
                     materials,
                     args.out,
                     source=lib_names[source],
-                    names=names,
+                    names=assets,
                     catalog=args.catalog,
                     preview=args.preview,
                     preview_size=args.preview_size,
                     pack=not args.no_pack,
                     force=args.force,
                     input_path=args.copy_of or source,
+                    allow_paths=args.allow_path,
+                    max_image_mb=args.max_image_mb,
                 )
             )
-            for asset in names.values():
+            for asset in assets.values():
                 taken[asset] = source
+            if entry["failed"]:
+                report["failed"] += 1
+                for failed in entry["failed"]:
+                    print("library: {}: {}".format(failed["material"], failed["reason"]), file=sys.stderr)
         except (api.ParallaxError, OSError, RuntimeError) as err:
             entry["error"] = str(err)
             report["failed"] += 1
@@ -135,6 +159,13 @@ def _usage_problem(args):
         return "{} is not a .blend file".format(", ".join(not_blend))
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         return "--out {} is a file; give a folder".format(args.out)
+    not_dirs = [d for d in args.allow_path if not os.path.isdir(d)]
+    if not_dirs:
+        return "--allow-path {}: not a folder; give existing folders".format(", ".join(not_dirs))
+    if not args.max_image_mb > 0 or args.max_image_mb == float("inf"):
+        return "--max-image-mb {}: give a size in MiB above 0, e.g. 512".format(args.max_image_mb)
+    if args.report and not os.path.isdir(os.path.dirname(os.path.abspath(args.report))):
+        return "--report {}: its folder does not exist; create it or choose another path".format(args.report)
     if args.preview_size < 128 or args.preview_size > 1024:
         return "--preview-size {} is out of range; use 128 to 1024".format(args.preview_size)
     problem = options.target_problem(args) or options.shadow_problem(args)
@@ -156,15 +187,32 @@ def _assets_kept(out_dir, rewritten):
     return kept
 
 
-def _library_names(sources):
-    """A library .blend name per input: its name, with _2, _3... for inputs that share a name."""
-    out, seen = {}, {}
+def _library_names(sources, manifest, copy_of, collisions):
+    """A library .blend name per input: its name, with _2, _3... for inputs that share a name, in this
+    run or with another input an earlier run exported into the folder (the manifest's source): that
+    one is kept and the collision reported, as for a material name."""
+    recorded = {lib.lower(): e.get("source") for lib, e in manifest["libraries"].items()}
+    out, used = {}, set()
     for source in sources:
+        origin = copy_of or source
         name = library_export.library_name(source)
         stem = os.path.splitext(name)[0]
-        seen[stem.lower()] = seen.get(stem.lower(), 0) + 1
-        count = seen[stem.lower()]
-        out[source] = name if count == 1 else "{}_{}.blend".format(stem, count)
+        new, count = name, 1
+        while new.lower() in used or recorded.get(new.lower(), origin) != origin:
+            count += 1
+            new = "{}_{}.blend".format(stem, count)
+        if recorded.get(name.lower(), origin) != origin:
+            collisions.append(
+                {
+                    "kind": "input",
+                    "name": name,
+                    "inputs": [recorded[name.lower()], origin],
+                    "renamed_to": new,
+                    "resolved": "the earlier input keeps {}".format(name),
+                }
+            )
+        used.add(new.lower())
+        out[source] = new
     return out
 
 

@@ -20,7 +20,6 @@ opened by a second process (export_current_file).
 import hashlib
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -30,11 +29,28 @@ import bpy
 
 from .. import api, engines, render
 from .._deps import node_groups
-from . import catalogs, options, previews, surface
+from . import catalogs, names, options, previews, safe_io, surface
 
 MANIFEST = "parallax_library.json"
 CATALOG_ROOT = "Parallax"
-_MAGIC = ((b"\x89PNG", ".png"), (b"v/1\x01", ".exr"), (b"\xff\xd8", ".jpg"), (b"II*\x00", ".tif"))
+MAX_IMAGE_MB = 512  # the default --max-image-mb: an image file above it is not copied or packed
+_MAGIC = (
+    (b"\x89PNG\r\n\x1a\n", ".png"),
+    (b"v/1\x01", ".exr"),
+    (b"\xff\xd8\xff", ".jpg"),
+    (b"II*\x00", ".tif"),
+    (b"MM\x00*", ".tif"),
+    (b"BM", ".bmp"),
+    (b"#?RADIANCE", ".hdr"),
+    (b"#?RGBE", ".hdr"),
+    (b"SDPX", ".dpx"),
+    (b"XPDS", ".dpx"),
+    (b"\x80\x2a\x5f\xd7", ".cin"),
+    (b"\x00\x00\x00\x0cjP  ", ".jp2"),
+    (b"\xff\x4f\xff\x51", ".j2c"),
+    (b"RIFF", ".webp"),
+)
+_NO_MAGIC = (".tga",)  # formats with no signature: accepted by extension when Blender loads them
 
 
 def parallax_materials():
@@ -49,8 +65,9 @@ def library_name(source):
 
 
 def file_name(name):
-    """A name safe in any file system: letters, digits, '-', '_' and '.' (others become '_')."""
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "unnamed"
+    """A name safe in any file system: letters, digits, '-', '_' and '.' (others become '_'), at most
+    names.MAX_STEM bytes before a hash suffix (names.unique_file_names)."""
+    return names.unique_file_names([name])[name]
 
 
 def refused(out_dir, relpaths, force):
@@ -62,8 +79,8 @@ def refused(out_dir, relpaths, force):
     out = []
     for rel in relpaths:
         path = os.path.join(out_dir, rel)
-        if os.path.exists(path) and known.get(rel) != _sha256(path):
-            out.append(rel)
+        if os.path.islink(path) or (os.path.exists(path) and known.get(rel) != _sha256(path)):
+            out.append(rel)  # a link is never written through: replaced with force only
     return out
 
 
@@ -98,6 +115,8 @@ def export(
     force=False,
     target=None,
     input_path=None,
+    allow_paths=(),
+    max_image_mb=MAX_IMAGE_MB,
 ):
     """Write `materials` (with parallax) of the current data as the library file for `source`.
 
@@ -106,8 +125,11 @@ def export(
     target: the Blender version the library is for (None: this one); passed through for
     version-dependent export, nothing depends on it yet. input_path: the file the data came from,
     recorded in the folder's manifest.
+    Images are copied or packed only from files that load as images, of at most max_image_mb MiB,
+    below input_path's folder or one of allow_paths (screen_images): a material that uses another
+    image fails (the report's "failed", naming the image and the rule) and the others are exported.
     Raises api.ParallaxError before anything is written when a file to write was changed since
-    (unless force). Returns the report: what was written, per material."""
+    (unless force), or when every material failed. Returns the report: what was written, per material."""
     if preview not in previews.KINDS:
         raise api.ParallaxError("preview={!r}; use one of {}".format(preview, ", ".join(previews.KINDS)))
     names = dict(names or {})
@@ -117,12 +139,32 @@ def export(
         raise api.ParallaxError("the catalog path is empty; pass e.g. --catalog Parallax/Bricks")
     if not materials:
         raise api.ParallaxError("{}: no material has parallax; apply it first (or pass --method)".format(source))
-    plans = [_plan(m, names.get(m.name, m.name), stem, catalog, preview) for m in materials]
+    origin = input_path or bpy.data.filepath
+    roots = ([os.path.dirname(os.path.abspath(origin))] if origin else []) + [os.path.abspath(p) for p in allow_paths]
+    problems = screen_images(images_of(materials), roots, max_image_mb)
+    failed = []
+    for material in materials:
+        bad = [im for im in images_of([material]) if im.as_pointer() in problems]
+        if bad:
+            failed.append(
+                {
+                    "material": material.name,
+                    "status": "failed",
+                    "images": [im.name for im in bad],
+                    "reason": "; ".join(problems[im.as_pointer()] for im in bad),
+                }
+            )
+    materials = [m for m in materials if m.name not in {f["material"] for f in failed}]
+    if not materials:
+        raise api.ParallaxError("; ".join("{}: {}".format(f["material"], f["reason"]) for f in failed))
+    textures = _texture_names(images_of(materials), stem)
+    plans = [_plan(m, names.get(m.name, m.name), stem, catalog, preview, textures) for m in materials]
     _unique_files(plans)
     lib_rel = library_name(source)
     rels = [lib_rel] + [r for p in plans for r in (p["json"], p["tres"], p["png"]) if r]
-    rels += sorted({p["height_rel"] for p in plans if p["height_rel"]})
+    rels += sorted(set(textures.values()) if not pack else {p["height_rel"] for p in plans if p["height_rel"]})
     blocked = refused(out_dir, rels, force)
+    blocked += [f for f in (MANIFEST, catalogs.CATS_FILE) if os.path.islink(os.path.join(out_dir, f)) and not force]
     if blocked:
         raise api.ParallaxError(refusal_message(out_dir, blocked))
 
@@ -130,10 +172,13 @@ def export(
     for plan in plans:
         plan["pixels"] = _preview_pixels(plan, preview, preview_size)
     uuids = catalogs.write(out_dir, [catalog])
-    written = _write_library(materials, plans, out_dir, lib_rel, stem, uuids[catalog], pack)
-    for plan in plans:
-        written += _write_engine_files(plan, out_dir)
-    _record(out_dir, written, lib_rel, input_path or source, plans)
+    written = []
+    try:
+        _write_library(materials, plans, out_dir, lib_rel, textures, uuids[catalog], pack, force, written)
+        for plan in plans:
+            written += _write_engine_files(plan, out_dir, force)
+    finally:  # what was written is recorded even when a later write fails, so a rerun is not refused
+        _record(out_dir, written, lib_rel, input_path or source, plans, force)
     return {
         "library": lib_rel,
         "catalog": catalog,
@@ -143,10 +188,65 @@ def export(
             {k: p[k] for k in ("name", "asset", "tags", "description", "groups", "json", "tres", "png")} for p in plans
         ],
         "written": sorted(written),
+        "failed": failed,
     }
 
 
-def _plan(material, asset, stem, catalog, preview):
+def screen_images(images, roots, max_image_mb):
+    """{image.as_pointer(): why it may not be copied or packed} for the images that break the rules:
+    a file image must be below one of `roots` (links resolved), a regular file of at most
+    max_image_mb MiB (checked before any byte is read), start with an image format's signature and
+    load in Blender; a packed image must be within the size limit. Generated images always pass."""
+    limit = int(max_image_mb * 2**20)
+    hint = (
+        "only image files below the input's folder or an --allow-path DIR, of at most --max-image-mb "
+        "{:g} MiB, are copied or packed; pass --allow-path or a larger --max-image-mb to allow it".format(max_image_mb)
+    )
+    out = {}
+    for image in images:
+        problem = ""
+        if image.packed_file is not None:
+            if image.packed_file.size > limit:
+                problem = "packed data is {:.1f} MiB, above the limit".format(image.packed_file.size / 2**20)
+        elif image.source in ("FILE", "SEQUENCE", "MOVIE", "TILED"):
+            path = bpy.path.abspath(image.filepath, library=image.library)
+            if image.source == "FILE":
+                problem = safe_io.read_problem(path, roots, limit) or _not_an_image(image, path)
+            elif not safe_io.is_below(os.path.dirname(path), roots):  # tiles, frames: Blender reads them
+                problem = "{!r} is outside the allowed folders".format(os.path.realpath(os.path.dirname(path)))
+        if problem:
+            out[image.as_pointer()] = "image {!r}: {}; {}".format(image.name, problem, hint)
+    return out
+
+
+def _not_an_image(image, path):
+    """Why a readable file is not an image ("" when it is): no known signature, or Blender cannot load it."""
+    with open(path, "rb") as f:
+        head = f.read(16)
+    if not any(head.startswith(m) for m, _ in _MAGIC) and not path.lower().endswith(_NO_MAGIC):
+        return "{!r} is not an image file (no image format's signature)".format(path)
+    if head.startswith(b"RIFF") and b"WEBP" not in head:
+        return "{!r} is not an image file (a RIFF file that is not WebP)".format(path)
+    if image.size[0] == 0 or image.size[1] == 0:  # Blender loads it here (a mapped header read)
+        return "{!r} does not load as an image".format(path)
+    return ""
+
+
+def _texture_names(images, stem):
+    """{image name: textures/<source>/<file>} for the images of one library: unique, bounded file names
+    (names.unique_file_names) with the extension of the image's format."""
+    exts = {im.name: _image_bytes(im, probe=True)[1] for im in images}
+    stems = names.unique_file_names(exts)
+    files = {n: stems[n] if stems[n].lower().endswith(e) else stems[n] + e for n, e in exts.items()}
+    taken = [f.lower() for f in files.values()]
+    for n, e in exts.items():  # "h" (a PNG) and "h.png": the one that needed the extension gets a hash
+        if taken.count(files[n].lower()) > 1 and files[n] != stems[n]:
+            files[n] = "{}-{}{}".format(stems[n], names.digest(n), e)
+    folder = file_name(stem)
+    return {n: "textures/{}/{}".format(folder, f) for n, f in files.items()}
+
+
+def _plan(material, asset, stem, catalog, preview, textures):
     """What will be written for one material, from its settings and its meshes (reads only)."""
     settings = api.settings(material)
     spec = node_groups.spec_of(api.parallax_node(material).node_tree)
@@ -184,7 +284,7 @@ def _plan(material, asset, stem, catalog, preview):
         "description": description,
         "groups": [],
         "image": image.name if image is not None else None,
-        "height_rel": _texture_rel(stem, image) if image is not None else None,
+        "height_rel": textures[image.name] if image is not None else None,
         "folder": file_name(stem),
         "has_tres": image is not None,
         "has_png": preview != "none",
@@ -192,26 +292,15 @@ def _plan(material, asset, stem, catalog, preview):
 
 
 def _unique_files(plans):
-    """The engine and preview files, in a folder per source (so sources never share a file): two
-    assets whose names map to the same file name get _2, _3... (in order)."""
-    seen = {}
+    """The engine and preview files, in a folder per source (so sources never share a file): file
+    names unique, bounded and the same on every run (names.unique_file_names)."""
+    stems = names.unique_file_names(p["asset"] for p in plans)
     for plan in plans:
-        key = plan["base"].lower()
-        seen[key] = seen.get(key, 0) + 1
-        if seen[key] > 1:
-            plan["base"] = "{}_{}".format(plan["base"], seen[key])
+        plan["base"] = stems[plan["asset"]]
         where = "{}/{}".format(plan["folder"], plan["base"])
         plan["json"] = "engines/{}.json".format(where)
         plan["tres"] = "engines/{}.tres".format(where) if plan["has_tres"] else None
         plan["png"] = "previews/{}.png".format(where) if plan["has_png"] else None
-
-
-def _texture_rel(stem, image):
-    data, ext = _image_bytes(image, probe=True)
-    name = file_name(image.name)
-    if not name.lower().endswith(ext):
-        name += ext
-    return "textures/{}/{}".format(file_name(stem), name)
 
 
 def _preview_pixels(plan, preview, size):
@@ -225,12 +314,12 @@ def _preview_pixels(plan, preview, size):
     )
 
 
-def _write_library(materials, plans, out_dir, lib_rel, stem, catalog_id, pack):
+def _write_library(materials, plans, out_dir, lib_rel, textures, catalog_id, pack, force, written):
     """The library .blend: the materials renamed, marked and previewed, their groups marked, images
-    packed or placed under textures/, then written with their dependencies. This changes the open
-    data, so it runs on an opened input that is never saved (the operator exports a copy of the
-    current file in a second process). Returns the files written."""
-    written = []
+    packed or placed under textures/, then written with their dependencies (relative paths remapped
+    to the library's folder, as a save does). This changes the open data, so it runs on an opened
+    input that is never saved (the operator exports a copy of the current file in a second
+    process). Appends the files written to `written`."""
     ids = []
     for plan in plans:
         mat = bpy.data.materials[plan["material"]]
@@ -255,18 +344,18 @@ def _write_library(materials, plans, out_dir, lib_rel, stem, catalog_id, pack):
         ids.append(group)
     heights = {p["image"] for p in plans if p["image"]}
     for image in images_of(ids):
-        written += _place_image(image, out_dir, stem, pack, image.name in heights)
+        written += _place_image(image, out_dir, textures[image.name], pack, image.name in heights, force)
     target = os.path.join(out_dir, lib_rel)
-    partial = target + ".part"
-    bpy.data.libraries.write(partial, set(ids), fake_user=True, path_remap="NONE", compress=False)
-    os.replace(partial, target)
+    with safe_io.replacing(target, replace_link=force, suffix=".blend") as tmp:
+        bpy.data.libraries.write(tmp, set(ids), fake_user=True, path_remap="RELATIVE", compress=False)
     written.append(lib_rel)
     for plan in plans:
         if plan["png"]:
-            os.makedirs(os.path.dirname(os.path.join(out_dir, plan["png"])), exist_ok=True)
-            render.save_png(os.path.join(out_dir, plan["png"]), plan["pixels"])
+            path = os.path.join(out_dir, plan["png"])
+            safe_io.make_dirs(os.path.dirname(path), out_dir)
+            with safe_io.replacing(path, replace_link=force, suffix=".png") as tmp:
+                render.save_png(tmp, plan["pixels"])
             written.append(plan["png"])
-    return written
 
 
 def _trees(materials):
@@ -307,25 +396,25 @@ def _mark(datablock, catalog_id, tags, description):
         data.tags.new(tag, skip_if_exists=True)
 
 
-def _place_image(image, out_dir, stem, pack, is_height):
+def _place_image(image, out_dir, rel, pack, is_height, force):
     """Pack the image, or write it under textures/ and point it there (relative to the library);
-    height maps are written under textures/ in both cases, for the engine files."""
-    data, ext = _image_bytes(image)
+    height maps are written under textures/ in both cases, for the engine files. Only images that
+    passed screen_images get here."""
+    data, _ext = _image_bytes(image)
     if data is None:
         return []
-    rel = _texture_rel(stem, image)
     written = []
+    path = os.path.join(out_dir, rel)
     if is_height or not pack:
-        path = os.path.join(out_dir, rel)
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        with open(path, "wb") as f:
-            f.write(data)
+        safe_io.make_dirs(os.path.dirname(path), out_dir)
+        safe_io.write_bytes(path, data, replace_link=force)
         written.append(rel)
     if pack:
         if image.packed_file is None:
             image.pack()
     else:
-        image.filepath = "//" + rel
+        # relative to the open file, so that the write's remap makes it relative to the library
+        image.filepath = bpy.path.relpath(path) if bpy.data.filepath else path
         if image.packed_file is not None:
             image.unpack(method="REMOVE")
     return written
@@ -339,7 +428,7 @@ def _image_bytes(image, probe=False):
         data = image.packed_file.data
     elif image.source == "FILE" and os.path.isfile(bpy.path.abspath(image.filepath, library=image.library)):
         with open(bpy.path.abspath(image.filepath, library=image.library), "rb") as f:
-            data = f.read()
+            data = f.read(16) if probe else f.read()  # probe: the signature only
     elif image.source == "GENERATED" and not probe:
         image.pack()
         data = image.packed_file.data if image.packed_file is not None else None
@@ -349,7 +438,7 @@ def _image_bytes(image, probe=False):
     return data, ext.lower()
 
 
-def _write_engine_files(plan, out_dir):
+def _write_engine_files(plan, out_dir, force=False):
     """The material's JSON (settings + engine parameters) and Godot .tres."""
     texture = "../../" + plan["height_rel"] if plan["height_rel"] else None  # from engines/<source>/
     data = engines.engine_parameters(plan["settings"], plan["density"], texture)
@@ -362,26 +451,22 @@ def _write_engine_files(plan, out_dir):
     }
     written = []
     path = os.path.join(out_dir, plan["json"])
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    with open(path, "w", encoding="utf-8") as f:
-        json.dump(data, f, indent=2, sort_keys=True)
-        f.write("\n")
+    safe_io.make_dirs(os.path.dirname(path), out_dir)
+    safe_io.write_json(path, data, replace_link=force, indent=2, sort_keys=True)
     written.append(plan["json"])
     if plan["tres"]:
-        with open(os.path.join(out_dir, plan["tres"]), "w", encoding="utf-8") as f:
-            f.write(engines.godot_tres(plan["asset"], data["engines"]["godot"]))
+        tres = engines.godot_tres(plan["asset"], data["engines"]["godot"])
+        safe_io.write_text(os.path.join(out_dir, plan["tres"]), tres, replace_link=force)
         written.append(plan["tres"])
     return written
 
 
-def _record(out_dir, written, lib_rel, source, plans):
+def _record(out_dir, written, lib_rel, source, plans, force=False):
     manifest = load_manifest(out_dir)
     for rel in written:
         manifest["files"][rel] = _sha256(os.path.join(out_dir, rel))
     manifest["libraries"][lib_rel] = {"source": source, "assets": [p["asset"] for p in plans]}
-    with open(os.path.join(out_dir, MANIFEST), "w", encoding="utf-8") as f:
-        json.dump(manifest, f, indent=2, sort_keys=True)
-        f.write("\n")
+    safe_io.write_json(os.path.join(out_dir, MANIFEST), manifest, replace_link=force, indent=2, sort_keys=True)
 
 
 def _sha256(path):

@@ -111,12 +111,17 @@ def move(src, dst, *, replace=False):
     os.replace(src, dst)
 
 
+def is_below(path, roots):
+    """Whether `path`, links resolved, is one of `roots` or inside one (their links resolved too)."""
+    real = os.path.realpath(path)
+    return any(os.path.commonpath([real, os.path.realpath(r)]) == os.path.realpath(r) for r in roots)
+
+
 def read_problem(path, roots, max_bytes):
     """Why the file at `path` may not be read ("" when it may): it must resolve (links followed) to a
     regular file below one of `roots`, not empty, of at most `max_bytes` bytes (stat only, no read)."""
     real = os.path.realpath(path)
-    inside = [r for r in roots if os.path.commonpath([real, os.path.realpath(r)]) == os.path.realpath(r)]
-    if not inside:
+    if not is_below(real, roots):
         return "{!r} is outside the allowed folders ({})".format(real, ", ".join(sorted(roots)) or "none")
     try:
         st = os.stat(real)
