@@ -2,7 +2,6 @@
 channel settings, rebaked when a content hash of the height pixels no longer matches."""
 
 import hashlib
-import uuid
 
 import bpy
 import numpy as np
@@ -41,7 +40,9 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
     if found and found[0].get(HASH_PROP) == digest:
         return found[0]
     if not uid:
-        uid = height[node_groups.IMAGE_UID_PROP] = uuid.uuid4().hex[:16]
+        from .groups import new_image_uid  # groups imports this module
+
+        uid = height[node_groups.IMAGE_UID_PROP] = new_image_uid(height)
     depth, cone = cone_maps.bake(values, convention, invert)
     image = found[0] if found else None
     if image is None:
