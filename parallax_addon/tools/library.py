@@ -17,7 +17,7 @@ import sys
 import bpy
 
 from .. import api
-from . import guard, isolate, library_export, options, previews
+from . import guard, isolate, library_export, names, options, previews, safe_io
 
 HELP = "export parallax materials as an Asset Browser library, with engine parameters"
 
@@ -31,6 +31,20 @@ def add_arguments(parser):
     parser.add_argument("--no-pack", action="store_true", help="images as files under DIR/textures, not packed")
     parser.add_argument("--force", action="store_true", help="overwrite library files changed since the last export")
     parser.add_argument("--report", metavar="PATH", help="also write the JSON report to PATH")
+    parser.add_argument(
+        "--allow-path",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="also copy or pack images from files below DIR (repeatable; the input's folder is always allowed)",
+    )
+    parser.add_argument(
+        "--max-image-mb",
+        type=float,
+        default=library_export.MAX_IMAGE_MB,
+        metavar="MiB",
+        help="images above this size are not copied or packed; their materials fail (default %(default)g)",
+    )
     # The export operator runs this on a copy of the open file: the manifest records the original.
     parser.add_argument("--copy-of", metavar="PATH", help=argparse.SUPPRESS)
     options.add_parallax_arguments(parser)
@@ -42,7 +56,8 @@ def run(args):
         print("error: {}".format(problem), file=sys.stderr)
         return 2
     sources = [os.path.abspath(f) for f in args.files]
-    lib_names = _library_names(sources)
+    earlier = []  # same-named inputs of an earlier run into this folder
+    lib_names = _library_names(sources, library_export.load_manifest(args.out), args.copy_of, earlier)
     try:
         folders = [os.path.dirname(os.path.abspath(args.report))] if args.report else []
         lock = guard.claim(os.path.abspath(args.out), folders)
@@ -56,11 +71,12 @@ def run(args):
             return 2
         settings = options.settings_from_args(args)
         report = _export_all(args, sources, lib_names, settings, stop)
+    report["collisions"] = earlier + report["collisions"]
     text = json.dumps(report, indent=2)
     print(text)
     if args.report:
         try:
-            isolate.write_json_atomic(args.report, report, indent=2)
+            safe_io.write_text(args.report, text + "\n", replace_link=args.force)
         except OSError as err:
             print("error: cannot write the report {!r}: {}".format(args.report, guard.why(err)), file=sys.stderr)
             return 1
@@ -98,7 +114,7 @@ def _export_all(args, sources, lib_names, settings, stop=None):
             if stop is not None and stop.signal is not None:
                 entry["interrupted"] = True
             print("library: {}: {}".format(os.path.basename(source), failure), file=sys.stderr)
-        if entry.get("error"):
+        if entry.get("error") or entry.get("failed"):
             report["failed"] += 1
     for name, where in sorted(images.items()):
         if len(where) > 1:
@@ -120,6 +136,9 @@ def child(spec, publish):
 
     try:
         bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
+        renamed = names.fix_invalid_names()
+        if renamed:
+            entry["renamed_invalid_names"] = renamed
         api.upgrade_groups()  # in memory only: the library holds current groups
         _apply_options(entry, spec["settings"], args.height)
         rebuilt = options.prepare_for_target(args)
@@ -138,29 +157,35 @@ def child(spec, publish):
                     "reason": "linked from {}: export that file".format(linked.library.filepath),
                 }
             )
-        names = _asset_names(materials, source, taken, collisions)
+        assets = _asset_names(materials, source, taken, collisions)
         images += sorted({im.name for m in materials for im in library_export.images_of([m])})
         publish(done())
         if isolate.stop_requested():  # before the export: nothing of this input written
             entry["interrupted"] = True
             entry["error"] = "interrupted before its export"
             return done()
+        refused = entry.get("failed", [])  # the options' failures; the export's own come after them
         entry.update(
             library_export.export(
                 materials,
                 args.out,
                 source=spec["library"],
-                names=names,
+                names=assets,
                 catalog=args.catalog,
                 preview=args.preview,
                 preview_size=args.preview_size,
                 pack=not args.no_pack,
                 force=args.force,
                 input_path=args.copy_of or source,
+                allow_paths=args.allow_path,
+                max_image_mb=args.max_image_mb,
             )
         )
-        for asset in names.values():
+        entry["failed"] = refused + entry.get("failed", [])
+        for asset in assets.values():
             taken[asset] = source
+        for failed in entry["failed"][len(refused) :]:
+            print("library: {}: {}".format(failed["material"], failed["reason"]), file=sys.stderr)
     except (api.ParallaxError, OSError, RuntimeError) as err:
         entry["error"] = str(err)
         print("library: {}: {}".format(os.path.basename(source), err), file=sys.stderr)
@@ -176,6 +201,13 @@ def _usage_problem(args):
         return "{} is not a .blend file".format(", ".join(not_blend))
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         return "--out {} is a file; give a folder".format(args.out)
+    not_dirs = [d for d in args.allow_path if not os.path.isdir(d)]
+    if not_dirs:
+        return "--allow-path {}: not a folder; give existing folders".format(", ".join(not_dirs))
+    if not args.max_image_mb > 0 or args.max_image_mb == float("inf"):
+        return "--max-image-mb {}: give a size in MiB above 0, e.g. 512".format(args.max_image_mb)
+    if args.report and not os.path.isdir(os.path.dirname(os.path.abspath(args.report))):
+        return "--report {}: its folder does not exist; create it or choose another path".format(args.report)
     if args.preview_size < 128 or args.preview_size > 1024:
         return "--preview-size {} is out of range; use 128 to 1024".format(args.preview_size)
     problem = options.target_problem(args) or options.shadow_problem(args)
@@ -197,15 +229,32 @@ def _assets_kept(out_dir, rewritten):
     return kept
 
 
-def _library_names(sources):
-    """A library .blend name per input: its name, with _2, _3... for inputs that share a name."""
-    out, seen = {}, {}
+def _library_names(sources, manifest, copy_of, collisions):
+    """A library .blend name per input: its name, with _2, _3... for inputs that share a name, in this
+    run or with another input an earlier run exported into the folder (the manifest's source): that
+    one is kept and the collision reported, as for a material name."""
+    recorded = {lib.lower(): e.get("source") for lib, e in manifest["libraries"].items()}
+    out, used = {}, set()
     for source in sources:
+        origin = copy_of or source
         name = library_export.library_name(source)
         stem = os.path.splitext(name)[0]
-        seen[stem.lower()] = seen.get(stem.lower(), 0) + 1
-        count = seen[stem.lower()]
-        out[source] = name if count == 1 else "{}_{}.blend".format(stem, count)
+        new, count = name, 1
+        while new.lower() in used or recorded.get(new.lower(), origin) != origin:
+            count += 1
+            new = "{}_{}.blend".format(stem, count)
+        if recorded.get(name.lower(), origin) != origin:
+            collisions.append(
+                {
+                    "kind": "input",
+                    "name": name,
+                    "inputs": [recorded[name.lower()], origin],
+                    "renamed_to": new,
+                    "resolved": "the earlier input keeps {}".format(name),
+                }
+            )
+        used.add(new.lower())
+        out[source] = new
     return out
 
 
