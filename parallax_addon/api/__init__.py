@@ -65,7 +65,7 @@ from .optimize import optimize
 from .prediction import Prediction, predict_error
 from .prediction import smallest_layers_applied as smallest_layers
 from .rays import MODES as RAY_MODES
-from .record import STATE_PROP, has_record
+from .record import STATE_PROP, ForeignRecord, foreign_problem, has_record
 from .shadow import strongest_sun
 from .shadow import update_all as update_shadow_lights
 from .specs import apply_spec
@@ -77,6 +77,8 @@ __all__ = [
     "NODE_NAME",
     "STATE_PROP",
     "ParallaxError",
+    "ForeignRecord",
+    "foreign_problem",
     "Prediction",
     "HeightFound",
     "RAY_MODES",

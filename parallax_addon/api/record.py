@@ -16,10 +16,91 @@ def has_record(material):
     return STATE_PROP in material
 
 
+class ForeignRecord(ParallaxError):
+    """A px_state this add-on did not write (or that was damaged): not JSON, not the shape apply() writes,
+    or with keys it never writes. Nothing is changed; the message says how to start afresh."""
+
+
+# The record's keys and the JSON type of each (None: any); "projection" is in records of older versions.
+_KEYS = {"node": str, "nodes": list, "links": list}
+_OPTIONAL = {
+    "uv_map": str,
+    "clip": list,
+    "clip_link": list,
+    "unrouted": list,
+    "other_coordinates": list,
+    "vector": list,
+    "normal": list,
+    "bumps": dict,
+    "shadow": dict,
+    "displacement": dict,
+    "engine_layers": dict,
+    "rays": dict,
+    "projection": None,
+}
+
+
 def load(material):
     if STATE_PROP not in material:
         raise ParallaxError("material {!r} has no parallax to change; use api.apply() first".format(material.name))
-    return json.loads(material[STATE_PROP])
+    return parse(material.name, material[STATE_PROP])
+
+
+def parse(name, raw):
+    """The record of material `name` from its stored value; ForeignRecord when it is not one apply() wrote."""
+    try:
+        state = json.loads(raw) if isinstance(raw, (str, bytes)) else None
+    except (ValueError, RecursionError):
+        state = None
+    problem = _shape_problem(state) if state is not None else "it is not JSON text"
+    if problem:
+        raise ForeignRecord(
+            "material {!r} has a {} property this add-on did not write ({}): it was damaged or made by "
+            "something else; delete the property (del material[{!r}]) and apply parallax afresh".format(
+                name, STATE_PROP, problem, STATE_PROP
+            )
+        )
+    return state
+
+
+def _shape_problem(state):
+    if not isinstance(state, dict):
+        return "not a JSON object"
+    missing = [k for k in _KEYS if k not in state]
+    if missing:
+        return "no {}".format(", ".join(missing))
+    unknown = sorted(k for k in state if k not in _KEYS and k not in _OPTIONAL)
+    if unknown:
+        return "unknown key(s) {}".format(", ".join(repr(k)[:40] for k in unknown[:3]))
+    for key, kind in {**_KEYS, **_OPTIONAL}.items():
+        if key in state and kind is not None and not isinstance(state[key], kind):
+            return "{!r} is a {}, not a {}".format(key, type(state[key]).__name__, kind.__name__)
+    if not all(isinstance(n, str) for n in state["nodes"]):
+        return "'nodes' holds something other than node names"
+    if not all(_is_link(link) for link in state["links"]):
+        return "'links' holds something other than links"
+    return ""
+
+
+def _is_link(link):
+    return (
+        isinstance(link, list)
+        and len(link) == 4
+        and isinstance(link[0], str)
+        and isinstance(link[1], str)
+        and all(v is None or isinstance(v, str) for v in link[2:])
+    )
+
+
+def foreign_problem(material):
+    """Why the material's px_state is not a record this add-on wrote ("" when it is one, or has none)."""
+    if STATE_PROP not in material:
+        return ""
+    try:
+        parse(material.name, material[STATE_PROP])
+    except ForeignRecord as err:
+        return str(err)
+    return ""
 
 
 def save(material, state):

@@ -322,7 +322,7 @@ class Batch:
             done = self.done + (len(frames) if frames else int(save))
             _say(
                 self.args,
-                "[{}/{}] {} failed: {}".format(done, self.total, _printable(self.plan["stems"][path]), failure),
+                "[{}/{}] {} failed: {}".format(done, self.total, guard.printable(self.plan["stems"][path]), failure),
             )
         self.done = done
         before = self.resumed.get(path)
@@ -369,11 +369,12 @@ class Batch:
 
         from .. import api
 
-        stem = _printable(self.plan["stems"][path])
+        stem = guard.printable(self.plan["stems"][path])
         output = self.plan["outputs"][path] if save else None  # None: another shard saves it
         entry = self.entry = {"input": path, "output": output, "saved": False, "materials": [], "renders": []}
         try:
-            open_untrusted(path)
+            # --in-place saves the file a link points at: open that, so '//' paths mean the same on save
+            open_untrusted(os.path.realpath(path) if self.args.in_place else path)
         except Exception as err:  # a corrupt or unreadable file fails alone; the others still run
             entry["error"] = "cannot open: {}".format(err)
             self._tick("{} failed to open".format(stem))
@@ -402,9 +403,9 @@ class Batch:
                     self.done + 1,
                     self.total,
                     stem,
-                    _printable(material.name),
+                    guard.printable(material.name),
                     result["status"],
-                    _printable(result["reason"]),
+                    guard.printable(result["reason"]),
                 ),
             )
         if self.args.optimize is not None:
@@ -455,6 +456,8 @@ class Batch:
             status, reason = api.apply_or_update(material, **settings)
             if self.args.auto_layers is not None:
                 status, reason = self._auto_layers(material, status, reason)
+        except api.ForeignRecord as err:  # a forged or damaged px_state: reported, never acted on
+            return dict(result, status="failed", foreign=True, reason=str(err))
         except api.ParallaxError as err:
             return dict(result, status="failed", reason=str(err))
         except Exception as err:  # a bug or a Blender error: this material fails, the batch goes on
@@ -602,14 +605,6 @@ def _relay(quiet):
 
 def _saved(entry):
     return "saved" if entry["saved"] else "failed to save"
-
-
-def _printable(text):
-    """A name or reason for a progress line: control characters (a newline would forge a line) escaped."""
-    text = str(text)
-    if text.isprintable():
-        return text
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def _plain(settings):

@@ -4,6 +4,8 @@ same path gets the same UUID on every export, on every machine. No bpy."""
 import os
 import uuid
 
+from . import safe_io
+
 CATS_FILE = "blender_assets.cats.txt"
 _NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "https://extensions.blender.org/parallax_mapping/catalogs")
 _HEADER = """# This is an Asset Catalog Definition file for Blender.
@@ -35,10 +37,11 @@ def with_parents(paths):
 
 
 def read(directory):
-    """{uuid: (path, simple name)} from the library's catalog file (empty when there is none)."""
+    """{uuid: (path, simple name)} from the library's catalog file (empty when there is none, or when
+    it is a symbolic link: what it points at is not the library's to read)."""
     found = {}
     path = os.path.join(directory, CATS_FILE)
-    if not os.path.isfile(path):
+    if os.path.islink(path) or not os.path.isfile(path):
         return found
     with open(path, encoding="utf-8") as f:
         for line in f:
@@ -61,8 +64,7 @@ def write(directory, paths):
     lines += ["{}:{}:{}".format(u, p, s) for u, (p, s) in sorted(entries.items(), key=lambda e: e[1][0])]
     text = "\n".join(lines) + "\n"
     target = os.path.join(directory, CATS_FILE)
-    old = open(target, encoding="utf-8").read() if os.path.isfile(target) else None
-    if old != text:
-        with open(target, "w", encoding="utf-8") as f:
-            f.write(text)
+    old = open(target, encoding="utf-8").read() if os.path.isfile(target) and not os.path.islink(target) else None
+    if old != text:  # a new file renamed into place; a link is replaced, never written through
+        safe_io.write_text(target, text, replace_link=True)
     return {clean_path(p): catalog_uuid(p) for p in paths}

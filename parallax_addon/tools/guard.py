@@ -45,6 +45,14 @@ def why(err):
     return text or "the write failed (is the disk full?)"
 
 
+def printable(text):
+    """A name or reason for a progress line: control characters (a newline would forge a line) escaped."""
+    text = str(text)
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 class _Lock:
     """An exclusive lock on a folder, taken now (Refused if another process holds it), released on exit."""
 

@@ -66,6 +66,7 @@ def run(args):
         return 2
     with lock, isolate.Stop() as stop:
         blocked = library_export.refused(args.out, sorted(set(lib_names.values())), args.force)
+        blocked += [] if args.force else library_export.shared_links(args.out)  # before any input is opened
         if blocked:
             print("error: {}".format(library_export.refusal_message(args.out, blocked)), file=sys.stderr)
             return 2
@@ -144,6 +145,9 @@ def child(spec, publish):
         rebuilt = options.prepare_for_target(args)
         if rebuilt:
             entry["rebuilt_unrolled"] = rebuilt  # zone groups, for --target-blender below 5.0
+        for name, reason in sorted(library_export.foreign_materials().items()):
+            entry.setdefault("failed", []).append({"material": name, "reason": reason, "foreign": True})
+            print("library: {}: failed: {}".format(guard.printable(name), guard.printable(reason)), file=sys.stderr)
         materials = library_export.parallax_materials()
         if not materials and entry.get("failed"):  # say why, not "apply it first"
             raise api.ParallaxError(
@@ -185,10 +189,13 @@ def child(spec, publish):
         for asset in assets.values():
             taken[asset] = source
         for failed in entry["failed"][len(refused) :]:
-            print("library: {}: {}".format(failed["material"], failed["reason"]), file=sys.stderr)
+            print(
+                "library: {}: {}".format(guard.printable(failed["material"]), guard.printable(failed["reason"])),
+                file=sys.stderr,
+            )
     except (api.ParallaxError, OSError, RuntimeError) as err:
         entry["error"] = str(err)
-        print("library: {}: {}".format(os.path.basename(source), err), file=sys.stderr)
+        print("library: {}: {}".format(os.path.basename(source), guard.printable(err)), file=sys.stderr)
     return done()
 
 
@@ -267,8 +274,14 @@ def _apply_options(entry, settings, height_name):
     for material in bpy.data.materials:
         if material.library is not None or material.node_tree is None or material.users == 0:
             continue
+        if api.foreign_problem(material):
+            continue  # reported by the export (library_export.foreign_materials)
         if api.has_record(material):
-            status, reason = api.apply_or_update(material, **settings) if settings else ("skipped", "no options")
+            try:
+                status, reason = api.apply_or_update(material, **settings) if settings else ("skipped", "no options")
+            except api.ParallaxError as err:
+                _refused(entry, material, str(err), failed=True)
+                continue
         else:
             found = api.find_height(material, fallback)
             if not found.ok:  # a height the add-on cannot take fails; no height at all is skipped
@@ -287,7 +300,9 @@ def _refused(entry, material, reason, failed):
     said on stderr) or skipped (no height at all)."""
     entry.setdefault("failed" if failed else "skipped", []).append({"material": material.name, "reason": reason})
     if failed:
-        print("library: {}: failed: {}".format(material.name, reason), file=sys.stderr)
+        print(
+            "library: {}: failed: {}".format(guard.printable(material.name), guard.printable(reason)), file=sys.stderr
+        )
 
 
 def _asset_names(materials, source, taken, collisions):

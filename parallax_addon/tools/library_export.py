@@ -55,7 +55,17 @@ _NO_MAGIC = (".tga",)  # formats with no signature: accepted by extension when B
 
 def parallax_materials():
     """The file's own materials that have parallax (linked ones cannot be exported from here)."""
-    return [m for m in bpy.data.materials if m.library is None and api.has_record(m) and api.parallax_node(m)]
+    return [
+        m
+        for m in bpy.data.materials
+        if m.library is None and api.has_record(m) and not api.foreign_problem(m) and api.parallax_node(m)
+    ]
+
+
+def foreign_materials():
+    """{name: reason} of the file's own materials whose px_state this add-on did not write (forged or
+    damaged): reported as failed, never exported or read further."""
+    return {m.name: api.foreign_problem(m) for m in bpy.data.materials if m.library is None and api.foreign_problem(m)}
 
 
 def library_name(source):
@@ -84,6 +94,12 @@ def refused(out_dir, relpaths, force):
     return out
 
 
+def shared_links(out_dir):
+    """The folder's shared files (manifest, catalogs) that are symbolic links: never written through,
+    replaced with force only."""
+    return [f for f in (MANIFEST, catalogs.CATS_FILE) if os.path.islink(os.path.join(out_dir, f))]
+
+
 def refusal_message(out_dir, rels):
     return (
         "{} in {} changed since the last export (or was not written by it); "
@@ -93,7 +109,7 @@ def refusal_message(out_dir, rels):
 
 def load_manifest(out_dir):
     path = os.path.join(out_dir, MANIFEST)
-    if os.path.isfile(path):
+    if os.path.isfile(path) and not os.path.islink(path):  # a link's target is not this folder's record
         with open(path, encoding="utf-8") as f:
             data = json.load(f)
         data.setdefault("files", {})
@@ -164,7 +180,7 @@ def export(
     rels = [lib_rel] + [r for p in plans for r in (p["json"], p["tres"], p["png"]) if r]
     rels += sorted(set(textures.values()) if not pack else {p["height_rel"] for p in plans if p["height_rel"]})
     blocked = refused(out_dir, rels, force)
-    blocked += [f for f in (MANIFEST, catalogs.CATS_FILE) if os.path.islink(os.path.join(out_dir, f)) and not force]
+    blocked += [] if force else shared_links(out_dir)
     if blocked:
         raise api.ParallaxError(refusal_message(out_dir, blocked))
 
@@ -250,7 +266,8 @@ def _plan(material, asset, stem, catalog, preview, textures):
     """What will be written for one material, from its settings and its meshes (reads only)."""
     settings = api.settings(material)
     spec = node_groups.spec_of(api.parallax_node(material).node_tree)
-    image = bpy.data.images.get(spec.height.image) if spec.height.image else None
+    # its name now (api.settings), not the recorded one: the image may have been renamed since
+    image = bpy.data.images.get(settings["height"]["image"]) if spec.height.image else None
     width = image.size[0] if image is not None else None
     density = surface.measure(material, settings.get("uv_map", ""), width)
     depth_m, depth_uv, assumed = engines.relief_depth(settings, density)

@@ -1,0 +1,213 @@
+"""Hostile files and faults (issue 18): a .blend that segfaults Blender fails alone, SIGTERM leaves a
+report that a rerun resumes, a second writer on --out is refused, output folders are checked before
+any work, forged add-on records are reported as foreign. Each file is built here; batch and library run
+as a pipeline runs them (subprocesses)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import blendfiles
+import bpy
+import pytest
+
+from parallax_addon import api, scenes
+from parallax_addon.tools import guard
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def command(*args, timeout=300):
+    """`python -m parallax_addon ARGS` from the repository root: (exit status, stdout, stderr)."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "parallax_addon", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def good_file(path, name="Probe", frames=1):
+    """A plane whose material has an unlinked Non-Color height (batch applies parallax to it)."""
+    blendfiles.scene_with_camera()
+    bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, frames
+    folder = os.path.dirname(str(path))
+    height = blendfiles.height_image(folder, name.lower() + "_h", blendfiles.field(1))
+    blendfiles.with_unlinked_height(name, height, scenes.plane(name))
+    return blendfiles.save(path)
+
+
+def segfaulting_file(path):
+    """The factory scene saved uncompressed, its header's version patched to 2.50: reading it makes
+    Blender 5.0's versioning code dereference data that is not there (a segfault, signal 11)."""
+    bpy.ops.wm.read_factory_settings(use_empty=False)
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False, compress=False)
+    data = bytearray(open(path, "rb").read())
+    assert data[:12] == b"BLENDER17-01" or data[:9] in (b"BLENDER-v", b"BLENDER_v")
+    at = 13 if data[:12] == b"BLENDER17-01" else 9
+    data[at : at + 4] = b"0250"
+    open(path, "wb").write(bytes(data))
+    scenes.reset()
+    return str(path)
+
+
+def files_under(folder):
+    return sorted(os.path.relpath(os.path.join(r, f), folder) for r, _, fs in os.walk(folder) for f in fs)
+
+
+def test_a_segfaulting_file_fails_alone_and_the_report_is_complete(fresh, tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    first = good_file(src / "a.blend")
+    crash = segfaulting_file(src / "crash.blend")
+    last = good_file(src / "z.blend", name="Last")
+    probe = subprocess.run([sys.executable, "-c", _OPEN.format(crash)], capture_output=True, timeout=120)
+    assert probe.returncode == -signal.SIGSEGV, "the patched header must crash a plain open (else this proves nothing)"
+
+    out = tmp_path / "out"
+    code, _, err = command("batch", first, crash, last, "--out", out, "--layers", "8")
+    assert code == 1, err
+    report = json.loads((out / "report.json").read_text())
+    by_name = {os.path.basename(f["input"]): f for f in report["files"]}
+    assert list(by_name) == ["a.blend", "crash.blend", "z.blend"] and report["ok"] is False
+    assert "crashed with signal SIGSEGV" in by_name["crash.blend"]["error"]
+    assert by_name["a.blend"]["saved"] and by_name["z.blend"]["saved"], "the files after the crash still ran"
+    assert [m["status"] for m in by_name["z.blend"]["materials"]] == ["applied"]
+    assert not (out / "crash.blend").exists()
+    assert "crash failed" in err
+
+    # library: the same crash is that input's error, the others are exported, a report on stdout
+    lib = tmp_path / "lib"
+    code, stdout, err = command("library", crash, out / "a.blend", "--out", lib, "--preview", "none")
+    assert code == 1, err
+    lib_report = json.loads(stdout)
+    assert "SIGSEGV" in lib_report["inputs"][0]["error"] and not lib_report["inputs"][1].get("error")
+    assert (lib / "a.blend").is_file() and not (lib / "crash.blend").exists()
+
+
+_OPEN = "import bpy; bpy.ops.wm.open_mainfile(filepath={!r}, load_ui=False, use_scripts=False)"
+
+
+def test_sigterm_leaves_a_report_that_a_rerun_resumes(fresh, tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    path = good_file(src / "anim.blend", frames=4)
+    out = tmp_path / "out"
+    args = [sys.executable, "-m", "parallax_addon", "batch", path, "--out", str(out), "--render", "--layers", "8"]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    seen = []
+    for line in proc.stderr:  # progress lines: stop it once the first frame is rendered
+        seen.append(line)
+        if "frame 1 rendered" in line:
+            proc.send_signal(signal.SIGTERM)
+            break
+    rest = proc.communicate(timeout=240)[1]
+    assert proc.returncode == 143, "".join(seen) + rest
+    report = json.loads((out / "report.json").read_text())
+    assert report["ok"] is False and report["interrupted"] == "SIGTERM"
+    entry = report["files"][0]
+    assert entry["saved"] and entry.get("interrupted") is True
+    done = [r["frame"] for r in entry["renders"] if r.get("path")]
+    assert 1 in done and len(done) < 4, "it stopped at the safe point after a render, before the last"
+    first = os.path.getmtime(entry["renders"][0]["path"])
+
+    code, _, err = command("batch", path, "--out", out, "--render", "--layers", "8")  # no --force
+    assert code == 0, err
+    report = json.loads((out / "report.json").read_text())
+    assert report["ok"] and not report.get("interrupted")
+    assert [r["frame"] for r in report["files"][0]["renders"]] == [1, 2, 3, 4]
+    assert all(os.path.isfile(r["path"]) for r in report["files"][0]["renders"])
+    assert os.path.getmtime(report["files"][0]["renders"][0]["path"]) == first, "a finished frame is kept"
+
+
+def test_a_second_writer_and_unwritable_folders_are_refused_before_any_work(fresh, tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    path = good_file(src / "a.blend")
+    out = tmp_path / "out"
+    with guard.claim(str(out)):  # another run holds --out
+        code, _, err = command("batch", path, "--out", out)
+        assert code == 2 and "another batch or library run is writing into" in err
+        code, _, err = command("library", path, "--out", out, "--method", "pom")
+        assert code == 2 and "another batch or library run" in err
+    assert files_under(out) == []
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    code, _, err = command("batch", path, "--out", blocker / "sub")
+    assert code == 2 and "cannot write into" in err and "Success" not in err
+    code, _, err = command("batch", path, "--out", out, "--report", blocker / "r.json")
+    assert code == 2 and "cannot write into" in err
+    code, stdout, err = command("library", path, "--out", out, "--report", blocker / "r.json", "--method", "pom")
+    assert code == 2 and "cannot write into" in err and stdout == ""
+    assert files_under(out) == [], "refused before any work: nothing written"
+
+
+def forged_file(path):
+    """One good material with parallax and three forged records: not JSON, an unknown key, not an object."""
+    good_file(path, name="Good")
+    good = bpy.data.materials["Good"]
+    api.apply(good, height=bpy.data.images["good_h"], layers=8)
+    record = json.loads(good[api.STATE_PROP])
+    for name, value in [
+        ("NotJSON", "{not json"),
+        ("Unknown", json.dumps(dict(record, evil="x"))),
+        ("NotObject", json.dumps([1, 2, 3])),
+        ("BadNodes", json.dumps(dict(record, nodes=[5]))),
+    ]:
+        mat = blendfiles.material(name, scenes.plane(name, location=(0, 0, -3)))
+        mat[api.STATE_PROP] = value
+    return blendfiles.save(path)
+
+
+def test_forged_records_are_foreign_and_the_run_goes_on(fresh, tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    forged = forged_file(src / "forged.blend")
+    with pytest.raises(api.ForeignRecord, match="delete the property"):
+        api.settings(bpy.data.materials["NotJSON"])  # the API refuses it too, naming the fix
+    other = good_file(src / "other.blend", name="Other")
+    api.apply(bpy.data.materials["Other"], height=bpy.data.images["other_h"], layers=8)
+    blendfiles.save(other)
+
+    code, _, err = command("batch", forged, other, "--out", tmp_path / "out", "--layers", "16")
+    assert code == 1, err
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    mats = {m["material"]: m for f in report["files"] for m in f["materials"]}
+    for name in ("NotJSON", "Unknown", "NotObject", "BadNodes"):
+        assert mats[name]["status"] == "failed" and mats[name]["foreign"] is True, mats[name]
+        assert "did not write" in mats[name]["reason"] and "unexpected" not in mats[name]["reason"]
+    assert "unknown key(s) 'evil'" in mats["Unknown"]["reason"]
+    assert mats["Good"]["status"] == "updated" and mats["Other"]["status"] == "updated"
+
+    code, stdout, err = command("library", forged, other, "--out", tmp_path / "lib", "--preview", "none")
+    assert code == 1, err
+    lib = json.loads(stdout)
+    first, second = lib["inputs"]
+    assert not first.get("error") and not second.get("error"), (first, second)
+    assert sorted(f["material"] for f in first["failed"] if f.get("foreign")) == [
+        "BadNodes",
+        "NotJSON",
+        "NotObject",
+        "Unknown",
+    ]
+    assert [m["name"] for m in first["materials"]] == ["Good"] and second["materials"]
+    assert "Traceback" not in err
+
+
+def test_a_newline_in_a_material_name_cannot_forge_a_progress_line(fresh, tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    path = good_file(src / "a.blend", name="Probe")
+    bpy.data.materials["Probe"].name = "Evil\n[9/9] forged ok"
+    blendfiles.save(path)
+    code, _, err = command("batch", path, "--out", tmp_path / "out", "--layers", "8")
+    assert code == 0, err
+    assert not any(line.startswith("[9/9]") for line in err.splitlines())
+    assert "Evil\\n[9/9] forged ok" in err
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["files"][0]["materials"][0]["material"] == "Evil\n[9/9] forged ok"
