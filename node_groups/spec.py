@@ -167,6 +167,8 @@ class HeightSource:
         _one_of("convention", self.convention, CONVENTIONS)
         _one_of("interpolation", self.interpolation, INTERPOLATIONS)
         _one_of("extension", self.extension, EXTENSIONS)
+        if not isinstance(self.invert, bool):
+            raise SpecError("invert must be True or False, got {!r}".format(self.invert))
 
 
 @dataclass(frozen=True)
@@ -368,7 +370,7 @@ def spec_from_json(text):
 
 
 def _one_of(name, value, allowed):
-    if value not in allowed:
+    if not isinstance(value, str) or value not in allowed:  # a list is no name (and unhashable)
         raise SpecError("{}={!r} is not supported; use one of {}".format(name, value, ", ".join(map(repr, allowed))))
 
 

@@ -82,7 +82,10 @@ def test_a_segfaulting_file_fails_alone_and_the_report_is_complete(fresh, tmp_pa
 
     # library: the same crash is that input's error, the others are exported, a report on stdout
     lib = tmp_path / "lib"
-    code, stdout, err = command("library", crash, out / "a.blend", "--out", lib, "--preview", "none")
+    # (batch's output reads its height from the input's folder: allowed by --allow-path)
+    code, stdout, err = command(
+        "library", crash, out / "a.blend", "--out", lib, "--preview", "none", "--allow-path", src
+    )
     assert code == 1, err
     lib_report = json.loads(stdout)
     assert "SIGSEGV" in lib_report["inputs"][0]["error"] and not lib_report["inputs"][1].get("error")

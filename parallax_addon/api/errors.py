@@ -11,11 +11,11 @@ class ParallaxError(ValueError):
 
 
 def finite(name, value):
-    """`value` as a float; refuses non-numbers, NaN and infinities, naming the setting."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ParallaxError("{} must be a number, got {!r}".format(name, value)) from None
+    """`value` as a float; refuses non-numbers (bools and strings too: True is not 1.0, "0.05" is text),
+    NaN and infinities, naming the setting."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ParallaxError("{} must be a number, got {!r}; pass e.g. {}=0.5".format(name, value, name))
+    value = float(value)
     if not math.isfinite(value):
         raise ParallaxError("{0} must be a finite number, got {1}; pass e.g. {0}=0.05".format(name, value))
     if abs(value) > FLOAT32_MAX:
@@ -68,4 +68,37 @@ def softness(value):
     value = finite("shadow_softness", value)
     if value < 0:
         raise ParallaxError("shadow_softness={} is negative; use 0 or more (e.g. 20)".format(value))
+    return value
+
+
+def flag(name, value):
+    """True or False (a numpy bool too); None passes through. "no", 0 and 1 are refused: a string is
+    always true, and an on/off setting given a number is a mistake somewhere."""
+    if value is None or isinstance(value, bool):
+        return value
+    if type(value).__name__ == "bool_":  # numpy.bool_, without importing numpy here
+        return bool(value)
+    raise ParallaxError("{} must be True or False, got {!r}".format(name, value))
+
+
+def text(name, value, example):
+    """A string setting (None passes through): a number or a list here is a mistake, named."""
+    if value is None or isinstance(value, str):
+        return value
+    raise ParallaxError("{} must be a string, got {!r}; pass e.g. {}={!r}".format(name, value, name, example))
+
+
+def positive(name, value, example):
+    """A finite number above 0 (a budget, a distance)."""
+    value = finite(name, value)
+    if value <= 0:
+        raise ParallaxError("{} must be above 0, got {}; {} is usual".format(name, value, example))
+    return value
+
+
+def count(name, value, lo, hi):
+    """A whole number in [lo, hi] (frames sampled, points): bounded, so that the work is too."""
+    value = whole(name, value)
+    if value is None or not lo <= value <= hi:
+        raise ParallaxError("{} must be a whole number from {} to {}, got {!r}".format(name, lo, hi, value))
     return value

@@ -9,7 +9,7 @@ import bpy
 
 from .._deps import node_groups
 from . import cones
-from .errors import ParallaxError, depth_scale, whole
+from .errors import ParallaxError, depth_scale, flag, text, whole
 
 DEFAULT_REFINE = node_groups.DEFAULT_REFINE
 
@@ -38,6 +38,7 @@ def make_spec(
 ):
     """Validated GroupSpec from keyword settings (see build_group). Counts may be any integral number
     (17, 17.0, numpy.int64(17)); they are stored as int."""
+    method, units = text("method", method, "pom"), text("units", units, "UV")
     layers, min_layers, max_layers = (
         whole("layers", layers),
         whole("min_layers", min_layers),
@@ -55,7 +56,7 @@ def make_spec(
     spec = node_groups.GroupSpec(
         method=method,
         layers=layers,
-        adaptive=bool(adaptive),
+        adaptive=bool(flag("adaptive", adaptive)),
         min_layers=min_layers,
         max_layers=max_layers,
         refine_steps=refine_steps,
@@ -314,7 +315,7 @@ def height_source(height, channel, convention, invert, interpolation, extension)
         group=group,
         channel=channel,
         convention=convention,
-        invert=bool(invert),
+        invert=bool(flag("invert", invert)),
         interpolation=interpolation or "Linear",
         extension=extension or "REPEAT",
         image_uid=image_uid,

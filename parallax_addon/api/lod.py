@@ -9,10 +9,8 @@ under `budget` pixels everywhere, and a flat surface there differs from the reli
 
 import math
 
-import bpy
-
 from .._deps import node_groups
-from . import consumers, record
+from . import consumers, kinds, record
 from .errors import ParallaxError, finite
 
 
@@ -53,7 +51,7 @@ def lod_distance(material, budget_px=0.5, scene=None):
     budget = finite("budget_px", budget_px)
     if budget <= 0:
         raise ParallaxError("budget_px must be above 0 pixels, got {}; 0.5 is usual".format(budget))
-    scene = scene or bpy.context.scene
+    scene = kinds.scene_of(scene)
     depth = relief_depth(material)
     cameras = [o for o in scene.objects if o.type == "CAMERA"]
     if not cameras:

@@ -11,7 +11,7 @@ from . import clip, cones, consumers, displacement, groups, layout, normals, rea
 from . import engine_layers as engines  # the parameter is called engine_layers
 from . import rays as switch  # the parameter is called rays
 from . import shadow as shadows
-from .errors import ParallaxError, depth_scale, reference_plane, softness
+from .errors import ParallaxError, depth_scale, flag, reference_plane, softness, text
 
 NODE_NAME = "Parallax"
 
@@ -80,6 +80,8 @@ def apply(
     count, min(ceil(n) + 1, max_layers) (api/engine_layers.py).
     """
     tree = record.editable_tree(material)
+    clip_edges, from_displacement = flag("clip_edges", clip_edges), flag("from_displacement", from_displacement)
+    uv_map, method = text("uv_map", uv_map, "UVMap"), text("method", method, "pom")
     if record.has_record(material):
         raise ParallaxError(
             "material {!r} already has parallax; use api.update() to change it or api.remove() first".format(
@@ -295,6 +297,7 @@ def update(
     (a hard switch on Camera Data > View Distance, api/rays.py); band=None turns it off, leaving it
     out keeps it."""
     record.editable_tree(material)
+    clip_edges, uv_map = flag("clip_edges", clip_edges), text("uv_map", uv_map, "UVMap")
     node = _require_node(material)
     tree = material.node_tree
     state = record.load(material)
@@ -457,6 +460,7 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
     Off: everything it added is removed and every link and setting it changed is restored.
     Needs physical units (OBJECT or WORLD)."""
     record.editable_tree(material)
+    enabled = flag("enabled", enabled)
     node = _require_node(material)
     tree = material.node_tree
     state = record.load(material)

@@ -25,13 +25,12 @@ nothing; times the scene's samples. Both constants were measured once (CPU secon
 import math
 from types import SimpleNamespace
 
-import bpy
 import numpy as np
 
 from .._deps import node_groups
-from . import consumers, lod, prediction, record
+from . import consumers, kinds, lod, prediction, record
 from . import materials as materials_api  # the parameter is called materials
-from .errors import ParallaxError, finite
+from .errors import ParallaxError, count, finite, flag
 
 # (method, refine steps): secant with fewer steps than its default 3 is the cheapest on smooth maps
 # and in far bands (the bench's close-up: secant 2+1 is within p95 0.06 texel on bricks).
@@ -46,6 +45,7 @@ READ_COST_S = 0.0807
 # away, same command and run: 160 ms at 8 samples over 35943 pixels), per million shading points.
 TRACE_COST_S = 0.557
 FRAMES = 5  # frames sampled over the scene's range (first and last included)
+MAX_FRAMES = 1000  # each sampled frame is a prediction per camera and candidate
 _FAR_OFF = 1e-6  # lod_distance that makes every point flat: the switch's way of turning parallax off
 
 
@@ -122,7 +122,10 @@ def optimize(scene=None, budget_texels=0.5, budget_px=0.5, frames=FRAMES, apply=
     apply=False it only reports. `materials`: only these (default: every one the scene's objects use).
     Materials no camera sees, or whose height cannot be predicted (a node group), are reported and left
     as they are."""
-    scene = scene or bpy.context.scene
+    scene, materials = kinds.scene_of(scene), kinds.materials_of(materials)
+    frames, apply = count("frames", frames, 1, MAX_FRAMES), flag("apply", apply)
+    if apply is None:
+        raise ParallaxError("apply must be True or False, got None")
     budget = finite("budget_texels", budget_texels)
     if budget <= 0:
         raise ParallaxError("budget_texels must be above 0, got {}; 0.5 is usual".format(budget))

@@ -43,11 +43,14 @@ from mathutils.bvhtree import BVHTree
 from .. import numpy_parallax as npx
 from .. import scenes
 from .._deps import node_groups
+from . import kinds
 from . import shadow as shadows
+from .errors import count, positive
 
 LAYERED = node_groups.LAYERED
 
 MAX_POINTS = 1024
+MAX_POINTS_LIMIT = 1 << 18  # the samples' memory and time grow with it
 REFERENCE_LAYERS = 256  # the curved reference: relief under the curved surface, converged
 REFERENCE_STEPS = 12
 FLAT_BEND = 1e-9  # |K| and |M| (per unit of Scale) below this everywhere: a flat surface
@@ -696,6 +699,8 @@ def coverage(material, cam, scene, uv_map="", units="UV", max_points=MAX_POINTS)
 def predict_error(material, cameras=None, scene=None, max_points=MAX_POINTS):
     """The predicted UV error (a Prediction: mean, p95 in texels, n points, or the reason there is none)
     of the parallax applied on `material`, as `cameras` (default: the scene camera) see it. Reads only."""
+    cameras, scene = kinds.cameras_of(cameras), kinds.scene_of(scene)
+    max_points = count("max_points", max_points, 1, MAX_POINTS_LIMIT)
     s, height = applied(material)
     return predict(material, s, height, cameras, scene, max_points)
 
@@ -704,7 +709,9 @@ def smallest_layers_applied(material, budget, cameras=None, scene=None, max_poin
     """(layers, Prediction, met): the fewest layers (max layers when adaptive) for which the parallax
     applied on `material` has a predicted p95 error within `budget` texels for `cameras` (default: every
     camera of the scene). Reads only; api.update(material, layers=...) sets it."""
-    scene = scene or bpy.context.scene
+    budget = positive("budget", budget, 0.5)
+    cameras, scene = kinds.cameras_of(cameras), kinds.scene_of(scene)
+    max_points = count("max_points", max_points, 1, MAX_POINTS_LIMIT)
     if cameras is None:
         cameras = [o for o in scene.objects if o.type == "CAMERA"]
     s, height = applied(material)

@@ -13,6 +13,7 @@ import argparse
 import fnmatch
 import glob
 import json
+import math
 import os
 import shutil
 import sys
@@ -21,6 +22,7 @@ import time
 
 from . import guard, isolate, options, safe_io
 
+MAX_FRAME = 1048574  # Blender's MAXFRAME: scene frames lie in [-MAX_FRAME, MAX_FRAME]
 HELP = "apply parallax to every material of .blend files (and render them), with a JSON report"
 
 
@@ -84,6 +86,8 @@ def run(args):
 def _plan(args):
     settings = options.settings_from_args(args)
     _check_settings(settings, args)
+    if not args.out.strip():
+        raise Usage("--out is empty; give the output folder, e.g. --out out")
     files = [os.path.abspath(f) for f in args.files]
     for f in files:
         if not os.path.isfile(f):
@@ -147,9 +151,9 @@ def _check_settings(settings, args):
         spec.validate()
     except (errors.ParallaxError, node_groups.SpecError) as err:
         raise Usage(str(err)) from None
-    if args.auto_layers is not None and not args.auto_layers > 0:
+    if args.auto_layers is not None and not 0 < args.auto_layers < math.inf:
         raise Usage("--auto-layers takes an error budget in texels above 0, e.g. 0.5")
-    if args.optimize is not None and not args.optimize > 0:
+    if args.optimize is not None and not 0 < args.optimize < math.inf:
         raise Usage("--optimize takes an error budget in texels above 0, e.g. 0.5")
     if args.optimize is not None and args.auto_layers is not None:
         raise Usage("--optimize chooses the method and layers itself; drop --auto-layers")
@@ -165,6 +169,8 @@ def _frames(text):
         raise Usage("--frames {!r}: give a range A..B, e.g. 1..24".format(text)) from None
     if b < a:
         raise Usage("--frames {!r}: the range ends before it starts".format(text))
+    if -MAX_FRAME > a or b > MAX_FRAME:  # Blender's own limit: a longer range is a typo, not a film
+        raise Usage("--frames {!r}: frames go from {} to {} in Blender".format(text, -MAX_FRAME, MAX_FRAME))
     return a, b
 
 

@@ -17,8 +17,10 @@ _HEADER = """# This is an Asset Catalog Definition file for Blender.
 
 
 def clean_path(path):
-    """A catalog path as Blender writes it: '/'-separated, no empty parts, no ':' (the file's separator)."""
-    parts = [p.strip().replace(":", "-") for p in str(path).replace("\\", "/").split("/")]
+    """A catalog path as Blender writes it: '/'-separated, no empty parts, no ':' (the file's separator)
+    and no control character (a newline would start a forged line of the catalog file)."""
+    path = "".join(c if c.isprintable() else " " for c in str(path))
+    parts = [p.strip().replace(":", "-") for p in path.replace("\\", "/").split("/")]
     return "/".join(p for p in parts if p)
 
 

@@ -17,7 +17,7 @@ import sys
 import bpy
 
 from .. import api
-from . import guard, isolate, library_export, names, options, previews, safe_io
+from . import catalogs, guard, isolate, library_export, names, options, previews, safe_io
 
 HELP = "export parallax materials as an Asset Browser library, with engine parameters"
 
@@ -206,6 +206,10 @@ def _usage_problem(args):
     not_blend = [f for f in args.files if not f.lower().endswith(".blend")]
     if not_blend:
         return "{} is not a .blend file".format(", ".join(not_blend))
+    if not args.out.strip():
+        return "--out is empty; give the library folder, e.g. --out assets/parallax"
+    if args.catalog is not None and (not args.catalog.isprintable() or not catalogs.clean_path(args.catalog)):
+        return "--catalog {!r}: give a path of printable characters, e.g. Parallax/Bricks".format(args.catalog)
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         return "--out {} is a file; give a folder".format(args.out)
     not_dirs = [d for d in args.allow_path if not os.path.isdir(d)]
@@ -214,7 +218,9 @@ def _usage_problem(args):
     if not args.max_image_mb > 0 or args.max_image_mb == float("inf"):
         return "--max-image-mb {}: give a size in MiB above 0, e.g. 512".format(args.max_image_mb)
     if args.report and not os.path.isdir(os.path.dirname(os.path.abspath(args.report))):
-        return "--report {}: its folder does not exist; create it or choose another path".format(args.report)
+        return "--report {}: cannot write into {}: not an existing folder; create it or choose another path".format(
+            args.report, os.path.dirname(os.path.abspath(args.report))
+        )
     if args.preview_size < 128 or args.preview_size > 1024:
         return "--preview-size {} is out of range; use 128 to 1024".format(args.preview_size)
     problem = options.target_problem(args) or options.shadow_problem(args)
