@@ -25,6 +25,10 @@ MAX_RATIO = 0.1  # UV per unit depth: at 20 degrees and 0.04 UV of relief a capp
 EXACT_RADIUS = 32
 
 
+class Cancelled(Exception):
+    """The bake's progress callback asked it to stop."""
+
+
 def parent(dx, dy):
     """The previous texel of the digital line from (0, 0) to (dx, dy): its rounded (k-1)/k point, k the
     Chebyshev length. Rounds half away from zero so that the chain is symmetric under sign flips."""
@@ -55,7 +59,7 @@ def _ring(k):
     return top + sides
 
 
-def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, tile=1 << 12):
+def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, tile=1 << 12, progress=None):
     """Cone ratios (H, W) float32 of a depth map (H, W) in [0, 1].
 
     Offsets are visited ring by ring (Chebyshev distance k texels) up to `exact_radius` (None: every ring
@@ -64,7 +68,8 @@ def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, 
     carries its segment's hidden test from its parent on the ring before (`horizon`: the smallest d_m / |m|
     along its chain, itself included), and a texel drops out once the ring's distance alone rules out
     anything narrower than its cone. Beyond `exact_radius` each ring k only bounds the cone from below
-    (far_bound): never wider than the exact map, so a step never skips the surface."""
+    (far_bound): never wider than the exact map, so a step never skips the surface.
+    progress(fraction): called after each tile; a true return stops the bake (Cancelled)."""
     depth = np.ascontiguousarray(depth, dtype=F32)
     h, w = depth.shape
     n = max(w, h)
@@ -80,6 +85,8 @@ def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, 
         idx = np.arange(start, min(start + tile, h * w))
         base = ((idx // w + near) * pw + idx % w + near).astype(np.int32)
         cone[idx] = _bake_tile(pad, pw, base, flat[idx], table, n, cap)
+        if progress is not None and progress(min(start + tile, h * w) / (h * w)):
+            raise Cancelled("the cone bake was stopped")
     cone = cone.reshape(h, w)
     # Ring k can narrow only the cones with k / n < cone * depth: no ring beyond the widest of those.
     last = min(rings, int(np.ceil(float((cone * depth).max()) * n)) + 1)
@@ -262,10 +269,12 @@ def cone_trace(uv, view, field, scale, reads, reference=0.0):
     return Result((neg_p * t_f[:, None] + start).astype(F32), t_f, int(reads))
 
 
-def bake(field_values, convention="HEIGHT", invert=False, max_ratio=MAX_RATIO, exact_radius=EXACT_RADIUS):
+def bake(
+    field_values, convention="HEIGHT", invert=False, max_ratio=MAX_RATIO, exact_radius=EXACT_RADIUS, progress=None
+):
     """(depth, cone) of a stored height channel (H, W): depth as HeightField reads it at texel centres.
-    exact_radius: see relaxed_cone_map (None: the exact map at any size)."""
+    exact_radius: see relaxed_cone_map (None: the exact map at any size); progress: as there."""
     values = np.asarray(field_values, F32)
     flip = (convention == "HEIGHT") != bool(invert)
     depth = np.clip(F32(1.0) - values if flip else values, F32(0.0), F32(1.0)).astype(F32)
-    return depth, relaxed_cone_map(depth, max_ratio=max_ratio, exact_radius=exact_radius)
+    return depth, relaxed_cone_map(depth, max_ratio=max_ratio, exact_radius=exact_radius, progress=progress)

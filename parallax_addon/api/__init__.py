@@ -30,7 +30,7 @@ a budget for a scene's cameras).
 
 from ..snapshot import snapshot
 from . import cones
-from .cones import cone_image
+from .cones import cone_image, set_bake_limits
 from .detection import HeightFound, find_height, resolve_image
 from .displacement import DICING_MODIFIER, adaptive_subdivision
 from .engine_layers import MODES as ENGINE_LAYERS
@@ -90,6 +90,7 @@ __all__ = [
     "fix_bumps",
     "build_group",
     "cone_image",
+    "set_bake_limits",
     "cones",
     "check_loop",
     "default_loop",

@@ -13,6 +13,23 @@ from .errors import ParallaxError
 HASH_PROP = "px_cone_hash"  # on the cone image: the hash of what it was baked from
 OF_PROP = node_groups.CONE_OF_PROP  # on the cone image: the height image's tag and the channel settings
 BAKE_VERSION = 2  # bump when the bake changes, so stored cone images are rebaked (2: bounded beyond 32 rings)
+# The bake's time and memory grow with the pixels (2048 px: about a minute and 0.3 GB; 8192 px: 16 times
+# that): larger heights are refused unless the limit is raised (set_bake_limits, batch/library --max-cone-px).
+MAX_SIZE = 4096
+_limits = {"max_size": MAX_SIZE, "progress": None}
+
+
+def set_bake_limits(max_size=None, progress=None):
+    """The longest side (px) of a height image the cone bake takes, and progress(name, fraction), called
+    as the bake goes (a true return stops it: the apply fails with the reason, nothing changed). None
+    keeps the limit as it is; returns the limits before, to restore them."""
+    from .errors import count
+
+    before = dict(_limits)
+    if max_size is not None:
+        _limits["max_size"] = count("max_size", max_size, 16, 1 << 16)
+    _limits["progress"] = progress
+    return before
 
 
 def cone_image(height, channel="R", convention="HEIGHT", invert=False):
@@ -30,6 +47,12 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
     ):
         if value not in allowed:
             raise ParallaxError("{}={!r} is not supported; use one of {}".format(name, value, ", ".join(allowed)))
+    if max(w, h) > _limits["max_size"]:
+        raise ParallaxError(
+            "height image {!r} is {}x{} px; the cone bake takes at most {} px a side (its time and memory grow "
+            "with the pixels: minutes at 4096 px); scale the image down, use another method, or raise the "
+            "limit (api.set_bake_limits(max_size=...), --max-cone-px)".format(height.name, w, h, _limits["max_size"])
+        )
     values = scenes.image_channel(height, channel)
     key = "{}:{}:{}".format(channel, convention, bool(invert))
     digest = hashlib.sha1(values.tobytes())
@@ -39,11 +62,15 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
     found = [i for i in bpy.data.images if uid and i.get(OF_PROP) == "{}:{}".format(uid, key)]
     if found and found[0].get(HASH_PROP) == digest:
         return found[0]
+    report = _limits["progress"]
+    try:
+        depth, cone = cone_maps.bake(values, convention, invert, progress=report and (lambda f: report(height.name, f)))
+    except cone_maps.Cancelled:
+        raise ParallaxError("the cone bake of {!r} was stopped; nothing changed".format(height.name)) from None
     if not uid:
         from .groups import new_image_uid  # groups imports this module
 
         uid = height[node_groups.IMAGE_UID_PROP] = new_image_uid(height)
-    depth, cone = cone_maps.bake(values, convention, invert)
     image = found[0] if found else None
     if image is None:
         image = bpy.data.images.new("{} Cone".format(height.name), w, h, alpha=True, float_buffer=True, is_data=True)

@@ -157,7 +157,7 @@ def _check_settings(settings, args):
         raise Usage("--optimize takes an error budget in texels above 0, e.g. 0.5")
     if args.optimize is not None and args.auto_layers is not None:
         raise Usage("--optimize chooses the method and layers itself; drop --auto-layers")
-    problem = options.target_problem(args) or options.shadow_problem(args)
+    problem = options.target_problem(args) or options.shadow_problem(args) or options.cone_limit_problem(args)
     if problem:
         raise Usage(problem)
 
@@ -584,6 +584,7 @@ def child(spec, publish):
     plan = dict(spec["plan"], frames=tuple(spec["plan"]["frames"]) if spec["plan"]["frames"] else None)
     plan["shard"] = tuple(plan["shard"])
     job = Batch(argparse.Namespace(**spec["args"]), plan)
+    options.bake_limits(job.args, "batch")
     job.done, job.total, job.t0 = spec["done"], spec["total"], job.t0 - spec["elapsed"]
     job.publish = lambda entry: publish({"entry": entry, "done": job.done})
     entry = job._file(spec["path"], spec["frames"], spec["save"])

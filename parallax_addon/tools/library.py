@@ -135,6 +135,7 @@ def child(spec, publish):
     def done():
         return {"entry": entry, "taken": taken, "collisions": collisions, "images": images}
 
+    options.bake_limits(args, "library")
     try:
         bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
         renamed = names.fix_invalid_names()
@@ -223,7 +224,7 @@ def _usage_problem(args):
         )
     if args.preview_size < 128 or args.preview_size > 1024:
         return "--preview-size {} is out of range; use 128 to 1024".format(args.preview_size)
-    problem = options.target_problem(args) or options.shadow_problem(args)
+    problem = options.target_problem(args) or options.shadow_problem(args) or options.cone_limit_problem(args)
     if problem:
         return problem
     if getattr(args, "auto_layers", None) is not None:

@@ -133,6 +133,15 @@ OPTIONS = [
             help="an image (name in the file, or an image file) for materials where detection finds no height map",
         ),
     ),
+    (
+        "--max-cone-px",
+        "max_cone_px",
+        dict(
+            type=int,
+            metavar="PX",
+            help="the cone method bakes height images up to PX a side (default 4096; minutes and GBs above)",
+        ),
+    ),
 ]
 
 # The Blender versions --target-blender names in the UI's list (the export operator): the manifest's
@@ -140,7 +149,35 @@ OPTIONS = [
 TARGET_VERSIONS = ("4.2", "4.5", "5.0")
 
 # Keywords that are not api settings: the command resolves them itself.
-NOT_SETTINGS = ("auto_layers", "height", "target_blender")
+NOT_SETTINGS = ("auto_layers", "height", "target_blender", "max_cone_px")
+
+
+def bake_limits(args, command):
+    """In the process that applies (a command's child): the cone bake's size limit from --max-cone-px,
+    its progress on stderr every 10 %, and a stop (SIGINT / SIGTERM) honoured between its tiles."""
+    import sys
+
+    from .. import api
+    from . import isolate
+
+    shown = {}
+
+    def progress(name, fraction):
+        tenth = int(fraction * 10)
+        if tenth > shown.get(name, 0):
+            shown[name] = tenth
+            print("{}: cone bake of {}: {}%".format(command, name, tenth * 10), file=sys.stderr, flush=True)
+        return isolate.stop_requested() is not None
+
+    api.set_bake_limits(getattr(args, "max_cone_px", None), progress)
+
+
+def cone_limit_problem(args):
+    """Why --max-cone-px cannot be taken (a usage error), or ""."""
+    value = getattr(args, "max_cone_px", None)
+    if value is not None and not 16 <= value <= 1 << 16:
+        return "--max-cone-px {}: give a size from 16 to 65536 px, e.g. 8192".format(value)
+    return ""
 
 
 def add_parallax_arguments(parser):
