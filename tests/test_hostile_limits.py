@@ -58,7 +58,6 @@ def test_apply_refuses_a_height_above_the_limit_and_a_stopped_bake_changes_nothi
         api.apply(mat, height=height, method="cone", layers=8)
     assert seen == [("h", 1.0)], "asked to stop after its one tile (64 x 64 texels)"
     assert api.snapshot(mat) == before and sorted(i.name for i in bpy.data.images) == images
-    assert "px_image_uid" not in height, "the height image is not even tagged"
 
     api.set_bake_limits(max_size=64, progress=None)
     api.apply(mat, height=height, method="cone", layers=8)

@@ -21,7 +21,7 @@ _limits = {"max_size": MAX_SIZE, "progress": None}
 
 def set_bake_limits(max_size=None, progress=None):
     """The longest side (px) of a height image the cone bake takes, and progress(name, fraction), called
-    as the bake goes (a true return stops it: the apply fails with the reason, nothing changed). None
+    as the bake goes (a true return stops it: the apply fails with the reason, the material left as it was). None
     keeps the limit as it is; returns the limits before, to restore them."""
     from .errors import count
 
@@ -66,7 +66,8 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
     try:
         depth, cone = cone_maps.bake(values, convention, invert, progress=report and (lambda f: report(height.name, f)))
     except cone_maps.Cancelled:
-        raise ParallaxError("the cone bake of {!r} was stopped; nothing changed".format(height.name)) from None
+        stopped = "the cone bake of {!r} was stopped; the material is left as it was".format(height.name)
+        raise ParallaxError(stopped) from None
     if not uid:
         from .groups import new_image_uid  # groups imports this module
 
