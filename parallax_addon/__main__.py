@@ -6,7 +6,7 @@ import sys
 
 # Pipeline commands in tools/: command name -> module. Each module has `add_arguments(parser)`,
 # `HELP` (one line) and `run(args) -> exit status` (0 ok, 1 something failed, 2 bad usage).
-TOOLS = {"batch": "batch", "library": "library", "stress": "stress"}
+TOOLS = {"batch": "batch", "library": "library", "stress": "stress", "fuzz": "fuzz"}
 
 
 def main(argv=None):

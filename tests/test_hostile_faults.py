@@ -214,3 +214,16 @@ def test_a_newline_in_a_material_name_cannot_forge_a_progress_line(fresh, tmp_pa
     assert "Evil\\n[9/9] forged ok" in err
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["files"][0]["materials"][0]["material"] == "Evil\n[9/9] forged ok"
+
+
+def test_fuzz_contains_every_crash_and_nothing_escapes(tmp_path):
+    """The fuzz command on three mutants (a truncation, the 2.50 header that segfaults Blender, a flipped
+    header byte): every crash is contained, no escape, and the line the README quotes."""
+    code, stdout, err = command("fuzz", "--files", "3", "--out", tmp_path / "fz", timeout=600)
+    assert code == 0, err
+    line = stdout.strip().splitlines()[-1]
+    assert line.startswith("fuzz: 3 files, ") and line.endswith(", 0 escapes"), line
+    crashes = int(line.split(", ")[1].split()[0])
+    assert crashes >= 2, "the 2.50 header crashes batch's and library's child (else the fuzz proves little)"
+    report = json.loads((tmp_path / "fz" / "batch" / "report.json").read_text())
+    assert len(report["files"]) == 3 and sum("crashed with signal" in (f.get("error") or "") for f in report["files"])
