@@ -227,3 +227,20 @@ def test_fuzz_contains_every_crash_and_nothing_escapes(tmp_path):
     assert crashes >= 2, "the 2.50 header crashes batch's and library's child (else the fuzz proves little)"
     report = json.loads((tmp_path / "fz" / "batch" / "report.json").read_text())
     assert len(report["files"]) == 3 and sum("crashed with signal" in (f.get("error") or "") for f in report["files"])
+
+
+def test_an_invalid_utf8_material_name_is_renamed_and_the_file_runs(fresh, tmp_path):
+    """bpy raises UnicodeDecodeError reading such a name: batch renames it (reported) and goes on."""
+    src = tmp_path / "in"
+    src.mkdir()
+    good_file(src / "bad.blend", name="QQQQBAD")
+    path = str(src / "bad.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path, compress=False)
+    data = open(path, "rb").read()
+    assert data.count(b"MAQQQQBAD\0") == 1
+    open(path, "wb").write(data.replace(b"MAQQQQBAD\0", b"MAQ\xff\xfeQBAD\0"))
+    code, _, err = command("batch", path, "--out", tmp_path / "out", "--layers", "8")
+    assert code == 0 and "UnicodeDecodeError" not in err, err
+    entry = json.loads((tmp_path / "out" / "report.json").read_text())["files"][0]
+    assert entry["renamed_invalid_names"] == [{"kind": "material", "renamed_to": "Material (invalid name 1)"}]
+    assert [(m["material"], m["status"]) for m in entry["materials"]] == [("Material (invalid name 1)", "applied")]

@@ -20,7 +20,7 @@ import sys
 import tempfile
 import time
 
-from . import guard, isolate, options, safe_io
+from . import guard, isolate, names, options, safe_io
 
 MAX_FRAME = 1048574  # Blender's MAXFRAME: scene frames lie in [-MAX_FRAME, MAX_FRAME]
 HELP = "apply parallax to every material of .blend files (and render them), with a JSON report"
@@ -385,6 +385,9 @@ class Batch:
             entry["error"] = "cannot open: {}".format(err)
             self._tick("{} failed to open".format(stem))
             return entry
+        renamed = names.fix_invalid_names()  # bpy cannot read them; the output carries the new names
+        if renamed:
+            entry["renamed_invalid_names"] = renamed
         fallback = None
         if self.args.height:
             try:
