@@ -244,3 +244,44 @@ def test_an_invalid_utf8_material_name_is_renamed_and_the_file_runs(fresh, tmp_p
     entry = json.loads((tmp_path / "out" / "report.json").read_text())["files"][0]
     assert entry["renamed_invalid_names"] == [{"kind": "material", "renamed_to": "Material (invalid name 1)"}]
     assert [(m["material"], m["status"]) for m in entry["materials"]] == [("Material (invalid name 1)", "applied")]
+
+
+def _limited(size, *args):
+    """The command with every file it (and its children) writes limited to `size` bytes: a write past it
+    fails with EFBIG as on a full disk (Python ignores SIGXFSZ)."""
+    import resource
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (size, size))
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "parallax_addon", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        preexec_fn=limit,
+    )
+    return proc.returncode, proc.stderr
+
+
+def test_a_full_disk_is_reported_truthfully_and_leaves_no_broken_report(fresh, tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    path = good_file(src / "a.blend")
+    out = tmp_path / "out"
+    code, err = _limited(16_000, "batch", path, "--out", out, "--layers", "8")  # the .blend does not fit
+    assert code == 1 and "Traceback" not in err and "Success" not in err, err
+    assert "a failed to save" in err and "a saved" not in err
+    entry = json.loads((out / "report.json").read_text())["files"][0]
+    assert entry["saved"] is False and "cannot save" in entry["error"] and "disk full" in entry["error"]
+    assert files_under(out) == ["report.json"], "no partial .blend, no temp file"
+
+    out2 = tmp_path / "out2"
+    code, err = _limited(300, "batch", path, "--out", out2, "--layers", "8")  # not even the report fits
+    assert code == 1 and "Traceback" not in err, err
+    assert "cannot write the report" in err and "File too large" in err
+    assert files_under(out2) == [], "no 0-byte report.json to block a rerun"
+    code, _, err = command("batch", path, "--out", out2, "--layers", "8")  # no --force needed
+    assert code == 0, err
+    assert json.loads((out2 / "report.json").read_text())["files"][0]["saved"] is True

@@ -434,7 +434,7 @@ class Batch:
                 guard.check_blend(output)
                 entry["saved"] = True
             except Exception as err:
-                entry["error"] = "cannot save {!r}: {}".format(output, guard.why(err))
+                entry["error"] = "cannot save {!r}: {} (is the disk full?)".format(output, guard.why(err))
         if save and not frames:  # with --render the items are frames
             self._tick("{} {}".format(stem, "checked" if self.args.dry_run else _saved(entry)))
         for frame in frames:

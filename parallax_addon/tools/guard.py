@@ -84,15 +84,23 @@ class _Lock:
 
 
 BLEND_MAGIC = (b"BLENDER", b"\x28\xb5\x2f\xfd", b"\x1f\x8b")  # plain, zstd- and gzip-compressed .blend
+ZSTD_SEEKABLE_END = b"\xb1\xea\x92\x8f"  # the zstd seekable format's footer magic, 0x8F92EAB1 little-endian
 
 
 def check_blend(path):
-    """After Blender saved `path`: OSError unless a whole-looking .blend is there (a save that failed,
-    for a full disk say, may only be logged by Blender and leave nothing or an empty file)."""
+    """After Blender saved `path`: OSError unless a whole-looking .blend is there. A save that failed
+    (a full disk, a file size limit) may only be logged by Blender and leave nothing, an empty file or a
+    truncated one that it calls saved: the end is checked too (a plain file's last block is ENDB; the
+    seekable zstd Blender writes ends with its seek table's magic)."""
     try:
         with open(path, "rb") as f:
             head = f.read(8)
+            f.seek(max(0, os.path.getsize(path) - 32))
+            tail = f.read()
     except OSError as err:
         raise OSError(err.errno, "the saved file cannot be read back ({})".format(why(err))) from None
-    if not head.startswith(BLEND_MAGIC):
+    whole = (head.startswith(BLEND_MAGIC[0]) and b"ENDB" in tail) or (
+        head.startswith(BLEND_MAGIC[1]) and tail.endswith(ZSTD_SEEKABLE_END)
+    )
+    if not whole and not head.startswith(BLEND_MAGIC[2]):  # gzip (before 3.0): the magic is all we check
         raise OSError(0, "the file written is empty or incomplete (is the disk full?)")

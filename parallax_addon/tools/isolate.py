@@ -76,8 +76,11 @@ def run_child(task, spec, stop=None, relay=None):
     relay = relay or _relay
     with tempfile.TemporaryDirectory(prefix="parallax-child-") as tmp:
         spec_path, result_path = os.path.join(tmp, "spec.json"), os.path.join(tmp, "result.json")
-        with open(spec_path, "w", encoding="utf-8") as f:
-            json.dump(spec, f)
+        try:
+            with open(spec_path, "w", encoding="utf-8") as f:
+                json.dump(spec, f)
+        except OSError as err:  # a full disk: this unit fails with the reason, the command goes on
+            return None, "could not start: cannot write {}: {}".format(spec_path, err.strerror or err)
         cmd, env, root = _command(task, spec_path, result_path)
         tail = collections.deque(maxlen=TAIL_LINES)
         proc = subprocess.Popen(

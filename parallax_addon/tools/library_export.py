@@ -29,7 +29,7 @@ import bpy
 
 from .. import api, engines, render
 from .._deps import node_groups
-from . import catalogs, names, options, previews, safe_io, surface
+from . import catalogs, guard, names, options, previews, safe_io, surface
 
 MANIFEST = "parallax_library.json"
 CATALOG_ROOT = "Parallax"
@@ -365,6 +365,7 @@ def _write_library(materials, plans, out_dir, lib_rel, textures, catalog_id, pac
     target = os.path.join(out_dir, lib_rel)
     with safe_io.replacing(target, replace_link=force, suffix=".blend") as tmp:
         bpy.data.libraries.write(tmp, set(ids), fake_user=True, path_remap="RELATIVE", compress=False)
+        guard.check_blend(tmp)  # a full disk may leave a truncated file that Blender does not report
     written.append(lib_rel)
     for plan in plans:
         if plan["png"]:
