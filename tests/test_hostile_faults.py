@@ -285,3 +285,30 @@ def test_a_full_disk_is_reported_truthfully_and_leaves_no_broken_report(fresh, t
     code, _, err = command("batch", path, "--out", out2, "--layers", "8")  # no --force needed
     assert code == 0, err
     assert json.loads((out2 / "report.json").read_text())["files"][0]["saved"] is True
+
+
+def test_sigint_to_the_process_group_during_a_render_stops_with_130(fresh, tmp_path):
+    """Ctrl-C reaches every process of the group, the rendering child too (Cycles swallows it there):
+    the run still stops after that frame, writes its report and exits 130, with no traceback."""
+    src = tmp_path / "in"
+    src.mkdir()
+    path = good_file(src / "anim.blend", frames=3)
+    out = tmp_path / "out"
+    args = [sys.executable, "-m", "parallax_addon", "batch", path, "--out", str(out), "--render", "--layers", "8"]
+    proc = subprocess.Popen(
+        args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    seen = []
+    for line in proc.stderr:
+        seen.append(line)
+        if "frame 1 rendered" in line:  # the child is rendering frame 2 now, or about to
+            os.killpg(proc.pid, signal.SIGINT)
+            break
+    rest = proc.communicate(timeout=240)[1]
+    text = "".join(seen) + rest
+    assert proc.returncode == 130, text
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text
+    report = json.loads((out / "report.json").read_text())
+    assert report["interrupted"] == "SIGINT" and report["ok"] is False
+    assert report["files"][0].get("interrupted") is True
+    assert len([r for r in report["files"][0]["renders"] if r.get("path")]) < 3
