@@ -147,6 +147,9 @@ def test_a_second_writer_and_unwritable_folders_are_refused_before_any_work(fres
     assert code == 2 and "cannot write into" in err
     code, stdout, err = command("library", path, "--out", out, "--report", blocker / "r.json", "--method", "pom")
     assert code == 2 and "cannot write into" in err and stdout == ""
+    for cmd in ("batch", "library"):  # --report naming a folder: refused first, not after the work
+        code, stdout, err = command(cmd, path, "--out", out, "--report", tmp_path, "--method", "pom")
+        assert code == 2 and "is a folder; give a file name" in err and stdout == "", err
     assert files_under(out) == [], "refused before any work: nothing written"
 
 

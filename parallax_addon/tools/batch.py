@@ -103,6 +103,12 @@ def _plan(args):
     frames = _frames(args.frames) if args.frames else None
     if args.frames and not args.render:
         raise Usage("--frames needs --render")
+    if args.report and os.path.isdir(args.report):
+        raise Usage(
+            "--report {} is a folder; give a file name, e.g. {}".format(
+                args.report, os.path.join(args.report, "report.json")
+            )
+        )
     shard = _shard(args.shard) if args.shard else (1, 1)
     # --in-place writes through a link to the file it points at (the link stays a link)
     outputs = {

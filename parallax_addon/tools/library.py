@@ -218,6 +218,10 @@ def _usage_problem(args):
         return "--allow-path {}: not a folder; give existing folders".format(", ".join(not_dirs))
     if not args.max_image_mb > 0 or args.max_image_mb == float("inf"):
         return "--max-image-mb {}: give a size in MiB above 0, e.g. 512".format(args.max_image_mb)
+    if args.report and os.path.isdir(args.report):
+        return "--report {} is a folder; give a file name, e.g. {}".format(
+            args.report, os.path.join(args.report, "report.json")
+        )
     if args.report and not os.path.isdir(os.path.dirname(os.path.abspath(args.report))):
         return "--report {}: cannot write into {}: not an existing folder; create it or choose another path".format(
             args.report, os.path.dirname(os.path.abspath(args.report))
