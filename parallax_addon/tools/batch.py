@@ -437,7 +437,6 @@ class Batch:
                 if rebuilt:
                     entry["rebuilt_unrolled"] = rebuilt
                 _save(output, self.plan["out"], in_place=self.args.in_place, force=self.args.force)
-                guard.check_blend(output)
                 entry["saved"] = True
             except Exception as err:
                 entry["error"] = "cannot save {!r}: {} (is the disk full?)".format(output, guard.why(err))
@@ -651,6 +650,7 @@ def _save(output, out, *, in_place, force):
     try:
         with safe_io.replacing(output, replace_link=force, suffix=".blend") as tmp:
             bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False)
+            guard.check_blend(tmp)  # before the rename: a truncated save never takes the output's place
             if in_place and os.path.isfile(output):
                 backup = output + "1"
                 if not os.path.islink(backup):
