@@ -439,7 +439,9 @@ class Batch:
                 _save(output, self.plan["out"], in_place=self.args.in_place, force=self.args.force)
                 entry["saved"] = True
             except Exception as err:
-                entry["error"] = "cannot save {!r}: {} (is the disk full?)".format(output, guard.why(err))
+                reason = guard.why(err)
+                hint = "" if "disk full" in reason else " (is the disk full?)"
+                entry["error"] = "cannot save {!r}: {}{}".format(output, reason, hint)
         if save and not frames:  # with --render the items are frames
             self._tick("{} {}".format(stem, "checked" if self.args.dry_run else _saved(entry)))
         for frame in frames:
