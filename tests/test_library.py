@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import bpy
+import engine_checks
 import harness
 import numpy as np
 import pytest
@@ -201,9 +202,28 @@ def test_library_layout_and_report(library):
         assert (out / "previews" / f"{name}.png").is_file()
     tres = (out / "engines" / "a" / "Bricks.tres").read_text()
     assert 'path="../../textures/a/height.exr"' in tres  # relative to the .tres
+    for name in ("a/Bricks", "a/Tiles", "b/Bricks_b"):  # Godot resources, Height-group properties only
+        _, texture = engine_checks.check_tres((out / "engines" / f"{name}.tres").read_text())
+        assert (out / "engines" / name).parent.joinpath(texture).resolve().is_file()
     assert (out / "textures" / "a" / "height.exr").is_file() and (out / "textures" / "b" / "height.exr").is_file()
     entries = catalogs.read(str(out))
     assert {p for p, _ in entries.values()} == {"Parallax", "Parallax/a", "Parallax/b"}
+
+
+def test_library_gltf_fragment_validates(library, tmp_path):
+    """The glTF fragment in an exported JSON, written beside it: valid for the Khronos validator (its EXR
+    image only warned about, and listed). A test of its own: without node only this part skips."""
+    _, out, code, _ = library
+    assert code == 0
+    gltf = json.loads((out / "engines" / "a" / "Bricks.json").read_text())["engines"]["gltf"]
+    assert gltf["document"]["materials"][0]["name"] == "Bricks"
+    assert any("height map is EXR" in c for c in gltf["cannot_express"])
+    where = out / "engines" / "a" / "Bricks.gltf"
+    try:
+        report = engine_checks.gltf_report(gltf["document"], where)
+    finally:
+        where.unlink(missing_ok=True)  # the other tests list the library's files
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
 
 
 @pytest.mark.smoke
@@ -395,6 +415,8 @@ def test_uv_density_measured_from_the_mesh(fresh):
     assert d["texels_per_metre"] == pytest.approx(256 / 6)
     assert d["object_scale"] == pytest.approx(3.0)
     assert d["metres_per_u"] == pytest.approx(6.0) and d["metres_per_v"] == pytest.approx(6.0)
+    # HDRP's primitive size: the mesh's own 2 m per UV unit, before the object's scale
+    assert (d["object_metres_per_u"], d["object_metres_per_v"]) == (pytest.approx(2.0), pytest.approx(2.0))
     assert surface.measure(bpy.data.materials.new("unused")) is None
     # stretched 3:1 and rotated: one density from the areas, one length per UV axis for HDRP
     stretched = scenes.plane("S", size=2.0, scale=(3, 1, 1), rotation=(0.3, 0, 0.5))
@@ -403,6 +425,7 @@ def test_uv_density_measured_from_the_mesh(fresh):
     d = surface.measure(other)
     assert d["uv_per_metre"] == pytest.approx(12**-0.5)
     assert (d["metres_per_u"], d["metres_per_v"]) == (pytest.approx(6.0), pytest.approx(2.0))
+    assert (d["object_metres_per_u"], d["object_metres_per_v"]) == (pytest.approx(2.0), pytest.approx(2.0))
     assert d["object_scale"] == pytest.approx(1.0)
 
 

@@ -7,7 +7,7 @@ import bpy
 
 from .._deps import node_groups
 from . import bumps as bump_nodes  # the parameter is called bumps
-from . import clip, cones, consumers, displacement, groups, layout, normals, reading, record
+from . import clip, cones, consumers, displacement, groups, layout, normals, projection, projection_box, reading, record
 from . import engine_layers as engines  # the parameter is called engine_layers
 from . import rays as switch  # the parameter is called rays
 from . import shadow as shadows
@@ -63,9 +63,10 @@ def apply(
     reference = 1 - midlevel.
 
     from_displacement=True takes height, channel, units, scale and midlevel from the Displacement node
-    that feeds the Material Output (its Height read from an Image Texture, directly or through a
-    Separate Color), and unlinks it from the output (remove() links it back): the material then shows
-    with parallax the relief it showed with displacement. use_true_displacement() switches back.
+    that feeds the Material Output (its Height read from an Image Texture, directly, through a
+    Separate Color, or through scalar and colour nodes: api/height_chain.py), and unlinks it from the
+    output (remove() links it back): the material then shows with parallax the relief it showed with
+    displacement. use_true_displacement() switches back.
 
     rays: which rays trace the relief. "ALL"; "CAMERA" (every other ray sees the surface flat);
     "CAMERA_GLOSSY" (camera, glossy and transmission rays trace; diffuse bounces and shadow rays see it
@@ -88,6 +89,16 @@ def apply(
                 material.name
             )
         )
+    # A height on Object / Generated coordinates, or in Box projection: api/projection.py traces it (the
+    # Bumps of the height give way to the relief's normal as below, unless bumps="KEEP").
+    projected = _projection_layout(tree, from_displacement, height)
+    if projected is not None:
+        bump_nodes.check_mode(bumps)
+        if not from_displacement:
+            options.update(scale=scale, midlevel=midlevel, units=None if units == "UV" else units)
+        given = dict(rays=rays, engine_layers=engine_layers, lod_distance=lod_distance, clip_edges=clip_edges)
+        given.update(uv_map=uv_map, shadow_softness=shadow_softness, light=light, reference=reference)
+        return projection.apply(material, projected, method, layers, bumps=bumps, **given, **options)
     displacement_link = None
     if from_displacement:
         taken, displacement_link = reading.from_displacement(tree)
@@ -103,6 +114,8 @@ def apply(
         # The Displacement shaded the relief (Bump Only, Blender's default, or Both): keep a look of it.
         if material.displacement_method in ("BUMP", "BOTH") and options.get("shading_normal") is None:
             options["shading_normal"] = True
+    else:
+        _check_chain_kept(tree, height)
     scale = depth_scale(scale)
     reference = reference_plane(reference, midlevel, 0.0)
     texture = _height_texture(tree, height)
@@ -203,6 +216,8 @@ def remove(material):
     node = record.find_node(tree, state)
     record.sync_node_name(state, node)
     dropped = groups.used_groups([node.node_tree] if node is not None and node.bl_idname == "ShaderNodeGroup" else [])
+    if state.get("projection"):  # projection branch: the box axis, weights and blend groups go too
+        dropped += groups.used_groups(projection.recorded_groups(tree, state))
     dropped += groups.used_groups(switch.band_groups(tree, state))
     switch.take_out(tree, state)
     engines.take_out(tree, state)
@@ -262,7 +277,10 @@ def settings(material):
         vector=(state.get("vector") or [None, None, ""])[2],
         other_coordinates=list(state.get("other_coordinates", [])),
         replaced_bumps=list((state.get("bumps") or {}).get("names", [])),
+        projection=(state.get("projection") or {}).get("kind"),  # FLAT / BOX / None (api/projection.py)
     )
+    if state.get("projection"):  # a Box trace always has a Normal (its Box weights read the relief's)
+        out["shading_normal"] = projection.shading(state)
     return out
 
 
@@ -305,6 +323,21 @@ def update(
     if scale is not None:
         scale = depth_scale(scale)
     reference = reference_plane(reference, midlevel, None)
+    if state.get("projection"):  # projection branch: every trace takes the change, or it is refused
+        asked = dict(changes, clip_edges=clip_edges, uv_map=uv_map, rays=rays, engine_layers=engine_layers)
+        asked.update(lod_distance=None if lod_distance is ... else lod_distance, shadow_softness=shadow_softness)
+        asked.update(band=None if band is ... else band, light=light)
+        projection.check_update(state, asked, node_groups.spec_of(node.node_tree).units)
+        changes.pop("shading_normal", None)  # as applied (check_update refuses a change)
+        new, height = merged_spec(node, state, changes) if changes else (None, None)
+        group = None
+        if new is not None:
+            spec = groups.tagged(new, height)
+            group = node_groups.find(spec) or groups.build(spec)
+        old = groups.used_groups([node.node_tree]) if group is not None else []
+        projection.sync(material, state, scale, reference, group)
+        groups.purge(old)
+        return node
     if uv_map is not None:
         if state.get("vector") and uv_map != state.get("uv_map", ""):
             raise ParallaxError(
@@ -466,6 +499,8 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
     state = record.load(material)
     record.sync_node_name(state, node)
     dicing_rate = displacement.check_dicing_rate(dicing_rate)
+    if projection_box.is_box(state):  # projection branch: three traces, the Box texture's own height
+        return projection_box.true_displacement(material, tree, node, state, enabled, dicing_rate)
     if enabled:
         displacement.check_can_switch_on(material, tree, node.node_tree)
         legacy = merged_spec(node, state, {}) if groups.is_untagged(node.node_tree) else None
@@ -482,6 +517,8 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
         displacement.switch_off(material, tree, state)
         engines.add(tree, node, state, per_engine)
     record.save(material, state)
+    if state.get("projection"):  # projection branch: the Object offset follows the Parallax switch
+        projection.sync(material, state)
     return node
 
 
@@ -557,6 +594,21 @@ def has_displacement_node(material):
         return False
 
 
+def _projection_layout(tree, from_displacement, height):
+    """The projection.Layout to trace, when the height is the Displacement node's (taken from it, or given
+    as its texture or image) and reads Object / Generated coordinates or Box projection; None: the UV
+    path goes on (and refuses what layout.coordinates cannot trace, with its reason)."""
+    if not from_displacement:
+        try:
+            layout = projection.detect(tree)
+        except ParallaxError:
+            return None
+        if layout is None or layout.source is not None or height not in (layout.height, layout.height.image):
+            return None  # a chain's bare image: the UV path refuses it (_check_chain_kept)
+        return layout
+    return projection.detect(tree)
+
+
 def _require_node(material, repairable=True):
     record.material_tree(material)
     record.load(material)
@@ -574,6 +626,7 @@ def _height_texture(tree, height):
     """The Image Texture of `tree` that reads the height: the node given, else the one with the height
     image that feeds the most (a Displacement or Bump first), else None (a node group, or an image no
     texture of the tree shows: the plain UV is traced)."""
+    height = getattr(height, "image_node", height)  # a height chain (api/height_chain.py): its texture
     if isinstance(height, bpy.types.ShaderNodeTexImage):
         return height if height.id_data == tree else None
     if not isinstance(height, bpy.types.Image):
@@ -589,7 +642,23 @@ def _height_texture(tree, height):
     return max(textures, key=rank)
 
 
+def _check_chain_kept(tree, height):
+    """height= the image a Displacement node reads through a ColorRamp, Math...: tracing the bare image
+    would silently drop them (issue 17), so it is refused with the way to keep them."""
+    image = _image_of(height)
+    through = reading.chain_bypassed(tree, image)
+    if through:
+        raise ParallaxError(
+            "the Displacement node reads {!r} through {}, which shape the height; height={!r} alone would "
+            "trace the image without them: pass from_displacement=True (the chain is traced too; in the "
+            "panel leave Height Image empty), or height= a node group (UV in, value out)".format(
+                image.name, ", ".join(map(repr, through)), image.name
+            )
+        )
+
+
 def _image_of(height):
+    height = getattr(height, "image_node", height)  # a height chain: the image it reads
     if isinstance(height, bpy.types.ShaderNodeTexImage):
         return height.image
     return height if isinstance(height, bpy.types.Image) else None
