@@ -158,7 +158,11 @@ def run_batch(path, out, *hints):
     """The batch command on one file (no hints unless given); (exit status, the file's report entry)."""
     code = batch_tool.main([str(path), "--out", str(out), "--quiet", *hints])
     with open(os.path.join(str(out), "report.json")) as f:
-        return code, json.load(f)["files"][0]
+        entry = json.load(f)["files"][0]
+    # batch works on each file in a child process: what it did is in the saved output, read it back
+    if entry.get("saved"):
+        bpy.ops.wm.open_mainfile(filepath=entry["output"], load_ui=False, use_scripts=False)
+    return code, entry
 
 
 def upstream(socket, seen=None):
