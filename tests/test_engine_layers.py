@@ -320,7 +320,11 @@ def test_batch_and_library_carry_it(fresh, tmp_path):
     entry = json.loads((again / "report.json").read_text())["files"][0]["materials"][0]
     assert entry["status"] == "skipped", entry
     lib = tmp_path / "lib"
-    assert main(["library", str(out / "in.blend"), "--out", str(lib), "--preview", "none"]) == 0
+    # the batch output reads its height beside the input, outside its own folder: allowed explicitly
+    assert (
+        main(["library", str(out / "in.blend"), "--out", str(lib), "--preview", "none", "--allow-path", str(tmp_path)])
+        == 0
+    )
     spec = json.loads((lib / "engines" / "in" / "Tiles.json").read_text())
     assert spec["parallax"]["engine_layers"] == "DYNAMIC"
     bpy.ops.wm.open_mainfile(filepath=str(out / "in.blend"), load_ui=False, use_scripts=False)
