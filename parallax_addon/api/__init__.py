@@ -31,7 +31,7 @@ a budget for a scene's cameras).
 
 from ..snapshot import snapshot
 from . import cones, pyramids
-from .cones import cone_image
+from .cones import cone_image, set_bake_limits
 from .detection import HeightFound, find_height, resolve_image
 from .displacement import DICING_MODIFIER, adaptive_subdivision
 from .engine_layers import MODES as ENGINE_LAYERS
@@ -66,7 +66,7 @@ from .optimize import optimize
 from .prediction import Prediction, predict_error
 from .prediction import smallest_layers_applied as smallest_layers
 from .rays import MODES as RAY_MODES
-from .record import STATE_PROP, has_record
+from .record import STATE_PROP, ForeignRecord, foreign_problem, has_record
 from .shadow import strongest_sun
 from .shadow import update_all as update_shadow_lights
 from .specs import apply_spec
@@ -78,6 +78,8 @@ __all__ = [
     "NODE_NAME",
     "STATE_PROP",
     "ParallaxError",
+    "ForeignRecord",
+    "foreign_problem",
     "Prediction",
     "HeightFound",
     "RAY_MODES",
@@ -89,6 +91,7 @@ __all__ = [
     "fix_bumps",
     "build_group",
     "cone_image",
+    "set_bake_limits",
     "cones",
     "max_mip_image",
     "pyramids",
