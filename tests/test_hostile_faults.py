@@ -153,6 +153,33 @@ def test_a_second_writer_and_unwritable_folders_are_refused_before_any_work(fres
     assert files_under(out) == [], "refused before any work: nothing written"
 
 
+def test_shards_of_one_split_share_out_and_nothing_else_does(fresh, tmp_path):
+    """Farm templates start the shards of one split side by side into one --out (their outputs are
+    disjoint): shard 1/2 running lets shard 2/2 in, and refuses a whole run, shard 1/2 again and a shard
+    of another split; a whole run refuses every shard."""
+    src = tmp_path / "in"
+    src.mkdir()
+    paths = [good_file(src / "a.blend"), good_file(src / "b.blend")]
+    out = tmp_path / "out"
+    with guard.claim(str(out), shard=(1, 2)):  # shard 1/2 is running
+        code, _, err = command("batch", *paths, "--out", out, "--shard", "2/2", "--layers", "8")
+        assert code == 0, err
+        assert json.loads((out / "report-2-of-2.json").read_text())["ok"]
+        for refused, who in (
+            ([], "another batch or library run"),
+            (["--shard", "1/2"], "shard 1/2"),
+            (["--shard", "1/3"], "shards of another --shard split"),
+        ):
+            code, _, err = command("batch", *paths, "--out", out, "--layers", "8", *refused)
+            assert code == 2 and who + " is writing into" in err, (refused, err)
+    with guard.claim(str(out)):  # a whole run holds --out
+        code, _, err = command("batch", *paths, "--out", out, "--shard", "1/2", "--layers", "8")
+        assert code == 2 and "is writing into" in err
+    code, _, err = command("batch", *paths, "--out", out, "--shard", "1/2", "--layers", "8")
+    assert code == 0, err  # the locks went with their holders
+    assert sorted(f.name for f in out.glob("*.blend")) == ["a.blend", "b.blend"]
+
+
 def forged_file(path):
     """One good material with parallax and three forged records: not JSON, an unknown key, not an object."""
     good_file(path, name="Good")

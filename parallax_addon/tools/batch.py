@@ -54,7 +54,7 @@ class Usage(Exception):
 def run(args):
     try:
         plan = _plan(args)
-        lock = guard.claim(plan["out"], [os.path.dirname(plan["report"])])
+        lock = guard.claim(plan["out"], [os.path.dirname(plan["report"])], plan["shard"])
     except (Usage, guard.Refused) as err:
         print("error: {}".format(err), file=sys.stderr)
         return 2

@@ -1,8 +1,12 @@
 """Before a command's work: its output folders exist and can be written, and no other run writes into
-the same --out (an exclusive lock on the folder itself, held until the run ends; no lock file is left).
+the same --out (an exclusive lock on the folder itself, held until the run ends).
 
 A second batch or library run on a locked --out is refused (exit status 2) before it does anything.
-Locks are advisory `flock` locks (POSIX); where there is none (Windows) runs are not locked."""
+Shards (`batch --shard K/N`) write disjoint outputs, so the shards of one split run side by side into
+one --out, as farm templates start them: each holds the folder shared and its own shard exclusively
+(a lock file `.parallax-shard-K-of-N.lock`, left in --out), so a whole run, the same shard twice or a
+shard of another split is refused. Locks are advisory `flock` locks (POSIX); where there is none
+(Windows) runs are not locked."""
 
 import errno
 import os
@@ -18,14 +22,31 @@ class Refused(Exception):
     """The run cannot start: the message says why and what to do (exit status 2)."""
 
 
-def claim(out, folders=()):
-    """Create --out (and `folders`, e.g. --report's), check that each can be written, and lock --out.
-    Returns a context manager that holds the lock; Refused names the problem and the fix."""
+def claim(out, folders=(), shard=(1, 1)):
+    """Create --out (and `folders`, e.g. --report's), check that each can be written, and lock --out
+    (for shard K of N > 1: shared, with the shard's own lock file exclusive). Returns a context manager
+    that holds the locks; Refused names the problem and the fix."""
     if not out:
         raise Refused("--out is empty; give the output folder")
     for folder in [out, *folders]:
         writable(folder)
-    return _Lock(out)
+    k, n = shard
+    if n == 1:
+        return _Lock(out)
+    folder = _Lock(out, shared=True)
+    try:
+        for name in os.listdir(out):  # a shard of another split would write the same outputs
+            if (
+                name.startswith(".parallax-shard-")
+                and name.endswith(".lock")
+                and not name.endswith("-of-{}.lock".format(n))
+            ):
+                _Lock(os.path.join(out, name), shared=True, what="shards of another --shard split").release()
+        own = _Lock(os.path.join(out, ".parallax-shard-{}-of-{}.lock".format(k, n)), what="shard {}/{}".format(k, n))
+    except Refused:
+        folder.release()
+        raise
+    return _Locks(folder, own)
 
 
 def writable(folder):
@@ -54,32 +75,54 @@ def printable(text):
 
 
 class _Lock:
-    """An exclusive lock on a folder, taken now (Refused if another process holds it), released on exit."""
+    """A lock on a folder or a lock file (exclusive, or shared), taken now (Refused if another process
+    holds it the other way), released on exit. A lock file is opened without following links."""
 
-    def __init__(self, folder):
+    def __init__(self, path, shared=False, what="another batch or library run"):
         self.fd = None
         if fcntl is None:
             return
-        self.fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
         try:
-            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            if os.path.isdir(path):
+                self.fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+            else:
+                self.fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o666)
+            fcntl.flock(self.fd, (fcntl.LOCK_SH if shared else fcntl.LOCK_EX) | fcntl.LOCK_NB)
         except OSError as err:
-            os.close(self.fd)
-            self.fd = None
+            self.release()
             if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                 raise Refused(
-                    "another batch or library run is writing into {!r}; wait for it to end or choose "
-                    "another --out".format(folder)
+                    "{} is writing into {!r}; wait for it to end or choose another --out".format(
+                        what, os.path.dirname(path) if not os.path.isdir(path) else path
+                    )
                 ) from None
-            raise Refused("cannot lock {!r}: {}".format(folder, why(err))) from None
+            raise Refused("cannot lock {!r}: {}".format(path, why(err))) from None
+
+    def release(self):
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
-        if self.fd is not None:
-            os.close(self.fd)
-            self.fd = None
+        self.release()
+        return False
+
+
+class _Locks:
+    """Several locks held together, released in reverse."""
+
+    def __init__(self, *locks):
+        self.locks = locks
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        for lock in reversed(self.locks):
+            lock.release()
         return False
 
 
