@@ -19,7 +19,7 @@ import sys
 import tempfile
 import time
 
-from . import guard, isolate, options, safe_io
+from . import dask_batch, guard, isolate, options, safe_io
 
 HELP = "apply parallax to every material of .blend files (and render them), with a JSON report"
 
@@ -43,6 +43,7 @@ def add_arguments(parser):
     parser.add_argument("--in-place", action="store_true", help="save the changes into the input files")
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    dask_batch.add_arguments(parser)  # --scheduler, --chunk, --retries
 
 
 class Usage(Exception):
@@ -60,10 +61,13 @@ def run(args):
         try:
             job = Batch(args, plan)
             job.prepare(stop)
-        except Usage as err:
+            if args.scheduler:  # the same work as a Dask graph (tools/dask_batch.py)
+                report = dask_batch.run(job, stop, lambda text: _say(args, text))
+            else:
+                report = job.run(stop)
+        except (Usage, dask_batch.Unusable) as err:
             print("error: {}".format(err), file=sys.stderr)
             return 2
-        report = job.run(stop)
     path = plan["report"]
     try:
         safe_io.write_json(path, report, replace_link=args.force, indent=1)
@@ -82,6 +86,9 @@ def run(args):
 
 
 def _plan(args):
+    problem = dask_batch.check(args)
+    if problem:
+        raise Usage(problem)
     settings = options.settings_from_args(args)
     _check_settings(settings, args)
     files = [os.path.abspath(f) for f in args.files]

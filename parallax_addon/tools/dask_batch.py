@@ -1,0 +1,389 @@
+"""`batch --scheduler`: the batch's work as a Dask graph, run by workers that share the filesystem.
+
+One apply-and-save task per file, then render tasks per (file, chunk of --chunk frames) that open the
+saved output. Tasks run in the worker process itself (bpy imports there in about 0.5 s): a file that
+crashes Blender kills its worker, the nanny restarts it, the scheduler reruns the task elsewhere and,
+after --retries reruns, gives up on it (KilledWorker: that file fails with the reason, the rest goes on).
+Every task is idempotent: the .blend and frames are written under a temporary name and renamed, and a
+rerun replaces what an earlier attempt of the same task wrote (the checks before any work made sure
+nothing else was there). Dask is optional: imported only here, only with --scheduler."""
+
+import os
+import sys
+import time
+import uuid
+
+INSTALL = '.venv/bin/pip install "distributed==2026.11.0"  (or: pip install "parallax-addon[dask]")'
+
+
+def add_arguments(parser):
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run the work on Dask: local:N (N worker processes on 127.0.0.1) or tcp://HOST:PORT of a running "
+        "`dask scheduler`; workers must see the inputs and --out at the same paths",
+    )
+    parser.add_argument("--chunk", type=int, default=1, metavar="K", help="with --scheduler: K frames per render task")
+    parser.add_argument(
+        "--retries", type=int, default=2, metavar="R", help="with --scheduler: rerun a task whose worker died R times"
+    )
+
+
+def check(args):
+    """Why the --scheduler options are wrong ("" when they are right or absent); Dask's absence included."""
+    if not args.scheduler:
+        if args.chunk != 1 or args.retries != 2:
+            return "--chunk and --retries need --scheduler"
+        return ""
+    if args.shard:
+        return "--scheduler splits the work itself; drop --shard"
+    if args.in_place:
+        return (
+            "--scheduler reruns a task whose worker died, which would apply twice over an --in-place input; use --out"
+        )
+    if args.chunk < 1:
+        return "--chunk takes a frame count of 1 or more"
+    if args.retries < 0:
+        return "--retries takes 0 or more"
+    if _workers(args.scheduler) is None and not args.scheduler.startswith("tcp://"):
+        return "--scheduler {!r}: give local:N (e.g. local:2) or tcp://HOST:PORT".format(args.scheduler)
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return "--scheduler needs Dask distributed, which is not installed; install it with: {}".format(INSTALL)
+    return ""
+
+
+def _workers(address):
+    if not address.startswith("local:"):
+        return None
+    try:
+        n = int(address[len("local:") :])
+    except ValueError:
+        return None
+    return n if n >= 1 else None
+
+
+class Unusable(Exception):
+    """The cluster cannot do the work (unreachable, no workers, inputs not visible): exit status 2."""
+
+
+def run(job, stop, say):
+    """Run a prepared batch.Batch on the cluster; its report (today's schema plus per-file `tasks`)."""
+    import dask
+
+    args = job.args
+    with dask.config.set({"distributed.scheduler.allowed-failures": args.retries}):
+        cluster, client = _connect(args.scheduler)
+        try:
+            _check_workers(client, job)
+            previous = _set_allowed_failures(client, args.retries)
+            try:
+                return _Run(job, client, stop, say).run()
+            finally:
+                _set_allowed_failures(client, previous)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def _connect(address):
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    n = _workers(address)
+    try:
+        if n is not None:  # loopback only: nothing listens beyond this machine
+            cluster = LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
+            return cluster, Client(cluster)
+        return None, Client(address, timeout=20)
+    except (OSError, TimeoutError) as err:
+        raise Unusable("cannot reach the Dask scheduler {!r}: {}".format(address, err)) from None
+
+
+def _check_workers(client, job):
+    """Every worker must import the add-on and see each input and --out at the same path, before any work."""
+    try:
+        client.wait_for_workers(1, timeout=60)
+    except TimeoutError:
+        raise Unusable("no Dask worker joined the scheduler within 60 s; start `dask worker ADDRESS`") from None
+    paths = list(job.plan["files"]) + [job.plan["out"]]
+    try:
+        seen = client.run(_missing, paths)
+    except Exception as err:  # e.g. the add-on is not importable there
+        raise Unusable(
+            "a Dask worker cannot run the batch ({}: {}); install the add-on and bpy there or set PYTHONPATH".format(
+                type(err).__name__, err
+            )
+        ) from None
+    for worker, missing in sorted(seen.items()):
+        if missing:
+            raise Unusable(
+                "Dask worker {} cannot see {!r}: workers read inputs and write --out on a shared filesystem at the "
+                "same paths".format(worker, missing[0])
+            )
+
+
+def _missing(paths):
+    return [p for p in paths if not os.path.exists(p) or (os.path.isdir(p) and not os.access(p, os.W_OK | os.X_OK))]
+
+
+def _set_allowed_failures(client, value):
+    """The scheduler's allowed-failures (a remote scheduler's own setting; restored after the run)."""
+
+    def swap(dask_scheduler=None, value=value):
+        old = dask_scheduler.allowed_failures
+        dask_scheduler.allowed_failures = value
+        return old
+
+    return client.run_on_scheduler(swap)
+
+
+def _attempts(client, key):
+    def count(dask_scheduler=None, key=key):
+        ts = dask_scheduler.tasks.get(key)
+        return None if ts is None else ts.suspicious
+
+    deaths = client.run_on_scheduler(count)
+    return 1 + (deaths or 0)
+
+
+class _Run:
+    def __init__(self, job, client, stop, say):
+        self.job, self.client, self.stop, self.say = job, client, stop, say
+        self.args = job.args
+        self.entries = {}  # input -> its report entry
+        self.tasks = {}  # future key -> (input, kind, frames)
+        self.done, self.total = 0, job.total
+        self.frames = {path: frames for path, frames, _save in job.jobs}
+
+    def run(self):
+        from distributed import as_completed
+
+        token = uuid.uuid4().hex[:8]
+        spec = {"args": dict(vars(self.args), quiet=True), "plan": self.job.plan, "drop_paths": _blender_paths()}
+        futures = []
+        for i, (path, frames, save) in enumerate(self.job.jobs):
+            stem = self.job.plan["stems"][path]
+            base = self.job.resumed.get(path)
+            if not frames and not save:  # complete in the interrupted run's report
+                self.entries[path] = dict(base, resumed=True)
+                continue
+            self.entries[path] = dict(base, renders=list(base["renders"]), resumed=True) if base else None
+            apply = None
+            if save:
+                key = "parallax-apply-{}-{}-{}".format(token, i, _key_part(stem))
+                apply = self.client.submit(_apply_task, spec, path, key=key, pure=False)
+                self.tasks[key] = (path, "apply", [])
+                futures.append(apply)
+            for a in range(0, len(frames), self.args.chunk):
+                chunk = frames[a : a + self.args.chunk]
+                key = "parallax-render-{}-{}-{}-{}-{}".format(token, i, _key_part(stem), chunk[0], chunk[-1])
+                futures.append(self.client.submit(_render_task, spec, path, chunk, apply, key=key, pure=False))
+                self.tasks[key] = (path, "render", chunk)
+        pending = as_completed(futures)
+        for future in pending:
+            self._gather(future)
+            future.release()  # results gathered as they arrive, nothing held
+            if self.stop is not None and self.stop.signal is not None:
+                for other in futures:
+                    other.cancel()
+                break
+        return self._report()
+
+    def _gather(self, future):
+        from distributed import KilledWorker
+
+        key = future.key
+        path, kind, frames = self.tasks.pop(key)
+        stem = _printable(self.job.plan["stems"][path])
+        task = {"task": kind, "key": key}
+        if kind == "render":
+            task["frames"] = [frames[0], frames[-1]]
+        try:
+            result = future.result()
+        except KilledWorker as err:  # a task that killed its worker every time
+            ours = err.task == key
+            task.update(worker=getattr(err.last_worker, "address", None), attempts=self.args.retries + 1 if ours else 0)
+            why = "killed its Dask worker {} times (a crash); gave up after --retries {}".format(
+                self.args.retries + 1, self.args.retries
+            )
+            result = self._failed(path, kind, frames, why if ours else "not rendered: the apply task " + why)
+        except Exception as err:  # cancelled, or a bug in the task
+            task.update(worker=None, attempts=_attempts(self.client, key))
+            result = self._failed(path, kind, frames, "{}: {}".format(type(err).__name__, err))
+        else:
+            task.update(
+                worker=result.pop("worker"), attempts=_attempts(self.client, key), seconds=result.pop("seconds")
+            )
+        entry = self._entry(path)
+        if kind == "apply":
+            renders = entry["renders"]
+            entry.update(result["entry"])
+            entry["renders"] = renders + entry["renders"]
+            for m in result["entry"]["materials"]:
+                line = [m["material"], m["status"], m["reason"]]
+                self.say("[{}/{}] {} {} {} ({})".format(self.done + 1, self.total, stem, *map(_printable, line)))
+            if not self.frames[path]:
+                self._tick("{} {}".format(stem, "checked" if self.args.dry_run else _saved(entry)))
+        else:
+            entry["renders"] += result["renders"]
+            entry["renders"].sort(key=lambda r: r["frame"])
+            for r in result["renders"]:
+                self._tick("{} frame {} {}".format(stem, r["frame"], "failed" if r.get("error") else "rendered"))
+        entry.setdefault("tasks", []).append(task)
+
+    def _failed(self, path, kind, frames, why):
+        if kind == "apply":
+            entry = {"input": path, "output": self.job.plan["outputs"][path], "saved": False, "materials": []}
+            return {"entry": dict(entry, renders=[], error=why)}
+        return {"renders": [{"frame": f, "path": None, "error": why} for f in frames]}
+
+    def _entry(self, path):
+        if self.entries.get(path) is None:
+            self.entries[path] = {"input": path, "output": None, "saved": False, "materials": [], "renders": []}
+        return self.entries[path]
+
+    def _tick(self, text):
+        self.done += 1
+        elapsed = time.perf_counter() - self.job.t0
+        eta = elapsed / self.done * (self.total - self.done) if self.done else 0.0
+        self.say("[{}/{}] {}  ETA {:.0f}s".format(self.done, self.total, text, eta))
+
+    def _report(self):
+        from .batch import _plain
+
+        interrupted = self.stop.signal.name if self.stop is not None and self.stop.signal is not None else None
+        files = []
+        for path, _frames, save in self.job.jobs:
+            entry = self.entries.get(path) or self.job._not_run(path, save, interrupted)
+            if interrupted and self.tasks and any(t[0] == path for t in self.tasks.values()):
+                entry["interrupted"] = True
+            entry["tasks"] = sorted(entry.get("tasks", []), key=lambda t: (t["task"] != "apply", t.get("frames")))
+            files.append(entry)
+        ok = all(not f.get("error") and all(m["status"] != "failed" for m in f["materials"]) for f in files)
+        ok = ok and all(r.get("error") is None for f in files for r in f["renders"]) and interrupted is None
+        return {  # the plain run's schema, plus the scheduler and each file's tasks
+            "ok": ok,
+            "dry_run": self.args.dry_run,
+            "shard": "1/1",
+            "settings": _plain(self.job.plan["settings"]),
+            "seconds": round(time.perf_counter() - self.job.t0, 3),
+            "interrupted": interrupted,
+            "scheduler": self.args.scheduler,
+            "files": files,
+        }
+
+
+def _key_part(stem):
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in stem)[:40]
+
+
+def _printable(text):
+    from .batch import _printable as printable
+
+    return printable(text)
+
+
+def _saved(entry):
+    return "saved" if entry["saved"] else "failed to save"
+
+
+# --------------------------------------------------------------------------------------------------
+# On the workers
+
+
+def _blender_paths():
+    """The sys.path entries bpy added here (its scripts/modules holds bpy's Python half): LocalCluster's workers
+    inherit this process's sys.path, and there they would shadow the bpy module itself."""
+    import bpy
+
+    local = os.path.realpath(bpy.utils.resource_path("LOCAL"))
+    return [p for p in sys.path if os.path.realpath(p).startswith(local + os.sep)]
+
+
+def _batch(spec, force=None):
+    import argparse
+
+    if "bpy" not in sys.modules:  # a new worker: bpy imports itself from the module, then adds its paths
+        sys.path[:] = [p for p in sys.path if p not in spec["drop_paths"]]
+    from . import batch
+
+    args = dict(spec["args"])
+    if force is not None:
+        args["force"] = force
+    plan = dict(spec["plan"], frames=tuple(spec["plan"]["frames"]) if spec["plan"]["frames"] else None)
+    plan["shard"] = tuple(plan["shard"])
+    return batch.Batch(argparse.Namespace(**args), plan)
+
+
+def _where():
+    from distributed import get_worker
+
+    try:
+        return get_worker().address
+    except ValueError:
+        return None
+
+
+def _apply_task(spec, path):
+    """Apply and save one file (Batch._file without frames); the .blend is written by temp + rename."""
+    t = time.perf_counter()
+    job = _batch(spec)
+    output = job.plan["outputs"][path]
+    _remove(os.path.dirname(output), ".{}.*.tmp.blend".format(os.path.basename(output)[:80]))  # a killed attempt's
+    entry = job._file(path, [], True)
+    return {"entry": entry, "worker": _where(), "seconds": round(time.perf_counter() - t, 3)}
+
+
+def _render_task(spec, path, frames, applied):
+    """Render `frames` of the saved output. A rerun replaces the frames an earlier attempt moved into place
+    (the checks before any work found none there, so whatever is there is this task's own)."""
+    from . import batch
+
+    t = time.perf_counter()
+    job = _batch(spec, force=True)
+    job.entry = {}  # what Batch._tick publishes (nothing, here)
+    stem = batch._printable(job.plan["stems"][path])
+    output = job.plan["outputs"][path]
+    folder = os.path.join(job.plan["out"], job.plan["stems"][path])
+    for frame in frames:  # a killed attempt's render folders (only this task renders these frames)
+        _remove(folder, ".render-{:04d}-*".format(frame))
+    renders = []
+    entry = (applied or {}).get("entry")
+    if job.args.dry_run:
+        renders = [job._render(stem, f) for f in frames]
+    elif entry is not None and "cannot open" in (entry.get("error") or ""):
+        renders = []  # as a plain run: a file that cannot be opened has no frames
+    elif entry is not None and not entry["saved"]:
+        renders = [
+            {"frame": f, "path": None, "error": "not rendered: {!r} was not saved".format(output)} for f in frames
+        ]
+    else:
+        try:
+            batch.open_untrusted(output)
+        except Exception as err:
+            renders = [{"frame": f, "path": None, "error": "cannot open {!r}: {}".format(output, err)} for f in frames]
+        else:
+            renders = [job._render(stem, f) for f in frames]
+    return {"renders": renders, "worker": _where(), "seconds": round(time.perf_counter() - t, 3)}
+
+
+def _remove(folder, pattern):
+    import glob
+    import shutil
+
+    for stale in glob.glob(os.path.join(glob.escape(folder), pattern)):
+        if os.path.isdir(stale) and not os.path.islink(stale):
+            shutil.rmtree(stale, ignore_errors=True)
+        else:
+            os.unlink(stale)
