@@ -2,7 +2,9 @@
 PARALLAX_FAULTS: `crash:STEM` kills the worker with SIGSEGV whenever it opens STEM.blend (a file that
 crashes Blender every time); `pause:DIR` makes the first render of a.blend's frame 2 write its worker's
 PID to DIR/paused and wait, after Cycles wrote the frame and before it is moved into place, so that the
-test can kill the worker by PID in the middle of the render."""
+test can kill the worker by PID in the middle of the render. Nothing here imports bpy at preload time: bpy
+imported in a worker's main thread crashes when a task thread uses it, so the faults are put in place by
+the first task, in its own thread."""
 
 import os
 import signal
@@ -10,8 +12,23 @@ import time
 
 
 def dask_setup(worker):
-    from parallax_addon.tools import batch
+    from parallax_addon.tools import dask_batch
 
+    real_batch = dask_batch._batch
+
+    def first_batch(spec, force=None):
+        job = real_batch(spec, force)
+        from parallax_addon.tools import batch
+
+        if dask_batch._batch is first_batch:
+            dask_batch._batch = real_batch
+            install(batch)
+        return job
+
+    dask_batch._batch = first_batch
+
+
+def install(batch):
     how, _, arg = os.environ.get("PARALLAX_FAULTS", "").partition(":")
     if how == "crash":
         real_open = batch.open_untrusted

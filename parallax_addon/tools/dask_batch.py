@@ -6,7 +6,9 @@ crashes Blender kills its worker, the nanny restarts it, the scheduler reruns th
 after --retries reruns, gives up on it (KilledWorker: that file fails with the reason, the rest goes on).
 Every task is idempotent: the .blend and frames are written under a temporary name and renamed, and a
 rerun replaces what an earlier attempt of the same task wrote (the checks before any work made sure
-nothing else was there). Dask is optional: imported only here, only with --scheduler."""
+nothing else was there). Workers run one thread (--nthreads 1) and must not import bpy before the first task
+(a worker preload that does crashes it: bpy then runs in a thread other than the one that imported it).
+Dask is optional: imported only here, only with --scheduler."""
 
 import os
 import sys
@@ -116,6 +118,12 @@ def _check_workers(client, job):
         client.wait_for_workers(1, timeout=60)
     except TimeoutError:
         raise Unusable("no Dask worker joined the scheduler within 60 s; start `dask worker ADDRESS`") from None
+    threads = client.nthreads()
+    many = sorted(w for w, n in threads.items() if n != 1)
+    if many:  # bpy is not thread-safe: a worker runs one task at a time, always in the same thread
+        raise Unusable(
+            "Dask worker {} has {} threads; start workers with --nthreads 1".format(many[0], threads[many[0]])
+        )
     paths = list(job.plan["files"]) + [job.plan["out"]]
     try:
         seen = client.run(_missing, paths)
