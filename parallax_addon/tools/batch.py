@@ -19,7 +19,7 @@ import sys
 import tempfile
 import time
 
-from . import dask_batch, guard, isolate, options, safe_io
+from . import dask_batch, devices, guard, isolate, options, safe_io
 
 HELP = "apply parallax to every material of .blend files (and render them), with a JSON report"
 
@@ -38,6 +38,7 @@ def add_arguments(parser):
     )
     parser.add_argument("--render", action="store_true", help="render the scene's frames to DIR/<stem>/")
     parser.add_argument("--frames", metavar="A..B", help="with --render: these frames, not the scene's range")
+    devices.add_argument(parser)  # --device CPU|CUDA|OPTIX|HIP|ONEAPI|METAL
     parser.add_argument("--shard", metavar="K/N", help="do only the K-th of N parts of the (file, frame) work")
     parser.add_argument("--dry-run", action="store_true", help="report what would happen; write no .blend")
     parser.add_argument("--in-place", action="store_true", help="save the changes into the input files")
@@ -106,6 +107,8 @@ def _plan(args):
     frames = _frames(args.frames) if args.frames else None
     if args.frames and not args.render:
         raise Usage("--frames needs --render")
+    if args.device and not args.render:
+        raise Usage("--device needs --render")
     shard = _shard(args.shard) if args.shard else (1, 1)
     # --in-place writes through a link to the file it points at (the link stays a link)
     outputs = {
@@ -551,6 +554,9 @@ class Batch:
             safe_io.make_dirs(folder, self.plan["out"])
             work = tempfile.mkdtemp(prefix=".render-{:04d}-".format(frame), dir=folder)
             redirected = confine_render_outputs(work)
+            used = devices.use(self.args.device, scene)
+            if used:
+                entry["device"] = "{}: {}".format(self.args.device, ", ".join(used))
             scene.frame_set(frame)
             scene.render.filepath = os.path.join(work, "")
             path = scene.render.frame_path(frame=frame)
@@ -559,7 +565,7 @@ class Batch:
             bpy.ops.render.render(write_still=True)
             entry.update(seconds=round(time.perf_counter() - t, 3))
             entry.update(_collect(work, path, folder, frame, redirected, self.args.force))
-        except (safe_io.UnsafeOutput, RenderRefused) as err:
+        except (safe_io.UnsafeOutput, RenderRefused, devices.Unavailable) as err:
             entry["error"] = str(err)
         except Exception as err:  # one frame failing leaves the others to run
             entry["error"] = str(err)

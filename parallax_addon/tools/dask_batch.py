@@ -254,7 +254,7 @@ class _Run:
         if kind == "apply":
             entry = {"input": path, "output": self.job.plan["outputs"][path], "saved": False, "materials": []}
             return {"entry": dict(entry, renders=[], error=why)}
-        return {"renders": [{"frame": f, "path": None, "error": why} for f in frames]}
+        return {"renders": [{"frame": f, "error": why} for f in frames]}
 
     def _entry(self, path):
         if self.entries.get(path) is None:
@@ -373,14 +373,12 @@ def _render_task(spec, path, frames, applied):
     elif entry is not None and "cannot open" in (entry.get("error") or ""):
         renders = []  # as a plain run: a file that cannot be opened has no frames
     elif entry is not None and not entry["saved"]:
-        renders = [
-            {"frame": f, "path": None, "error": "not rendered: {!r} was not saved".format(output)} for f in frames
-        ]
+        renders = [{"frame": f, "error": "not rendered: {!r} was not saved".format(output)} for f in frames]
     else:
         try:
             batch.open_untrusted(output)
         except Exception as err:
-            renders = [{"frame": f, "path": None, "error": "cannot open {!r}: {}".format(output, err)} for f in frames]
+            renders = [{"frame": f, "error": "cannot open {!r}: {}".format(output, err)} for f in frames]
         else:
             renders = [job._render(stem, f) for f in frames]
     return {"renders": renders, "worker": _where(), "seconds": round(time.perf_counter() - t, 3)}
