@@ -113,3 +113,44 @@ def test_flamenco_job_type_compiles_to_one_batch_task_per_shard(inputs, tmp_path
     assert_each_file_saved_once(out, 2, inputs)
     missing = compile_job({"inputs": " ; ", "out": str(out), "batch_script": script})
     assert missing.returncode == 1 and "at least one .blend" in missing.stderr
+
+
+BAT = os.path.join(os.path.dirname(sys.executable), "bat")
+
+
+@pytest.mark.skipif(not os.path.isfile(BAT), reason="make test installs blender-asset-tracer (requirements.txt)")
+def test_bat_pack_then_batch_on_a_machine_without_the_originals(fresh, tmp_path):
+    """The packing recipe for farms without shared storage: `bat pack` a file whose height lives outside its
+    folder, remove the originals, and the batch still finds the height inside the pack."""
+    project = tmp_path / "project"
+    (project / "textures").mkdir(parents=True)
+    (project / "shots").mkdir()
+    blendfiles.scene_with_camera(resolution=32)
+    height = blendfiles.height_image(project / "textures", "h", blendfiles.field(1))
+    blendfiles.with_unlinked_height("Mat", height, scenes.plane("P"))
+    src = blendfiles.save(project / "shots" / "a.blend")
+    scenes.reset()
+    packed = tmp_path / "packed"
+    proc = subprocess.run(
+        [BAT, "pack", "-p", str(project), src, str(packed)], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    shutil.rmtree(project)  # the farm machine has only the pack
+    (blend,) = [os.path.join(r, f) for r, _, fs in os.walk(packed) for f in fs if f.endswith(".blend")]
+    out = tmp_path / "out"
+    run = subprocess.run(
+        [sys.executable, "-m", "parallax_addon", "batch", blend, "--out", str(out), "--quiet"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    (entry,) = json.loads((out / "report.json").read_text())["files"]
+    assert entry["saved"] and [m["status"] for m in entry["materials"]] == ["applied"]
+    import bpy
+
+    bpy.ops.wm.open_mainfile(filepath=str(out / "a.blend"), load_ui=False, use_scripts=False)
+    image = bpy.data.images["h"]
+    found = os.path.realpath(bpy.path.abspath(image.filepath))
+    assert found.startswith(str(packed)) and os.path.isfile(found), "the height read from the pack"
