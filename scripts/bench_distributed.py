@@ -91,6 +91,7 @@ def main():
     parser.add_argument("--resolution", type=int, default=64)
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
+    costs = dask_costs()  # first: LocalCluster's workers inherit sys.path, which bpy's import here changes
     with tempfile.TemporaryDirectory(prefix="bench-distributed-") as tmp:
         files = build(tmp, args.files, args.resolution)
         work = [*files, "--render", "--frames", "1..{}".format(args.frames)]
@@ -107,7 +108,6 @@ def main():
             report = json.load(f)
         task_s = sum(t["seconds"] for e in report["files"] for t in e["tasks"])
         tasks = sum(len(e["tasks"]) for e in report["files"])
-    costs = dask_costs()
     n_frames = args.files * args.frames
     rows = [
         {

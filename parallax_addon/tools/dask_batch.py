@@ -324,6 +324,7 @@ def _batch(spec, force=None):
 
     if "bpy" not in sys.modules:  # a new worker: bpy imports itself from the module, then adds its paths
         sys.path[:] = [p for p in sys.path if p not in spec["drop_paths"]]
+        os.dup2(2, 1)  # Blender's own lines (file reads, saved frames) to the worker's log, not stdout
     from . import batch
 
     args = dict(spec["args"])
