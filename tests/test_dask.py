@@ -196,7 +196,15 @@ def test_a_file_that_crashes_every_time_fails_after_the_retries(work):
     tmp = work["tmp"] / "crash"
     tmp.mkdir()
     shutil.copy(work["inputs"][0], tmp / "crash.blend")
-    inputs = [work["inputs"][0], str(tmp / "crash.blend"), work["inputs"][1]]
+    (tmp / "shot").mkdir()
+    (tmp / "tex").mkdir()
+    blendfiles.scene_with_camera(resolution=32)  # its height lives outside its folder
+    blendfiles.with_unlinked_height(
+        "Mat", blendfiles.height_image(tmp / "tex", "h", blendfiles.field(3)), scenes.plane()
+    )
+    outside = blendfiles.save(tmp / "shot" / "outside.blend")
+    scenes.reset()
+    inputs = [work["inputs"][0], str(tmp / "crash.blend"), work["inputs"][1], outside]
     preload = env(PARALLAX_FAULTS="crash:crash", DASK_DISTRIBUTED__WORKER__PRELOAD=json.dumps(["dask_faults"]))
     code, err = batch(*inputs, "--out", tmp / "out", "--scheduler", "local:2", "--retries", "1", environ=preload)
     assert code == 1, err
@@ -206,6 +214,9 @@ def test_a_file_that_crashes_every_time_fails_after_the_retries(work):
     assert entries["crash.blend"]["tasks"][0]["attempts"] == 2 and not entries["crash.blend"]["saved"]
     assert entries["a.blend"]["saved"] and entries["b.blend"]["saved"] and not report["ok"]
     assert not (tmp / "out" / "crash.blend").exists()
+    assert entries["outside.blend"]["saved"] and entries["outside.blend"]["materials"][0]["status"] == "applied"
+    assert entries["outside.blend"]["external_images"] == [os.path.realpath(tmp / "tex" / "h.exr")]
+    assert "external_images" not in entries["a.blend"], "its height lies beside it"
 
 
 def test_usage(work, monkeypatch, capsys):

@@ -351,7 +351,26 @@ def _apply_task(spec, path):
     output = job.plan["outputs"][path]
     _remove(os.path.dirname(output), ".{}.*.tmp.blend".format(os.path.basename(output)[:80]))  # a killed attempt's
     entry = job._file(path, [], True)
+    outside = _outside_images(path)
+    if outside:
+        entry["external_images"] = outside
     return {"entry": entry, "worker": _where(), "seconds": round(time.perf_counter() - t, 3)}
+
+
+def _outside_images(path):
+    """The image files the open file reads that are not packed and lie outside the input's folder: another
+    machine without shared storage will not have them (pack with `bat pack` first)."""
+    import bpy
+
+    folder = os.path.dirname(os.path.realpath(path))
+    found = set()
+    for image in bpy.data.images:
+        if image.source not in ("FILE", "SEQUENCE", "TILED") or image.packed_file is not None or not image.filepath:
+            continue
+        real = os.path.realpath(bpy.path.abspath(image.filepath, library=image.library))
+        if os.path.commonpath([real, folder]) != folder:
+            found.add(real)
+    return sorted(found)
 
 
 def _render_task(spec, path, frames, applied):
