@@ -115,6 +115,23 @@ def test_local_cluster_equals_a_plain_run(work):
         assert all(t["seconds"] > 0 for t in tasks)
 
 
+def test_dry_run_and_optimize_distribute_the_same_way(work):
+    """--dry-run (predictions, no .blend, no frame) and --optimize through one worker equal a plain run's."""
+    tmp = work["tmp"] / "dry"
+    for extra in (["--dry-run", "--render", "--frames", "1..2"], ["--optimize", "0.5"]):
+        name = extra[0].strip("-")
+        plain, dist = tmp / (name + "-plain"), tmp / (name + "-dask")
+        assert batch(*work["inputs"], "--out", plain, "--quiet", *extra)[0] == 0
+        code, err = batch(*work["inputs"], "--out", dist, "--quiet", "--scheduler", "local:1", *extra)
+        assert code == 0, err
+        assert normalized(dist, plain) == normalized(plain, plain)
+        report = json.loads((dist / "report.json").read_text())
+        if extra[0] == "--dry-run":
+            assert not list(dist.glob("*.blend")) and all(f["materials"][0]["predicted"] for f in report["files"])
+        else:
+            assert all(f["optimize"] and f["saved"] for f in report["files"])
+
+
 def start(cmd, log, **extra):
     return subprocess.Popen(cmd, cwd=ROOT, env=env(**extra), stdout=log, stderr=subprocess.STDOUT)
 
