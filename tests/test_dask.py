@@ -251,3 +251,36 @@ def test_usage(work, monkeypatch, capsys):
     code, err = batch(a, "--out", out, "--scheduler", "tcp://127.0.0.1:9")  # nothing listens there
     assert code == 2 and "cannot reach the Dask scheduler" in err, err
     assert not (out / "a.blend").exists()
+
+
+def test_workers_that_cannot_see_the_inputs_or_run_two_threads_stop_the_run(tmp_path):
+    """Before any work (a stand-in client: on loopback every worker sees the same files): a worker that
+    lacks an input, or runs 2 threads, is named with the fix; what a worker checks is real (_missing)."""
+    from types import SimpleNamespace
+
+    from parallax_addon.tools import dask_batch
+
+    there = tmp_path / "a.blend"
+    there.write_bytes(b"")
+    gone = str(tmp_path / "elsewhere" / "b.blend")
+    assert dask_batch._missing([str(there), str(tmp_path), gone]) == [gone]
+
+    class Client:
+        def __init__(self, threads):
+            self.threads = threads
+
+        def wait_for_workers(self, n, timeout):
+            pass
+
+        def nthreads(self):
+            return {"tcp://10.0.0.7:4000": self.threads}
+
+        def run(self, fn, paths):
+            return {"tcp://10.0.0.7:4000": fn([p.replace("b.blend", "elsewhere/b.blend") for p in paths])}
+
+    job = SimpleNamespace(plan={"files": [str(there), str(tmp_path / "b.blend")], "out": str(tmp_path)})
+    (tmp_path / "b.blend").write_bytes(b"")
+    with pytest.raises(dask_batch.Unusable, match="tcp://10.0.0.7:4000 cannot see .*elsewhere/b.blend.*shared"):
+        dask_batch._check_workers(Client(1), job)
+    with pytest.raises(dask_batch.Unusable, match="has 2 threads; start workers with --nthreads 1"):
+        dask_batch._check_workers(Client(2), job)
