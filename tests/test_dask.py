@@ -284,3 +284,34 @@ def test_workers_that_cannot_see_the_inputs_or_run_two_threads_stop_the_run(tmp_
         dask_batch._check_workers(Client(1), job)
     with pytest.raises(dask_batch.Unusable, match="has 2 threads; start workers with --nthreads 1"):
         dask_batch._check_workers(Client(2), job)
+
+
+def test_sigint_stops_between_tasks_and_a_rerun_resumes(work):
+    out = work["tmp"] / "sigint"
+    cmd = [sys.executable, "-m", "parallax_addon", "batch", *work["inputs"], "--out", str(out)]
+    cmd += ["--render", "--frames", "1..8", "--scheduler", "local:1"]
+    run = subprocess.Popen(cmd, cwd=ROOT, env=env(), stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        for line in run.stderr:  # ends when the run does: bounded by the deadline and the run's own end
+            assert time.monotonic() < deadline, "no progress within 240 s"
+            if line.startswith("[1/16]") and "ETA" in line:
+                run.send_signal(signal.SIGINT)
+                break
+        run.communicate(timeout=120)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait(timeout=30)
+    assert run.returncode == 130
+    report = json.loads((out / "report.json").read_text())
+    assert report["interrupted"] == "SIGINT" and not report["ok"]
+    rendered = [r["path"] for f in report["files"] for r in f["renders"] if r.get("path")]
+    assert 1 <= len(rendered) < 16 and all(map(os.path.isfile, rendered)), "stopped before the end"
+    code, err = batch(*cmd[4:])
+    assert code == 0, err
+    report = json.loads((out / "report.json").read_text())
+    frames = sorted((os.path.basename(f["input"]), r["frame"]) for f in report["files"] for r in f["renders"])
+    assert frames == [(stem, n) for stem in ("a.blend", "b.blend") for n in range(1, 9)]
+    assert report["ok"] and all(os.path.isfile(r["path"]) for f in report["files"] for r in f["renders"])
+    assert not glob.glob(str(out / "**" / ".*"), recursive=True)

@@ -175,7 +175,9 @@ class _Run:
         self.frames = {path: frames for path, frames, _save in job.jobs}
 
     def run(self):
-        from distributed import as_completed
+        from distributed import wait
+
+        from . import isolate
 
         token = uuid.uuid4().hex[:8]
         spec = {"args": dict(vars(self.args), quiet=True), "plan": self.job.plan, "drop_paths": _blender_paths()}
@@ -198,14 +200,25 @@ class _Run:
                 key = "parallax-render-{}-{}-{}-{}-{}".format(token, i, _key_part(stem), chunk[0], chunk[-1])
                 futures.append(self.client.submit(_render_task, spec, path, chunk, apply, key=key, pure=False))
                 self.tasks[key] = (path, "render", chunk)
-        pending = as_completed(futures)
-        for future in pending:
-            self._gather(future)
-            future.release()  # results gathered as they arrive, nothing held
-            if self.stop is not None and self.stop.signal is not None:
-                for other in futures:
-                    other.cancel()
+        pending, until = set(futures), None
+        while pending:
+            if until is None and self.stop is not None and self.stop.signal is not None:
+                # SIGINT/SIGTERM: tasks not started are cancelled; those running finish (their frames are
+                # written and must be in the report, or a rerun would refuse them), for at most GRACE_S
+                running = {k for keys in self.client.processing().values() for k in keys}
+                self.client.cancel([f for f in pending if f.key not in running])
+                pending = {f for f in pending if f.key in running}
+                until = time.monotonic() + isolate.GRACE_S
+            if until is not None and (time.monotonic() > until or not pending):
+                self.client.cancel(list(pending))
                 break
+            try:  # a bounded wait, so that a signal is seen within a second
+                done, pending = wait(pending, timeout=1, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                continue
+            for future in done:
+                self._gather(future)
+                future.release()  # results gathered as they arrive, nothing held
         return self._report()
 
     def _gather(self, future):
@@ -319,12 +332,18 @@ def _blender_paths():
     return [p for p in sys.path if os.path.realpath(p).startswith(local + os.sep)]
 
 
+def _ready(spec):
+    """First in every task, before anything imports bpy: a new worker's sys.path without the entries bpy
+    adds (bpy imports itself from the module, then adds them), Blender's own lines to its log."""
+    if "bpy" not in sys.modules:
+        sys.path[:] = [p for p in sys.path if p not in spec["drop_paths"]]
+        os.dup2(2, 1)  # file reads, saved frames: to the worker's log (stderr), not stdout
+
+
 def _batch(spec, force=None):
     import argparse
 
-    if "bpy" not in sys.modules:  # a new worker: bpy imports itself from the module, then adds its paths
-        sys.path[:] = [p for p in sys.path if p not in spec["drop_paths"]]
-        os.dup2(2, 1)  # Blender's own lines (file reads, saved frames) to the worker's log, not stdout
+    _ready(spec)
     from . import batch
 
     args = dict(spec["args"])
@@ -376,6 +395,7 @@ def _outside_images(path):
 def _render_task(spec, path, frames, applied):
     """Render `frames` of the saved output. A rerun replaces the frames an earlier attempt moved into place
     (the checks before any work found none there, so whatever is there is this task's own)."""
+    _ready(spec)
     from . import batch
 
     t = time.perf_counter()
