@@ -205,7 +205,8 @@ def test_real_scheduler_and_workers_with_a_worker_killed_mid_render(work):
         for t in f["tasks"]
     }
     assert tasks[("a.blend", "render", (2, 2))]["attempts"] == 2, "the killed task ran again"
-    assert all(t["attempts"] == 1 for k, t in tasks.items() if k != ("a.blend", "render", (2, 2)))
+    others = {k: t["attempts"] for k, t in tasks.items() if k != ("a.blend", "render", (2, 2))}
+    assert set(others.values()) == {1}, others
     assert all(p.poll() is not None for p in procs), "every process started here is stopped"
 
 

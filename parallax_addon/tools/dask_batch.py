@@ -1,7 +1,7 @@
 """`batch --scheduler`: the batch's work as a Dask graph, run by workers that share the filesystem.
 
 One apply-and-save task per file, then render tasks per (file, chunk of --chunk frames) that open the
-saved output. Tasks run in the worker process itself (bpy imports there in about 0.5 s): a file that
+saved output, sent when the file's apply task is done; no more tasks are out than worker threads. Tasks run in the worker process itself (bpy imports there in about 0.5 s): a file that
 crashes Blender kills its worker, the nanny restarts it, the scheduler reruns the task elsewhere and,
 after --retries reruns, gives up on it (KilledWorker: that file fails with the reason, the rest goes on).
 Every task is idempotent: the .blend and frames are written under a temporary name and renamed, and a
@@ -10,6 +10,7 @@ nothing else was there). Workers run one thread (--nthreads 1) and must not impo
 (a worker preload that does crashes it: bpy then runs in a thread other than the one that imported it).
 Dask is optional: imported only here, only with --scheduler."""
 
+import collections
 import os
 import sys
 import time
@@ -156,15 +157,6 @@ def _set_allowed_failures(client, value):
     return client.run_on_scheduler(swap)
 
 
-def _attempts(client, key):
-    def count(dask_scheduler=None, key=key):
-        ts = dask_scheduler.tasks.get(key)
-        return None if ts is None else ts.suspicious
-
-    deaths = client.run_on_scheduler(count)
-    return 1 + (deaths or 0)
-
-
 class _Run:
     def __init__(self, job, client, stop, say):
         self.job, self.client, self.stop, self.say = job, client, stop, say
@@ -173,55 +165,82 @@ class _Run:
         self.tasks = {}  # future key -> (input, kind, frames)
         self.done, self.total = 0, job.total
         self.frames = {path: frames for path, frames, _save in job.jobs}
+        self.starts = collections.Counter()  # task key -> how many times a worker started it
+        self.later = {}  # input -> its frame chunks, queued when its apply task is done
+        self.unsent = set()  # inputs with tasks never sent (stopped by a signal)
 
     def run(self):
+        token = uuid.uuid4().hex[:8]
+        topic = "parallax-starts-" + token  # each task says on this topic that a worker started it
+        spec = {"args": dict(vars(self.args), quiet=True), "plan": self.job.plan, "drop_paths": _blender_paths()}
+        spec["topic"] = topic
+        self.client.subscribe_topic(topic, lambda event: self.starts.update([event[1]]))
+        try:
+            return self._run(spec, token)
+        finally:
+            self.client.unsubscribe_topic(topic)
+
+    def _submit(self, item):
+        """Submit one queued task: ("apply", path, None, None) or ("render", path, frames, applied entry)."""
+        kind, path, frames, applied = item
+        i = [j[0] for j in self.job.jobs].index(path)
+        stem = _key_part(self.job.plan["stems"][path])
+        if kind == "apply":
+            key = "parallax-apply-{}-{}-{}".format(self.token, i, stem)
+            future = self.client.submit(_apply_task, self.spec, path, key=key, pure=False)
+        else:
+            key = "parallax-render-{}-{}-{}-{}-{}".format(self.token, i, stem, frames[0], frames[-1])
+            future = self.client.submit(_render_task, self.spec, path, frames, applied, key=key, pure=False)
+        self.tasks[key] = (path, kind, frames or [])
+        return future
+
+    def _run(self, spec, token):
         from distributed import wait
 
         from . import isolate
 
-        token = uuid.uuid4().hex[:8]
-        spec = {"args": dict(vars(self.args), quiet=True), "plan": self.job.plan, "drop_paths": _blender_paths()}
-        futures = []
-        for i, (path, frames, save) in enumerate(self.job.jobs):
-            stem = self.job.plan["stems"][path]
+        self.spec, self.token = spec, token
+        queue = collections.deque()
+        for path, frames, save in self.job.jobs:
             base = self.job.resumed.get(path)
             if not frames and not save:  # complete in the interrupted run's report
                 self.entries[path] = dict(base, resumed=True)
                 continue
             self.entries[path] = dict(base, renders=list(base["renders"]), resumed=True) if base else None
-            apply = None
-            if save:
-                key = "parallax-apply-{}-{}-{}".format(token, i, _key_part(stem))
-                apply = self.client.submit(_apply_task, spec, path, key=key, pure=False)
-                self.tasks[key] = (path, "apply", [])
-                futures.append(apply)
-            for a in range(0, len(frames), self.args.chunk):
-                chunk = frames[a : a + self.args.chunk]
-                key = "parallax-render-{}-{}-{}-{}-{}".format(token, i, _key_part(stem), chunk[0], chunk[-1])
-                futures.append(self.client.submit(_render_task, spec, path, chunk, apply, key=key, pure=False))
-                self.tasks[key] = (path, "render", chunk)
-        pending, until = set(futures), None
-        while pending:
+            chunks = [frames[a : a + self.args.chunk] for a in range(0, len(frames), self.args.chunk)]
+            if save:  # its renders are queued when it is done (a render never waits on a lost result)
+                queue.append(("apply", path, None, None))
+                self.later[path] = chunks
+            else:
+                queue.extend(("render", path, chunk, None) for chunk in chunks)
+        pending, until = set(), None
+        while pending or (queue and until is None):
             if until is None and self.stop is not None and self.stop.signal is not None:
-                # SIGINT/SIGTERM: tasks not started are cancelled; those running finish (their frames are
-                # written and must be in the report, or a rerun would refuse them), for at most GRACE_S
-                running = {k for keys in self.client.processing().values() for k in keys}
-                self.client.cancel([f for f in pending if f.key not in running])
-                pending = {f for f in pending if f.key in running}
+                # SIGINT/SIGTERM: nothing more starts; the running tasks finish (their frames are written
+                # and must be in the report, or a rerun would refuse them), for at most GRACE_S
+                self.unsent = {item[1] for item in queue}
+                queue.clear()
                 until = time.monotonic() + isolate.GRACE_S
             if until is not None and (time.monotonic() > until or not pending):
                 self.client.cancel(list(pending))
                 break
+            # no more tasks out than worker threads: a task waiting on a worker that dies would count as
+            # one of its attempts (Dask's allowed-failures), so tasks wait here instead
+            room = sum(self.client.nthreads().values()) - len(pending)
+            while queue and (room > 0 or not pending) and until is None:
+                pending.add(self._submit(queue.popleft()))
+                room -= 1
             try:  # a bounded wait, so that a signal is seen within a second
                 done, pending = wait(pending, timeout=1, return_when="FIRST_COMPLETED")
             except TimeoutError:
                 continue
             for future in done:
-                self._gather(future)
+                queue.extend(self._gather(future, submit=until is None))
                 future.release()  # results gathered as they arrive, nothing held
         return self._report()
 
-    def _gather(self, future):
+    def _gather(self, future, submit=True):
+        """Merge a finished task into its file's entry; returns the render tasks it lets start (to queue)."""
         from distributed import KilledWorker
 
         key = future.key
@@ -238,14 +257,12 @@ class _Run:
             why = "killed its Dask worker {} times (a crash); gave up after --retries {}".format(
                 self.args.retries + 1, self.args.retries
             )
-            result = self._failed(path, kind, frames, why if ours else "not rendered: the apply task " + why)
+            result = self._failed(path, kind, frames, why)
         except Exception as err:  # cancelled, or a bug in the task
-            task.update(worker=None, attempts=_attempts(self.client, key))
+            task.update(worker=None, attempts=None)
             result = self._failed(path, kind, frames, "{}: {}".format(type(err).__name__, err))
         else:
-            task.update(
-                worker=result.pop("worker"), attempts=_attempts(self.client, key), seconds=result.pop("seconds")
-            )
+            task.update(worker=result.pop("worker"), attempts=None, seconds=result.pop("seconds"))
         entry = self._entry(path)
         if kind == "apply":
             renders = entry["renders"]
@@ -256,12 +273,23 @@ class _Run:
                 self.say("[{}/{}] {} {} {} ({})".format(self.done + 1, self.total, stem, *map(_printable, line)))
             if not self.frames[path]:
                 self._tick("{} {}".format(stem, "checked" if self.args.dry_run else _saved(entry)))
+            chunks = self.later.pop(path, []) if submit else []
+            if chunks and "seconds" not in task:  # the apply task failed: its frames are not rendered
+                why = "not rendered: the apply task failed: " + entry["error"]
+                entry["renders"] += [{"frame": f, "error": why} for c in chunks for f in c]
+                for f in [f for c in chunks for f in c]:
+                    self._tick("{} frame {} failed".format(stem, f))
+                chunks = []
+            entry.setdefault("tasks", []).append(task)
+            applied = {"entry": {k: entry.get(k) for k in ("saved", "error")}}
+            return [("render", path, chunk, applied) for chunk in chunks]
         else:
             entry["renders"] += result["renders"]
             entry["renders"].sort(key=lambda r: r["frame"])
             for r in result["renders"]:
                 self._tick("{} frame {} {}".format(stem, r["frame"], "failed" if r.get("error") else "rendered"))
         entry.setdefault("tasks", []).append(task)
+        return []
 
     def _failed(self, path, kind, frames, why):
         if kind == "apply":
@@ -287,8 +315,12 @@ class _Run:
         files = []
         for path, _frames, save in self.job.jobs:
             entry = self.entries.get(path) or self.job._not_run(path, save, interrupted)
-            if interrupted and self.tasks and any(t[0] == path for t in self.tasks.values()):
+            left = path in self.later or path in self.unsent or any(t[0] == path for t in self.tasks.values())
+            if interrupted and left:
                 entry["interrupted"] = True
+            for task in entry.get("tasks", []):  # the starts counted as they were announced
+                if task["attempts"] is None:
+                    task["attempts"] = max(1, self.starts[task["key"]])
             entry["tasks"] = sorted(entry.get("tasks", []), key=lambda t: (t["task"] != "apply", t.get("frames")))
             files.append(entry)
         ok = all(not f.get("error") and all(m["status"] != "failed" for m in f["materials"]) for f in files)
@@ -354,6 +386,17 @@ def _batch(spec, force=None):
     return batch.Batch(argparse.Namespace(**args), plan)
 
 
+def _started(spec):
+    """Announce on the run's topic that this worker starts the task: the client counts the attempts."""
+    from distributed import get_worker
+
+    try:
+        worker = get_worker()
+    except ValueError:
+        return
+    worker.log_event(spec["topic"], worker.get_current_task())
+
+
 def _where():
     from distributed import get_worker
 
@@ -366,6 +409,8 @@ def _where():
 def _apply_task(spec, path):
     """Apply and save one file (Batch._file without frames); the .blend is written by temp + rename."""
     t = time.perf_counter()
+    _ready(spec)
+    _started(spec)
     job = _batch(spec)
     output = job.plan["outputs"][path]
     _remove(os.path.dirname(output), ".{}.*.tmp.blend".format(os.path.basename(output)[:80]))  # a killed attempt's
@@ -396,6 +441,7 @@ def _render_task(spec, path, frames, applied):
     """Render `frames` of the saved output. A rerun replaces the frames an earlier attempt moved into place
     (the checks before any work found none there, so whatever is there is this task's own)."""
     _ready(spec)
+    _started(spec)
     from . import batch
 
     t = time.perf_counter()
