@@ -40,10 +40,12 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
+from .. import chain_numpy, scenes
 from .. import numpy_parallax as npx
-from .. import scenes
 from .._deps import node_groups
+from . import height_chain
 from . import shadow as shadows
+from .errors import ParallaxError
 
 LAYERED = node_groups.LAYERED
 
@@ -392,35 +394,139 @@ def image_key(image):
     return (image.name, tuple(image.size), image.channels, image.is_dirty, image.filepath, image.source)
 
 
-def height_field(image, channel="R", convention="HEIGHT", invert=False, interpolation="Linear", extension="REPEAT"):
-    """numpy_parallax.HeightField over one channel of `image`'s pixels."""
-    key = ("pixels", image_key(image), channel)
+def height_field(
+    image, channel="R", convention="HEIGHT", invert=False, interpolation="Linear", extension="REPEAT", frame=None
+):
+    """numpy_parallax.HeightField over one channel of `image`'s pixels: for a UDIM a TiledHeightField
+    over all its tiles, for a sequence the pixels of frame file `frame` (default: the one the scene's
+    current frame shows, sequence_frame)."""
+    if image.source == "SEQUENCE" and frame is None:
+        frame = sequence_frame(image, bpy.context.scene)
+    key = ("pixels", image_key(image), channel, frame)
+    tiled = image.source == "TILED"
+
+    def values():
+        if tiled:
+            return scenes.tile_channels(image, channel)
+        if image.source == "SEQUENCE":
+            return scenes.frame_channel(image, frame, channel)
+        return scenes.image_channel(image, channel)
 
     def field():
-        values = _memo(key, lambda: scenes.image_channel(image, channel))
-        return npx.HeightField(values, convention, invert, interpolation, extension)
+        got = _memo(key, values)
+        if tiled:
+            rect = node_groups.spec.tile_rect(node_groups.image_files.tile_rect(image))
+            return npx.TiledHeightField(got, rect, convention, invert, interpolation, extension)
+        return npx.HeightField(got, convention, invert, interpolation, extension)
 
     # One field object per settings: the cone method's cone map is baked on it once (cone_maps.field_of).
     return _memo(("field", key, convention, invert, interpolation, extension), field)
 
 
+def chain_field(group):
+    """chain_numpy.ChainField of a generated height-chain group (api/height_chain.py): the chain on
+    the image's interpolated samples, as the render runs it."""
+    chain, image = height_chain.chain_of(group), height_chain.chain_image(group)
+    props = chain["nodes"][[n["type"] for n in chain["nodes"]].index("ShaderNodeTexImage")]["props"]
+
+    def field():
+        w, h = image.size
+        buf = np.empty(w * h * image.channels, np.float32)
+        image.pixels.foreach_get(buf)
+        px = buf.reshape(h, w, image.channels)
+        if image.channels != 4:  # as Blender hands them to the node: grey or RGB, alpha 1
+            rgb = px[..., :1].repeat(3, axis=2) if image.channels < 3 else px[..., :3]
+            px = np.concatenate([rgb, np.ones((h, w, 1), np.float32)], axis=2)
+        return chain_numpy.ChainField(chain, px, props["interpolation"], props["extension"])
+
+    return _memo(("chain", group.get("px_key"), image_key(image)), field)
+
+
+def _chain_reason(height):
+    """Why a height-chain group cannot be predicted, or "" (also for any other height)."""
+    chain = height_chain.chain_of(height) if isinstance(height, bpy.types.NodeTree) else None
+    if chain is None:
+        return ""
+    image = height_chain.chain_image(height)
+    if image is None or 0 in tuple(image.size):
+        return "the height chain {!r} reads no image with pixels".format(height.name)
+    why = chain_numpy.unsupported(chain)
+    return "prediction does not model the height chain's {} (the render does)".format(why) if why else ""
+
+
+def _field(height, s, frame=None):
+    """The numpy height of the source `height` with the settings `s` (at the sequence frame `frame`),
+    and its cache key."""
+    if height_chain.chain_of(height) is not None:
+        field = chain_field(height)
+        return field, (height.name, height.get("px_key"), image_key(height_chain.chain_image(height)))
+    field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension, frame=frame)
+    return field, (height.name, image_key(height), frame)
+
+
+def sequence_frame(image, scene, source=None):
+    """The frame file a sequence height reads at the scene's current frame: by the frame mapping of
+    `source` (a HeightSource) or else of the user's Image Texture nodes showing it; None for other images."""
+    if image.source != "SEQUENCE":
+        return None
+    if source is None or not source.frames:
+        from . import groups
+
+        source = node_groups.HeightSource(image=image.name, **groups.tiles_or_frames(image, None))
+    files = node_groups.image_files
+    return files.frame_number(
+        scene.frame_current, source.frames, source.frame_start, source.frame_offset, source.cyclic
+    )
+
+
 def quick_reason(height, cameras):
     """Why no prediction can be made for `height` (the height source) and the cameras, from what costs
     nothing to check (the panel shows it), or ""."""
+    if isinstance(height, bpy.types.NodeTree) and height_chain.chain_of(height) is not None:
+        reason = _chain_reason(height)
+        if reason:
+            return reason
+        height = height_chain.chain_image(height)
     if not isinstance(height, bpy.types.Image):
         return "prediction needs a height image (node-group heights cannot be read as pixels)"
-    if height.size[0] == 0 or height.size[1] == 0:
+    if height.source == "MOVIE":
+        return "height image {!r} is a movie; use an image sequence".format(height.name)
+    if height.source != "SEQUENCE" and (height.size[0] == 0 or height.size[1] == 0):  # a sequence loads per frame
         return "height image {!r} has no pixels".format(height.name)
     if not [c for c in cameras if c is not None and c.type == "CAMERA"]:
         return "the scene has no camera"
     return ""
 
 
+def _projected(material):
+    """Why nothing is predicted for a height on Object / Generated coordinates or in Box projection
+    (applied or about to be): the samples follow the mesh's UV map, not the projection's frame."""
+    from . import projection, record
+
+    if material is None or material.node_tree is None:
+        return ""
+    try:
+        if record.has_record(material):
+            found = record.load(material).get("projection") or {}
+            kind, origin = found.get("kind"), found.get("origin")
+        else:
+            found = projection.detect(material.node_tree)
+            kind, origin = (found.kind, found.origin) if found is not None else (None, None)
+    except ParallaxError:
+        return ""
+    if kind is None:
+        return ""
+    return (
+        "the prediction samples the mesh's UV map, and this height reads {} coordinates{}; compare a "
+        "render with api.use_true_displacement instead".format(origin, " in Box projection" if kind == "BOX" else "")
+    )
+
+
 def _inputs(material, s, height, cameras, scene, max_points):
     """The points the cameras see and their reference hits, or a reason string: a dict with uv, view,
     cos, frame, bend ((K, M) or None), field, exact (uv), exact_depth, inside (points the reference
     ray does not leave the curved shell at), curved (the reference is the curved one) and key."""
-    reason = quick_reason(height, cameras)
+    reason = quick_reason(height, cameras) or _projected(material)
     if reason:
         return reason
     cameras = [c for c in cameras if c is not None and c.type == "CAMERA"]
@@ -435,13 +541,18 @@ def _inputs(material, s, height, cameras, scene, max_points):
     if all(x["bend"] is not None for x in found):
         bend = tuple(np.concatenate([x["bend"][i] for x in found]) for i in (0, 1))
     curved = bend is not None and max(float(np.max(np.abs(b), initial=0.0)) for b in bend) > FLAT_BEND
-    field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension)
+    frame = None
+    if height_chain.chain_of(height) is None:  # a chain reads a still image (height_chain refuses others)
+        try:
+            frame = sequence_frame(height, scene, getattr(s, "source", None))
+        except ParallaxError as err:
+            return str(err)
+    field, height_key = _field(height, s, frame)
     exact_key = (
         "exact",
         keys,
-        height.name,
+        height_key,
         field.values.shape,
-        image_key(height),
         s.channel,
         s.convention,
         s.invert,
@@ -680,8 +791,10 @@ def applied(material):
     a = materials.settings(material)
     a.pop("unrouted")
     h = a.pop("height")
+    source = node_groups.HeightSource(**h)
     s = SimpleNamespace(**a, **{k: h[k] for k in ("channel", "convention", "invert", "interpolation", "extension")})
-    return s, groups.height_datablock(node_groups.HeightSource(**h))
+    s.source = source  # tiles and a sequence's frame mapping, as the group reads them
+    return s, groups.height_datablock(source)
 
 
 def coverage(material, cam, scene, uv_map="", units="UV", max_points=MAX_POINTS):
