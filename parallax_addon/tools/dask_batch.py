@@ -1,13 +1,14 @@
 """`batch --scheduler`: the batch's work as a Dask graph, run by workers that share the filesystem.
 
 One apply-and-save task per file, then render tasks per (file, chunk of --chunk frames) that open the
-saved output, sent when the file's apply task is done; no more tasks are out than worker threads. Tasks run in the worker process itself (bpy imports there in about 0.5 s): a file that
-crashes Blender kills its worker, the nanny restarts it, the scheduler reruns the task elsewhere and,
-after --retries reruns, gives up on it (KilledWorker: that file fails with the reason, the rest goes on).
-Every task is idempotent: the .blend and frames are written under a temporary name and renamed, and a
-rerun replaces what an earlier attempt of the same task wrote (the checks before any work made sure
-nothing else was there). Workers run one thread (--nthreads 1) and must not import bpy before the first task
-(a worker preload that does crashes it: bpy then runs in a thread other than the one that imported it).
+saved output, sent when the file's apply task is done; no more tasks are out than worker threads. Tasks
+run in the worker process itself (bpy imports there in about 0.5 s): a file that crashes Blender kills
+its worker, the nanny restarts it, the scheduler reruns the task elsewhere and, after --retries reruns,
+gives up on it (KilledWorker: that file fails with the reason, the rest goes on). Every task is
+idempotent: the .blend and frames are written under a temporary name and renamed, and a rerun replaces
+what an earlier attempt of the same task wrote (the checks before any work made sure nothing else was
+there). Workers run one thread (--nthreads 1) and must not import bpy before the first task (a worker
+preload that does crashes it: bpy then runs in a thread other than the one that imported it).
 Dask is optional: imported only here, only with --scheduler."""
 
 import collections
