@@ -1,7 +1,8 @@
 """batch --scheduler on Dask distributed, loopback only: a LocalCluster of 2 workers against a plain run
 (outputs, report and renders), the real `dask scheduler` / `dask worker` commands with a worker killed by
-PID in the middle of a render, a file that crashes Blender every time, and the usage errors. Renders are
-32 px, 1 sample, 2 frames; every wait is bounded."""
+PID in the middle of a render, a file that crashes Blender every time (beside one whose height lies
+outside its folder), --dry-run and --optimize, SIGINT and the resume, the workers' checks and the usage
+errors. Renders are 32 px, 1 sample, 2-8 frames; every wait is bounded."""
 
 import glob
 import json
