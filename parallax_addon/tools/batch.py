@@ -20,7 +20,7 @@ import sys
 import tempfile
 import time
 
-from . import guard, isolate, names, options, safe_io
+from . import dask_batch, devices, guard, isolate, names, options, safe_io
 
 MAX_FRAME = 1048574  # Blender's MAXFRAME: scene frames lie in [-MAX_FRAME, MAX_FRAME]
 HELP = "apply parallax to every material of .blend files (and render them), with a JSON report"
@@ -40,11 +40,13 @@ def add_arguments(parser):
     )
     parser.add_argument("--render", action="store_true", help="render the scene's frames to DIR/<stem>/")
     parser.add_argument("--frames", metavar="A..B", help="with --render: these frames, not the scene's range")
+    devices.add_argument(parser)  # --device CPU|CUDA|OPTIX|HIP|ONEAPI|METAL
     parser.add_argument("--shard", metavar="K/N", help="do only the K-th of N parts of the (file, frame) work")
     parser.add_argument("--dry-run", action="store_true", help="report what would happen; write no .blend")
     parser.add_argument("--in-place", action="store_true", help="save the changes into the input files")
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    dask_batch.add_arguments(parser)  # --scheduler, --chunk, --retries
 
 
 class Usage(Exception):
@@ -62,10 +64,13 @@ def run(args):
         try:
             job = Batch(args, plan)
             job.prepare(stop)
-        except Usage as err:
+            if args.scheduler:  # the same work as a Dask graph (tools/dask_batch.py)
+                report = dask_batch.run(job, stop, lambda text: _say(args, text))
+            else:
+                report = job.run(stop)
+        except (Usage, dask_batch.Unusable) as err:
             print("error: {}".format(err), file=sys.stderr)
             return 2
-        report = job.run(stop)
     path = plan["report"]
     try:
         safe_io.write_json(path, report, replace_link=args.force, indent=1)
@@ -84,6 +89,9 @@ def run(args):
 
 
 def _plan(args):
+    problem = dask_batch.check(args)
+    if problem:
+        raise Usage(problem)
     settings = options.settings_from_args(args)
     _check_settings(settings, args)
     if not args.out.strip():
@@ -109,6 +117,8 @@ def _plan(args):
                 args.report, os.path.join(args.report, "report.json")
             )
         )
+    if args.device and not args.render:
+        raise Usage("--device needs --render")
     shard = _shard(args.shard) if args.shard else (1, 1)
     # --in-place writes through a link to the file it points at (the link stays a link)
     outputs = {
@@ -563,6 +573,9 @@ class Batch:
             safe_io.make_dirs(folder, self.plan["out"])
             work = tempfile.mkdtemp(prefix=".render-{:04d}-".format(frame), dir=folder)
             redirected = confine_render_outputs(work)
+            used = devices.use(self.args.device, scene)
+            if used:
+                entry["device"] = "{}: {}".format(self.args.device, ", ".join(used))
             scene.frame_set(frame)
             scene.render.filepath = os.path.join(work, "")
             path = scene.render.frame_path(frame=frame)
@@ -571,7 +584,7 @@ class Batch:
             bpy.ops.render.render(write_still=True)
             entry.update(seconds=round(time.perf_counter() - t, 3))
             entry.update(_collect(work, path, folder, frame, redirected, self.args.force))
-        except (safe_io.UnsafeOutput, RenderRefused) as err:
+        except (safe_io.UnsafeOutput, RenderRefused, devices.Unavailable) as err:
             entry["error"] = str(err)
         except Exception as err:  # one frame failing leaves the others to run
             entry["error"] = str(err)
