@@ -153,17 +153,28 @@ def test_options_given_win_over_the_displacement_node(files, tmp_path):
     assert (disp["settings"]["scale"], disp["settings"]["units"]) == (0.2, "OBJECT")
 
 
-def test_bad_usage_exits_2_before_any_work(files, tmp_path):
+def in_process(capsys, *args):
+    """The batch command in this process (a usage error stops it before any work): (exit status, stderr)."""
+    try:
+        code = batch_tool.main([str(a) for a in args])
+    except SystemExit as exit:  # argparse's own usage errors
+        code = exit.code
+    return code, capsys.readouterr().err
+
+
+def test_bad_usage_exits_2_before_any_work(files, tmp_path, capsys):
     out = tmp_path / "out"
-    assert batch(files["a"], "--out", out, "--no-such-option")[0] == 2
-    code, err = batch(files["a"], tmp_path / "missing.blend", "--out", out)
+    assert in_process(capsys, files["a"], "--out", out, "--no-such-option")[0] == 2
+    code, err = in_process(capsys, files["a"], tmp_path / "missing.blend", "--out", out)
     assert code == 2 and "does not exist" in err
-    assert batch(files["a"], "--out", out, "--layers", "0")[0] == 2
-    assert batch(files["a"], "--out", out, "--shard", "3/2")[0] == 2
-    assert batch(files["a"], "--out", out, "--layers", "8", "--max-layers", "16")[0] == 2
-    assert batch(files["a"], "--out", out, "--layers", "8", "--auto-layers", "0.5")[0] == 2
-    assert batch(files["a"], "--out", out, "--scale", "-1")[0] == 2
-    assert batch(files["a"], "--out", out, "--frames", "1..3")[0] == 2, "--frames needs --render"
+    assert in_process(capsys, files["a"], "--out", out, "--layers", "0")[0] == 2
+    assert in_process(capsys, files["a"], "--out", out, "--shard", "3/2")[0] == 2
+    assert in_process(capsys, files["a"], "--out", out, "--layers", "8", "--max-layers", "16")[0] == 2
+    assert in_process(capsys, files["a"], "--out", out, "--layers", "8", "--auto-layers", "0.5")[0] == 2
+    assert in_process(capsys, files["a"], "--out", out, "--scale", "-1")[0] == 2
+    code, err = in_process(capsys, files["a"], "--out", out, "--frames", "1..3")
+    assert code == 2 and "--frames needs --render" in err
+    assert batch(files["a"], "--out", out, "--no-such-option")[0] == 2, "the command line says the same"
     assert not out.exists(), "nothing written"
     assert batch(files["a"], "--out", out)[0] == 0
     stamp = digest(out / "a.blend")
