@@ -21,8 +21,8 @@ from . import (
     reading,
     record,
 )
-from . import engine_layers as engines  # the parameter is called engine_layers
-from . import rays as switch  # the parameter is called rays
+from . import engine_layers as per_engine_layers  # the parameter is called engine_layers
+from . import rays as ray_switch  # the parameter is called rays
 from . import shadow as shadows
 from .errors import ParallaxError, depth_scale, flag, reference_plane, softness, text
 
@@ -86,7 +86,7 @@ def apply(
     flat). The add-on keeps a flat copy of the nodes that read the traced UV behind a Mix Shader driven
     by Light Path (api/rays.py); what the camera sees is the same in every mode.
     lod_distance: beyond this distance from the camera (scene units) the surface is flat for every ray;
-    api.lod_distance() computes where the relief's shift falls under a pixel budget. None: no switch.
+    api.lod_distance() computes where the relief's shift falls under a pixel budget. None: no ray_switch.
 
     engine_layers: "SAME" (both engines run max_layers) or "DYNAMIC" (adaptive layers, loop ZONE,
     Blender 5.0+): the Material Output then targets Cycles, which keeps the constant max_layers, and a
@@ -154,9 +154,9 @@ def apply(
     found = point.readers
     output = clip.surface_output(tree) if clip_edges else None
     unrouted = consumers.inside_groups(tree)
-    lod_distance = switch.check_lod(lod_distance)
-    switch.check_can_twin(tree, [n for n, _ in found], switch.check_mode(rays), lod_distance)
-    engines.check(tree, spec, engine_layers, [n for n, _ in found])
+    lod_distance = ray_switch.check_lod(lod_distance)
+    ray_switch.check_can_twin(tree, [n for n, _ in found], ray_switch.check_mode(rays), lod_distance)
+    per_engine_layers.check(tree, spec, engine_layers, [n for n, _ in found])
     groups.upgrade_groups()
     group = groups.build(groups.tagged(spec, height))
 
@@ -216,8 +216,9 @@ def apply(
         state["bumps"] = {"names": [n for n, _ in replaced], "links": bump_nodes.replace(tree, node, replaced, rewired)}
     if sun is not None:
         _add_shadow(tree, node, state, light, sun, shadow_softness)
-    engines.add(tree, node, state, engine_layers)  # before the flat copy: EEVEE's copy is of the traced network
-    switch.add(tree, node, state, rays, lod_distance)
+    # before the flat copy: EEVEE's copy is of the traced network
+    per_engine_layers.add(tree, node, state, engine_layers)
+    ray_switch.add(tree, node, state, rays, lod_distance)
     record.save(material, state)
     return node
 
@@ -231,9 +232,9 @@ def remove(material):
     dropped = groups.used_groups([node.node_tree] if node is not None and node.bl_idname == "ShaderNodeGroup" else [])
     if state.get("projection"):  # projection branch: the box axis, weights and blend groups go too
         dropped += groups.used_groups(projection.recorded_groups(tree, state))
-    dropped += groups.used_groups(switch.band_groups(tree, state))
-    switch.take_out(tree, state)
-    engines.take_out(tree, state)
+    dropped += groups.used_groups(ray_switch.band_groups(tree, state))
+    ray_switch.take_out(tree, state)
+    per_engine_layers.take_out(tree, state)
     if state.get("displacement"):
         displacement.switch_off(material, tree, state)
     record.remove_nodes(tree, state["nodes"])
@@ -275,10 +276,10 @@ def settings(material):
         clip_edges=bool(state.get("clip")),
         shading_normal=spec.shading_normal,
         curvature=spec.curvature,
-        rays=switch.mode(state),
-        lod_distance=switch.lod(state),
-        engine_layers=engines.mode(state),
-        band=switch.band(state),
+        rays=ray_switch.mode(state),
+        lod_distance=ray_switch.lod(state),
+        engine_layers=per_engine_layers.mode(state),
+        band=ray_switch.band(state),
         traced_bumps=bump_nodes.traced(material.node_tree, node),
         shadow=spec.shadow or None,
         shadow_steps=spec.shadow_steps,
@@ -359,11 +360,11 @@ def update(
             )
         consumers.check_uv_map(material, uv_map)
         changes["uv_map"] = uv_map
-    rays = switch.mode(state) if rays is None else switch.check_mode(rays)
+    rays = ray_switch.mode(state) if rays is None else ray_switch.check_mode(rays)
     readers = [link.to_node for sock in node.outputs for link in sock.links]
-    lod_distance = switch.lod(state) if lod_distance is ... else switch.check_lod(lod_distance)
-    band = switch.check_band(switch.band(state) if band is ... else band, lod_distance)
-    switch.check_can_twin(tree, readers, rays, lod_distance, band)
+    lod_distance = ray_switch.lod(state) if lod_distance is ... else ray_switch.check_lod(lod_distance)
+    band = ray_switch.check_band(ray_switch.band(state) if band is ... else band, lod_distance)
+    ray_switch.check_can_twin(tree, readers, rays, lod_distance, band)
     output = clip.surface_output(tree) if clip_edges and not state.get("clip") else None
     # A group recorded by image name only is re-keyed by the image's tag on this write (as a changed
     # setting would be), so that true displacement and later calls read the image it samples.
@@ -375,8 +376,10 @@ def update(
             "(api.use_true_displacement(material, False)) or keep units OBJECT/WORLD"
         )
 
-    engine_layers = engines.mode(state) if engine_layers is None else engines.check_mode(engine_layers)
-    engines.check(tree, new or node_groups.spec_of(node.node_tree), engine_layers, readers, state)
+    engine_layers = (
+        per_engine_layers.mode(state) if engine_layers is None else per_engine_layers.check_mode(engine_layers)
+    )
+    per_engine_layers.check(tree, new or node_groups.spec_of(node.node_tree), engine_layers, readers, state)
     if state.get("displacement") and new is None:  # the path is rebuilt from the current source
         displacement.check_height_exists(material, node.node_tree)
     shadow_softness = softness(shadow_softness)
@@ -396,9 +399,9 @@ def update(
 
     # Validated; now change things. The flat copy comes out first and is rebuilt last, from the
     # network as the other changes leave it; so does EEVEE's.
-    dropped = groups.used_groups(switch.band_groups(tree, state))
-    switch.take_out(tree, state)
-    engines.take_out(tree, state)
+    dropped = groups.used_groups(ray_switch.band_groups(tree, state))
+    ray_switch.take_out(tree, state)
+    per_engine_layers.take_out(tree, state)
     groups.upgrade_groups()
     displaced = state.get("displacement")
     if displaced:
@@ -440,12 +443,12 @@ def update(
         clip.remove(tree, state)
     if displaced:
         displacement.switch_on(material, tree, node, state, displaced.get("dicing_rate"))
-    engines.add(tree, node, state, engine_layers)
+    per_engine_layers.add(tree, node, state, engine_layers)
     band_group = None
     if band_spec is not None:
         spec = groups.tagged(*band_spec)
         band_group = node_groups.find(spec) or groups.build(spec)
-    switch.add(tree, node, state, rays, lod_distance, band, band_group)
+    ray_switch.add(tree, node, state, rays, lod_distance, band, band_group)
     groups.purge(dropped)
     record.save(material, state)
     return node
@@ -521,15 +524,15 @@ def use_true_displacement(material, enabled=True, dicing_rate=None):
         groups.upgrade_groups()
         if legacy is not None:  # re-keyed by the image's tag first (see update), so the path reads it
             _swap_group(node, groups.tagged(*legacy))
-        per_engine = engines.take_out(tree, state)  # rebuilt after, on the switched network
+        per_engine = per_engine_layers.take_out(tree, state)  # rebuilt after, on the switched network
         if state.get("displacement"):
             displacement.switch_off(material, tree, state)
         displacement.switch_on(material, tree, node, state, dicing_rate)
-        engines.add(tree, node, state, per_engine)
+        per_engine_layers.add(tree, node, state, per_engine)
     elif state.get("displacement"):
-        per_engine = engines.take_out(tree, state)
+        per_engine = per_engine_layers.take_out(tree, state)
         displacement.switch_off(material, tree, state)
-        engines.add(tree, node, state, per_engine)
+        per_engine_layers.add(tree, node, state, per_engine)
     record.save(material, state)
     if state.get("projection"):  # projection branch: the Object offset follows the Parallax switch
         projection.sync(material, state)

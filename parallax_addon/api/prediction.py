@@ -54,7 +54,7 @@ MAX_POINTS_LIMIT = 1 << 18  # the samples' memory and time grow with it
 REFERENCE_LAYERS = 256  # the curved reference: relief under the curved surface, converged
 REFERENCE_STEPS = 12
 FLAT_BEND = 1e-9  # |K| and |M| (per unit of Scale) below this everywhere: a flat surface
-MIN_VIEW_Z = 0.05  # points seen within ~3 degrees of grazing are left out: no parallax method holds there
+MIN_SEEN_COS = 0.05  # points seen within ~3 degrees of grazing are left out: no parallax method holds there
 LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256)
 _cache = {}
 
@@ -362,7 +362,7 @@ def samples(material, cam, scene, uv_map="", max_points=MAX_POINTS, seed=0, unit
         r = scene.render
         frame_px = r.resolution_x * r.resolution_y * (r.resolution_percentage / 100.0) ** 2
         pixels = len(hits["uv"]) / len(fx) * float(np.prod(hi - lo)) * frame_px
-        keep = np.flatnonzero(hits["cos"] >= MIN_VIEW_Z)
+        keep = np.flatnonzero(hits["cos"] >= MIN_SEEN_COS)
         if len(keep) > max_points:
             keep = keep[np.sort(rng.choice(len(keep), max_points, replace=False))]
         if not len(keep):

@@ -6,7 +6,7 @@ from ..api import prediction
 from ..api.prediction import (  # noqa: F401  (the UI's and the tests' names for the core)
     LADDER,
     MAX_POINTS,
-    MIN_VIEW_Z,
+    MIN_SEEN_COS,
     Prediction,
     _frame_coords,
     cast,
