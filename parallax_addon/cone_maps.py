@@ -59,8 +59,13 @@ def _ring(k):
     return top + sides
 
 
-def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, tile=1 << 12, progress=None):
+def relaxed_cone_map(
+    depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, tile=1 << 12, progress=None, strict=False
+):
     """Cone ratios (H, W) float32 of a depth map (H, W) in [0, 1].
+
+    strict: the conservative cone instead (every shallower texel constrains it, hidden or not), which holds
+    for rays starting anywhere on its axis: a step along it never crosses the surface.
 
     Offsets are visited ring by ring (Chebyshev distance k texels) up to `exact_radius` (None: every ring
     the cap can reach, the exact map), vectorised over a ring's offsets and a tile of texels (small
@@ -84,7 +89,7 @@ def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, 
     for start in range(0, h * w, tile):
         idx = np.arange(start, min(start + tile, h * w))
         base = ((idx // w + near) * pw + idx % w + near).astype(np.int32)
-        cone[idx] = _bake_tile(pad, pw, base, flat[idx], table, n, cap)
+        cone[idx] = _bake_tile(pad, pw, base, flat[idx], table, n, cap, strict)
         if progress is not None and progress(min(start + tile, h * w) / (h * w)):
             raise Cancelled("the cone bake was stopped")
     cone = cone.reshape(h, w)
@@ -110,7 +115,7 @@ def _ring_table(rings, w, h):
     return table
 
 
-def _bake_tile(pad, pw, base, d_s, table, n, cap):
+def _bake_tile(pad, pw, base, d_s, table, n, cap, strict=False):
     best = np.full(d_s.shape, cap, F32)
     live = np.arange(d_s.size)  # texels still open, indices into this tile
     horizon = None  # (ring offsets, live texels): the smallest d_m / |m| along each offset's chain
@@ -122,6 +127,9 @@ def _bake_tile(pad, pw, base, d_s, table, n, cap):
         if live.size == 0:
             break
         d_e = np.take(pad, base[live][None, :] + (dy * pw + dx).astype(np.int32)[:, None])
+        if strict:
+            _narrow(best, live, d_s, d_e, dist, np.ones(d_e.shape, bool))
+            continue
         slope = d_e / dist[:, None]
         if horizon is None:  # ring 1: nothing lies between, so nothing is hidden yet
             horizon = slope
@@ -129,14 +137,19 @@ def _bake_tile(pad, pw, base, d_s, table, n, cap):
         block = horizon[up]
         hidden = slope >= block
         horizon = np.minimum(block, slope, out=block)
-        # The gap d_s - d_e where e is hidden and shallower, else 0, whose ratio dist / 0 is inf.
-        gap = np.subtract(d_s[live], d_e, out=d_e)
-        np.maximum(gap, F32(0.0), out=gap)
-        np.multiply(gap, hidden, out=gap)
-        with np.errstate(divide="ignore"):
-            ratio = np.divide(dist[:, None], gap, out=gap)
-        best[live] = np.minimum(best[live], ratio.min(axis=0))
+        _narrow(best, live, d_s, d_e, dist, hidden)
     return best
+
+
+def _narrow(best, live, d_s, d_e, dist, hidden):
+    """best[live] narrowed by the ring's offsets: the gap d_s - d_e where e is hidden and shallower, else
+    0, whose ratio dist / 0 is inf (d_e is overwritten)."""
+    gap = np.subtract(d_s[live], d_e, out=d_e)
+    np.maximum(gap, F32(0.0), out=gap)
+    np.multiply(gap, hidden, out=gap)
+    with np.errstate(divide="ignore"):
+        ratio = np.divide(dist[:, None], gap, out=gap)
+    best[live] = np.minimum(best[live], ratio.min(axis=0))
 
 
 def far_bound(depth, first, rings, cap):
@@ -172,7 +185,7 @@ def guard_min(cone):
     return out
 
 
-def relaxed_cone_map_brute(depth, max_ratio=MAX_RATIO, guard=True):
+def relaxed_cone_map_brute(depth, max_ratio=MAX_RATIO, guard=True, strict=False):
     """The same cone map pair by pair (every texel against every other, each chain walked): the reference
     for small images."""
     depth = np.asarray(depth, F32)
@@ -189,7 +202,7 @@ def relaxed_cone_map_brute(depth, max_ratio=MAX_RATIO, guard=True):
                 if not d_e < d_s:
                     continue
                 dist = F32(np.hypot(dx / w, dy / h))
-                inside = any(
+                inside = strict or any(
                     d_e / dist >= depth[(y + my) % h, (x + mx) % w] / F32(np.hypot(mx / w, my / h))
                     for mx, my in chain(dx, dy)
                 )
