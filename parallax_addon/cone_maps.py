@@ -23,6 +23,10 @@ MAX_RATIO = 0.1  # UV per unit depth: at 20 degrees and 0.04 UV of relief a capp
 # to 320 px maps (the cap reaches 32 rings there); at 2048 px, exact within 1/64 UV. The error cost of
 # the bound is measured in `bench --numpy` ("cone, bound beyond 1/64 UV").
 EXACT_RADIUS = 32
+# The guarded ("safe") cone method: strict cones plus the max-mip skip inside cells of this many texels
+# (scripts/cone_guard_study.py --sizes 2,4,8: within a few hundredths of a texel mean of each other).
+GUARD_CELL = 4
+MIN_STEP = F32(1e-6)  # texels per unit depth: a zero direction component never leaves its cell
 
 
 class Cancelled(Exception):
@@ -216,12 +220,16 @@ def relaxed_cone_map_brute(depth, max_ratio=MAX_RATIO, guard=True, strict=False)
 
 
 class ConeField:
-    """A baked (depth, cone) pair sampled as the node group's one RGBA fetch reads it (REPEAT)."""
+    """A baked (depth, cone) pair sampled as the node group's one RGBA fetch reads it (REPEAT). With
+    `cell` (the guard's cell-minimum channel, cell_channel) the same fetch also gives a lower bound of the
+    shallowest depth over the cell_size-texel cell holding the point."""
 
-    def __init__(self, depth, cone, interpolation="Linear"):
+    def __init__(self, depth, cone, interpolation="Linear", cell=None, cell_size=None):
         self.depth = np.ascontiguousarray(depth, F32)
         self.cone = np.ascontiguousarray(cone, F32)
         self.interpolation = interpolation
+        self.cell = None if cell is None else np.ascontiguousarray(cell, F32)
+        self.cell_size = GUARD_CELL if cell_size is None else int(cell_size)
 
     @property
     def size(self):
@@ -237,16 +245,53 @@ class ConeField:
             sample_image(self.cone, uv, self.interpolation, "REPEAT"),
         )
 
+    def cell_min(self, uv):
+        """The cell channel at uv (N,): the same fetch's fourth channel."""
+        from .numpy_parallax import sample_image
 
-def field_of(heights):
+        return sample_image(self.cell, uv, self.interpolation, "REPEAT")
+
+
+def cell_minimum(depth, size=None):
+    """(H / S, W / S): the shallowest depth of the bilinear surface over each S-texel cell of patches
+    (its (S + 1)^2 corner samples), as max_mip.bake's level of that cell size."""
+    size = GUARD_CELL if size is None else int(size)
+    h, w = depth.shape
+    if h % size or w % size:
+        raise ValueError("the cone guard needs a map whose sides are multiples of {} px, got {}x{}".format(size, w, h))
+    corner = np.minimum(
+        np.minimum(depth, np.roll(depth, -1, 1)), np.minimum(np.roll(depth, -1, 0), np.roll(depth, (-1, -1), (0, 1)))
+    )
+    return corner.reshape(h // size, size, w // size, size).min(axis=(1, 3)).astype(F32)
+
+
+def cell_channel(depth, size=None):
+    """Per texel, the smallest cell minimum its bilinear footprint can reach: texel i is read by points
+    x in (i - 1, i + 1) (x = u W - 0.5, texel i's centre at x = i), so the cell minimum of the cell holding
+    x = i, min-filtered over 3x3 texels. A bilinear read of it at any point is a convex blend of values
+    each at most the minimum of the point's own cell: never above it."""
+    size = GUARD_CELL if size is None else int(size)
+    h, w = depth.shape
+    level = cell_minimum(depth, size)
+    return guard_min(np.repeat(np.repeat(level, size, 0), size, 1)[:h, :w])
+
+
+def field_of(heights, guard=False):
     """The ConeField of a numpy_parallax.HeightField (its depth at texel centres and their cone map, as
-    api.cone_image bakes them), baked once per field and kept on it."""
-    cached = getattr(heights, "_cone_field", None)
+    api.cone_image bakes them), baked once per field and kept on it. guard: the safe cone method's field
+    instead (strict cones and the cell-minimum channel)."""
+    attr = "_cone_field_guarded" if guard else "_cone_field"
+    cached = getattr(heights, attr, None)
     if cached is None:
         if not hasattr(heights, "values"):
             raise ValueError("the cone method needs a HeightField (an image's pixels), got {!r}".format(heights))
         depth = np.clip(heights.values * heights.a + heights.b, F32(0.0), F32(1.0)).astype(F32)
-        cached = heights._cone_field = ConeField(depth, relaxed_cone_map(depth, exact_radius=EXACT_RADIUS))
+        if guard:
+            cone = relaxed_cone_map(depth, exact_radius=EXACT_RADIUS, strict=True)
+            cached = ConeField(depth, cone, cell=cell_channel(depth))
+        else:
+            cached = ConeField(depth, relaxed_cone_map(depth, exact_radius=EXACT_RADIUS))
+        setattr(heights, attr, cached)
         cached.interpolation = heights.interpolation
     return cached
 
@@ -256,7 +301,14 @@ def cone_trace(uv, view, field, scale, reads, reference=0.0):
     lands inside the solid (t >= depth) each one steps to the edge of the fetched texel's cone,
     dt = c (d - t) / (|P| + c); after that each fetch halves the bracket [last above, first inside], and
     the result is the secant point of the final bracket (or, if no fetch landed inside, the depth the last
-    fetch read). Returns numpy_parallax.Result."""
+    fetch read). Returns numpy_parallax.Result.
+
+    A field with a cell channel (field_of(guard=True)) is the safe cone method: its cones are strict, and
+    each step is the longer of the strict cone step and the max-mip skip inside the point's cell (to where
+    the ray leaves the cell if it leaves above the cell's minimum m, else down to m). Both are
+    conservative, so no step crosses the surface and thin features are never skipped (thin_ridges: p95
+    34 -> 0.1 texel at 24 reads), for about 18 more Math operations a step and no more reads; where the
+    relaxed cones were right (bricks, sine) it converges more slowly (scripts/cone_guard_study.py)."""
     from .numpy_parallax import Result, _as_inputs, _per_point, _safe_div, offset_vector
 
     uv, view = _as_inputs(uv, view)
@@ -266,20 +318,52 @@ def cone_trace(uv, view, field, scale, reads, reference=0.0):
     start = (p * _per_point(reference, uv.shape[0]) + uv).astype(F32)
     zero = np.zeros(uv.shape[0], F32)
     t, t_a, g_a, t_b, g_b, found, d = zero, zero, zero, zero, zero, zero, zero
+    guard = getattr(field, "cell", None) is not None
+    if guard:
+        h, w = field.depth.shape
+        cells = _cell_ray(start, p, w, h, field.cell_size)
     for _ in range(int(reads)):
-        d, c = field((neg_p * t[:, None] + start).astype(F32))
+        at = (neg_p * t[:, None] + start).astype(F32)
+        d, c = field(at)
         g = (t - d).astype(F32)
         above = (g < F32(0.0)).astype(F32)
         found = np.maximum(found, F32(1.0) - above)
         t_a, g_a = np.where(above > 0, t, t_a), np.where(above > 0, g, g_a)
         t_b, g_b = np.where(above > 0, t_b, t), np.where(above > 0, g_b, g)
         step = (_safe_div(c, (plen + c).astype(F32)) * (d - t)).astype(F32)
+        if guard:
+            step = np.maximum(step, (_cell_clear(cells, t, field.cell_min(at)) - t).astype(F32))
         t = np.where(found > 0, ((t_a + t_b) * F32(0.5)).astype(F32), (t + step).astype(F32))
     w = np.clip(_safe_div(g_a, (g_a - g_b).astype(F32)), 0.0, 1.0).astype(F32)
     # No fetch inside: the steps were closing in on a surface they never cross (a flat top shrinks the gap
     # geometrically), so end on the last fetched depth, as plain parallax would from there.
     t_f = np.where(found > 0, ((t_b - t_a) * w + t_a).astype(F32), np.maximum(d, t_a))
     return Result((neg_p * t_f[:, None] + start).astype(F32), t_f, int(reads))
+
+
+def _cell_ray(start, p, w, h, size):
+    """(S0X, S0Y, DX, DY, UX, UY) in cell units: the ray's start in texel coordinates x = u W - 0.5 over
+    the cell size, its travel per unit depth (each component's magnitude at least MIN_STEP, as max_mip's)
+    and whether it moves up each axis (1 / 0)."""
+    f, size = F32, F32(size)
+    out, ups = [], []
+    for k, n in ((0, w), (1, h)):
+        out.append(((start[:, k] * f(n) - f(0.5)) / size).astype(f))
+    for k, n in ((0, w), (1, h)):
+        d = (p[:, k] * f(-n) / size).astype(f)
+        up = (d >= 0).astype(f)
+        out.append((np.maximum(np.abs(d), MIN_STEP / size) * (up * f(2.0) - f(1.0))).astype(f))
+        ups.append(up)
+    return (*out, *ups)
+
+
+def _cell_clear(cells, t, m):
+    """The depth the ray is known clear of the surface to, from t: the exit of the cell holding its point
+    if it leaves above the cell minimum m, else m (never less than t)."""
+    s0x, s0y, dx, dy, ux, uy = cells
+    tx = ((np.floor((dx * t + s0x).astype(F32)) + ux - s0x) / dx).astype(F32)
+    ty = ((np.floor((dy * t + s0y).astype(F32)) + uy - s0y) / dy).astype(F32)
+    return np.maximum(t, np.minimum(m, np.minimum(tx, ty))).astype(F32)
 
 
 def bake(

@@ -330,6 +330,7 @@ def _trace(
     cos=None,
     bend=None,
     dynamic=False,
+    cone_guard=False,
 ):
     """Run one parallax method; `depth_at(uv) -> depth` is a HeightField or any vectorised callable.
     dynamic=True (adaptive layers, flat trace): each point marches only dynamic_count(n) steps, as the
@@ -337,7 +338,7 @@ def _trace(
     bend=(K, M), per point and per unit of scale (surface_bend), traces below the curved surface
     (node_groups.curved); K = M = 0 gives exactly the flat trace.
     `scale` and `reference` are one value or one per point (N,), as a group's linked inputs are (one
-    value only with bend)."""
+    value only with bend). cone_guard: the cone method's safe variant (cone_maps.cone_trace)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; use one of {METHODS}")
     uv, view = _as_inputs(uv, view)
@@ -355,7 +356,8 @@ def _trace(
     if method == "cone":  # its own field: the cone map baked from the height field's pixels
         from . import cone_maps
 
-        return cone_maps.cone_trace(uv, view, cone_maps.field_of(depth_at), scale, layers, reference)
+        field = cone_maps.field_of(depth_at, guard=cone_guard)
+        return cone_maps.cone_trace(uv, view, field, scale, layers, reference)
     if method == "maxmip":  # its own field: the pyramid baked from the height field's pixels
         from . import max_mip
 

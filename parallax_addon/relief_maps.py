@@ -69,6 +69,13 @@ def ridges(n=256):
     return (F32(1.0) - asset("bricks")).astype(F32)
 
 
+def thin_ridges(n=256, period=32):
+    """One-texel raised lines on a floor, a grid every `period` texels (the rows offset by half a period):
+    the thin features relaxed cones step over (cone_guard_study: p95 34 texels at 24 reads)."""
+    y, x = np.mgrid[0:n, 0:n]
+    return ((x % period == 0) | ((y + period // 2) % period == 0)).astype(F32)
+
+
 def sine(n=256, cycles=8):
     """A sine egg-crate: 0.5 + 0.5 sin(2 pi c x) sin(2 pi c y)."""
     y, x = (np.mgrid[0:n, 0:n] + 0.5) / n
@@ -84,4 +91,5 @@ MAPS = {
     "ridges": ridges,
     "block_bricks": bricks,
     "sine": sine,
+    "thin_ridges": thin_ridges,
 }

@@ -7,7 +7,12 @@ Methods (one read = one texture fetch):
 - pyramid S: relaxed steps, each followed by one Closest read of the max-mip level of S-texel cells at the
   landing point (2 reads per step): where the ray may have reached that cell's shallowest depth m before
   landing, it is pulled back to max(entry into the cell, m, the strict step from the last point).
-- lazy S: the same bound with no extra read: the cone texture's 4th channel holds each texel's cell minimum
+- safe S (the one that ships, cone_maps.cone_trace on field_of(heights, guard=True)): conservative steps
+  with one fetch (depth, strict cone, cell minimum): the longer of the strict cone step and the max-mip
+  skip inside the point's own S-cell (to the cell exit if the ray leaves above the cell minimum, else
+  down to it). About 18 more Math operations a step, no more reads.
+- capped k: relaxed cones capped at k times the strict cone (0 extra reads or ops).
+- lazy S: the pyramid bound with no extra read: the cone texture's 4th channel holds each texel's cell minimum
   (min-filtered over 3x3 texels so bilinear filtering never raises it), read by the next fetch anyway; a
   flagged fetch is wasted and the ray pulled back.
 Usage: PYTHONPATH=. python scripts/cone_guard_study.py [--quick] [--sizes 4,8,16]
@@ -25,6 +30,7 @@ from parallax_addon import numpy_parallax as npx
 F32 = np.float32
 SCALE, ELEVATION, RAYS, SEED = 0.08, 20.0, 2048, 7
 READS = (24, 32)
+CAPS = (2,)  # capped k: each relaxed cone at most k times the strict one
 MAPS = [(name, 256) for name in relief_maps.MAPS] + [("fbm6", 512)]
 
 
@@ -84,38 +90,6 @@ class Ray:
         with np.errstate(divide="ignore", invalid="ignore"):
             ta = np.where(np.abs(self.d) > 1e-9, (plane - self.s0) / self.d, -np.inf)
         return ta.max(axis=1)
-
-
-def safe_trace(uv, view, depth, strict, scale, reads, size):
-    """Conservative steps, one fetch each (depth, strict cone, cell minimum): the longer of the strict cone
-    step and the pyramid's skip inside the point's own S-cell (to the cell exit where the ray leaves it
-    above the cell minimum m, else down to m), then bisection as the cone method does."""
-    uv, view = npx._as_inputs(uv, view)
-    h, w = depth.shape
-    p = npx.offset_vector(view, scale)
-    neg_p = (-p).astype(F32)
-    plen = np.sqrt((p[:, 0] ** 2 + p[:, 1] ** 2).astype(F32)).astype(F32)
-    start = uv.astype(F32)
-    ray = Ray(start, p, w, h)
-    channel = cell_channel(depth, size)
-    zero = np.zeros(uv.shape[0], F32)
-    t, t_a, g_a, t_b, g_b, found, d = (zero.copy() for _ in range(7))
-    for _ in range(reads):
-        at = (neg_p * t[:, None] + start).astype(F32)
-        d = npx.sample_image(depth, at, "Linear", "REPEAT")
-        cs = npx.sample_image(strict, at, "Linear", "REPEAT")
-        m = npx.sample_image(channel, at, "Linear", "REPEAT")
-        g = (t - d).astype(F32)
-        above = (g < 0).astype(F32)
-        found = np.maximum(found, 1 - above)
-        t_a, g_a = np.where(above > 0, t, t_a), np.where(above > 0, g, g_a)
-        t_b, g_b = np.where(above > 0, t_b, t), np.where(above > 0, g_b, g)
-        sstep = t + npx._safe_div(cs, (plen + cs).astype(F32)) * (d - t)
-        clear = np.maximum(t, np.minimum(m, ray.exit(t, size)))
-        t = np.where(found > 0, (t_a + t_b) * F32(0.5), np.minimum(np.maximum(sstep, clear), 1.0)).astype(F32)
-    wgt = np.clip(npx._safe_div(g_a, (g_a - g_b).astype(F32)), 0.0, 1.0).astype(F32)
-    t_f = np.where(found > 0, (t_b - t_a) * wgt + t_a, np.maximum(d, t_a)).astype(F32)
-    return (neg_p * t_f[:, None] + start).astype(F32), t_f, reads, 0.0
 
 
 def guarded_trace(uv, view, depth, relaxed, strict, scale, reads, size, lazy, guard_inside=True):
@@ -195,6 +169,7 @@ def methods(sizes):
     out += [("pyramid {}".format(s), ("pyramid", s)) for s in sizes]
     out += [("lazy {}".format(s), ("lazy", s)) for s in sizes]
     out += [("safe {}".format(s), ("safe", s)) for s in sizes]
+    out += [("capped {}".format(k), ("capped", k)) for k in CAPS]
     return out
 
 
@@ -217,10 +192,17 @@ def measure(name, n, sizes, log):
                 field = cone_maps.ConeField(depth, relaxed if label == "relaxed" else strict)
                 r = cone_maps.cone_trace(uv, view, field, SCALE, reads)
                 got, used = r.uv, r.reads
-            elif how[0] == "safe":
-                got, _, used, pulls = safe_trace(uv, view, depth, strict, SCALE, reads, how[1])
+            elif how[0] == "capped":
+                field = cone_maps.ConeField(depth, np.minimum(relaxed, strict * F32(how[1])))
+                r = cone_maps.cone_trace(uv, view, field, SCALE, reads)
+                got, used = r.uv, r.reads
+            elif how[0] == "safe":  # as shipped: cone_maps.cone_trace on field_of(guard=True)'s field
+                field = cone_maps.ConeField(depth, strict, cell=cone_maps.cell_channel(depth, how[1]), cell_size=how[1])
+                r = cone_maps.cone_trace(uv, view, field, SCALE, reads)
+                got, used = r.uv, r.reads
             else:
-                got, _, used, pulls = guarded_trace(uv, view, depth, relaxed, strict, SCALE, reads, how[1], how[0] == "lazy")
+                lazy = how[0] == "lazy"
+                got, _, used, pulls = guarded_trace(uv, view, depth, relaxed, strict, SCALE, reads, how[1], lazy)
             s = npx.error_summary(npx.texel_error(got, exact, (n, n)))
             rows.append((reads, label, used, s, pulls))
     return rows
@@ -228,11 +210,11 @@ def measure(name, n, sizes, log):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="ridges and fbm6 at 256 px only")
-    ap.add_argument("--sizes", default="4,8", help="pyramid cell sizes in texels (comma separated)")
+    ap.add_argument("--quick", action="store_true", help="thin_ridges and fbm6 at 256 px only")
+    ap.add_argument("--sizes", default="4", help="pyramid cell sizes in texels (comma separated)")
     args = ap.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",") if s]
-    maps = [("ridges", 256), ("fbm6", 256)] if args.quick else MAPS
+    maps = [("thin_ridges", 256), ("fbm6", 256)] if args.quick else MAPS
     log = lambda m: print(m, file=sys.stderr, flush=True)
     print("| map | reads | method | reads used | mean | p95 | p99 | max | pull-backs / ray |")
     print("|---|---|---|---|---|---|---|---|---|")
