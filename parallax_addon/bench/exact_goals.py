@@ -1,8 +1,9 @@
 """The max-mip goals table of `bench --numpy`: on relief_maps' maps, at the issue's views and read budgets
 (20 degrees with 24 and 32 reads, 10 degrees with 48), 0.08 UV of relief, each method's mean / p95 / p99
 texel error against the exact first hit (max_mip.exact_hit: every bilinear patch along the ray, float64).
-POM, secant and the cone method read as often as max-mip does, so the table shows where relaxed cones
-skip thin features and where the layered methods fall short. Writes numpy_exact_goals.md."""
+POM, secant and the cone method (relaxed, and the safe variant: strict cones with the max-mip cell skip)
+read as often as max-mip does, so the table shows where relaxed cones skip thin features (thin_ridges)
+and where the layered methods fall short. Writes numpy_exact_goals.md."""
 
 import time
 
@@ -25,6 +26,7 @@ def configs(reads):
         "pom": (reads - 1, 0),
         "secant": (reads - 4, 3),
         "cone": (reads, 0),
+        "cone_safe": (reads, 0),  # the guarded cone method (cone_maps.field_of(guard=True))
         "maxmip": (reads - tail, max_mip.DEFAULT_TAIL_REFINE),
     }
 
@@ -46,8 +48,9 @@ def measure(values, count=2048, seed=7):
         exact, _ = max_mip.exact_hit(uv, view, max_mip.depth_of(values), SCALE)
         for method, (layers, refine) in configs(reads).items():
             t0 = time.perf_counter()
-            if method == "cone":
-                r = cone_maps.cone_trace(uv, view, cone_maps.field_of(heights), SCALE, layers)
+            if method in ("cone", "cone_safe"):
+                field = cone_maps.field_of(heights, guard=method == "cone_safe")
+                r = cone_maps.cone_trace(uv, view, field, SCALE, layers)
             else:
                 r = npx.trace(method, uv, view, heights, SCALE, layers=layers, refine_steps=refine)
             assert r.reads == reads, (method, r.reads, reads)
