@@ -375,3 +375,17 @@ def bake(
     flip = (convention == "HEIGHT") != bool(invert)
     depth = np.clip(F32(1.0) - values if flip else values, F32(0.0), F32(1.0)).astype(F32)
     return depth, relaxed_cone_map(depth, max_ratio=max_ratio, exact_radius=exact_radius, progress=progress)
+
+
+def bake_guarded(
+    field_values, convention="HEIGHT", invert=False, max_ratio=MAX_RATIO, exact_radius=EXACT_RADIUS, progress=None
+):
+    """(depth, strict cone, cell channel) of a stored height channel: the safe cone method's three channels
+    (an RGBA image would hold them as R, G, B, read in one fetch). Needs sides that are multiples of
+    GUARD_CELL px."""
+    values = np.asarray(field_values, F32)
+    flip = (convention == "HEIGHT") != bool(invert)
+    depth = np.clip(F32(1.0) - values if flip else values, F32(0.0), F32(1.0)).astype(F32)
+    cell = cell_channel(depth)  # first: a size it cannot split fails before the bake's time is spent
+    cone = relaxed_cone_map(depth, max_ratio=max_ratio, exact_radius=exact_radius, progress=progress, strict=True)
+    return depth, cone, cell

@@ -116,3 +116,13 @@ def test_guard_is_finite_on_axis_aligned_and_vertical_rays():
     assert (r.depth >= 0).all() and (r.depth <= 1).all()
     exact, _ = max_mip.exact_hit(uv[:3], view[:3], max_mip.depth_of(values), SCALE)
     assert npx.texel_error(r.uv[:3], exact, (64, 64)).max() < 0.05
+
+
+def test_bake_guarded_is_the_traced_field():
+    values = relief_maps.fbm(32, 6, seed=9)
+    depth, cone, cell = cm.bake_guarded(values)
+    field = cm.field_of(npx.HeightField(values), guard=True)
+    assert np.array_equal(depth, field.depth) and np.array_equal(cone, field.cone)
+    assert np.array_equal(cell, field.cell)
+    with pytest.raises(ValueError, match="multiples of 4 px"):
+        cm.bake_guarded(np.zeros((32, 30), F))
