@@ -15,6 +15,35 @@ Methods (one read = one texture fetch):
 - lazy S: the pyramid bound with no extra read: the cone texture's 4th channel holds each texel's cell minimum
   (min-filtered over 3x3 texels so bilinear filtering never raises it), read by the next fetch anyway; a
   flagged fetch is wasted and the ray pulled back.
+
+Measured (this script, 2048 rays, seed 7; mean/p95/p99 texels; reads = fetches, all at equal reads):
+| map (256 px unless said) | reads | relaxed | strict | safe 4 | pyramid 4 | lazy 4 |
+|---|---|---|---|---|---|---|
+| thin_ridges | 24 | 9.65/34.2/39.9 | 0.34/0.11/11.2 | 0.33/0.11/9.9 | 3.73/28.5/49.8 | 2.53/23.4/48.1 |
+| thin_ridges | 32 | 9.60/33.9/38.6 | 0.11/0.001/0.89 | 0.11/0.001/0.89 | 1.98/15.8/46.0 | 1.48/4.61/39.6 |
+| boxes | 24 | 0.80/0.00/28.7 | 1.17/9.09/23.0 | 0.45/1.80/12.4 | 1.05/4.36/32.0 | 0.74/1.27/26.6 |
+| boxes | 32 | 0.80/0.00/28.6 | 0.59/2.43/16.3 | 0.16/0.05/4.33 | 0.82/1.96/29.4 | 0.63/0.54/25.6 |
+| fbm6 | 24 | 0.20/0.31/5.65 | 0.23/0.45/7.18 | 0.20/0.28/6.54 | 0.87/5.18/14.0 | 0.41/1.69/10.2 |
+| fbm6 | 32 | 0.10/0.02/2.88 | 0.12/0.03/4.05 | 0.11/0.02/3.87 | 0.51/2.71/11.3 | 0.26/0.43/7.89 |
+| fbm6 512 | 32 | 0.15/0.08/4.71 | 0.15/0.10/4.92 | 0.14/0.08/3.89 | 0.66/3.26/14.5 | 0.20/0.18/6.71 |
+| bricks | 24 | 0.10/0.00/0.05 | 0.28/0.10/8.06 | 0.23/0.07/5.54 | 0.65/0.75/22.8 | 0.43/0.30/16.5 |
+| ridges | 24 | 0.20/0.01/0.73 | 0.37/0.07/8.84 | 0.25/0.04/4.12 | 0.88/1.40/40.5 | 0.61/0.37/26.6 |
+| block_bricks | 24 | 0.29/0.07/9.88 | 1.00/9.25/19.1 | 0.55/2.39/14.9 | 3.22/22.4/31.1 | 1.76/14.7/25.6 |
+| sine | 32 | 0.10/0.00/0.18 | 0.27/0.01/12.4 | 0.27/0.01/12.4 | 0.89/8.44/18.1 | 0.75/5.82/17.3 |
+(fbm8 follows fbm6; capped 2 equals relaxed except on boxes, p99 28.6 -> 3.4 at 32, and does not help
+thin_ridges.) What it found:
+- Relaxed cones step over one-texel ridges (thin_ridges; two-texel ridges are fine, p95 0.000): the
+  bake's hidden test samples the segment at texel centres and never sees the bilinear tent of a ridge one
+  texel wide. The bundled bricks read as ridges are not thin enough to show it in numpy (p95 0.005).
+- Bounding the relaxed step by the pyramid (pyramid, lazy) is the worst of both: every pull-back spends
+  a read and lands where a strict step would, so it converges slower than strict cones alone.
+- Safe = strict cone step or the in-cell max-mip skip, whichever is longer: conservative (no step
+  passes the first hit: tests/test_cone_guard.py), same reads, about 18 more Math operations a step
+  (the cell exit: 2 x (multiply-add, floor, add, subtract, divide), min, min, max, max) and one more
+  channel in the cone image. It fixes thin ridges and boxes' tail and matches relaxed on fBm, but loses
+  where relaxed cones were right (bricks p99 0.05 -> 5.5 at 24, sine 0.18 -> 12.4 at 32): an option for
+  maps with thin features, not a new default. Cell sizes 2, 4, 8 are within 0.03 texel mean.
+- The strict bake is quicker than the relaxed one (0.1-0.4 s vs 0.1-1.3 s at 256 px, 4.3 vs 7.7 s at 512).
 Usage: PYTHONPATH=. python scripts/cone_guard_study.py [--quick] [--sizes 4,8,16]
 """
 
