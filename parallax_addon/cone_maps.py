@@ -314,7 +314,7 @@ def cone_trace(uv, view, field, scale, reads, reference=0.0):
     each step is the longer of the strict cone step and the max-mip skip inside the point's cell (to where
     the ray leaves the cell if it leaves above the cell's minimum m, else down to m). Both are
     conservative, so no step crosses the surface and thin features are never skipped (thin_ridges: p95
-    34 -> 0.1 texel at 24 reads), for about 18 more Math operations a step and no more reads; where the
+    34 -> 0.1 texel at 24 reads), for about 16 more node operations a step and no more reads; where the
     relaxed cones were right (bricks, sine) it converges more slowly (scripts/cone_guard_study.py)."""
     from .numpy_parallax import Result, _as_inputs, _per_point, _safe_div, offset_vector
 

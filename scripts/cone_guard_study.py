@@ -10,7 +10,7 @@ Methods (one read = one texture fetch):
 - safe S (the one that ships, cone_maps.cone_trace on field_of(heights, guard=True)): conservative steps
   with one fetch (depth, strict cone, cell minimum): the longer of the strict cone step and the max-mip
   skip inside the point's own S-cell (to the cell exit if the ray leaves above the cell minimum, else
-  down to it). About 18 more Math operations a step, no more reads.
+  down to it). About 16 more node operations a step, no more reads.
 - capped k: relaxed cones capped at k times the strict cone (0 extra reads or ops).
 - lazy S: the pyramid bound with no extra read: the cone texture's 4th channel holds each texel's cell minimum
   (min-filtered over 3x3 texels so bilinear filtering never raises it), read by the next fetch anyway; a
@@ -38,8 +38,9 @@ thin_ridges.) What it found:
 - Bounding the relaxed step by the pyramid (pyramid, lazy) is the worst of both: every pull-back spends
   a read and lands where a strict step would, so it converges slower than strict cones alone.
 - Safe = strict cone step or the in-cell max-mip skip, whichever is longer: conservative (no step
-  passes the first hit: tests/test_cone_guard.py), same reads, about 18 more Math operations a step
-  (the cell exit: 2 x (multiply-add, floor, add, subtract, divide), min, min, max, max) and one more
+  passes the first hit: tests/test_cone_guard.py), same reads, about 16 more node operations a step
+  (the cell exit: 2 x (multiply-add, floor, add, subtract, divide), then min, min, max, subtract, max,
+  and a dot product to pick the channel; the cell constants once per pixel) and one more
   channel in the cone image. It fixes thin ridges and boxes' tail and matches relaxed on fBm, but loses
   where relaxed cones were right (bricks p99 0.05 -> 5.5 at 24, sine 0.18 -> 12.4 at 32): an option for
   maps with thin features, not a new default. Cell sizes 2, 4, 8 are within 0.03 texel mean.
