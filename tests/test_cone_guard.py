@@ -108,12 +108,14 @@ def test_thin_ridges_p95_far_below_the_unguarded_figure():
 def test_guard_is_finite_on_axis_aligned_and_vertical_rays():
     values = relief_maps.fbm(64, 6, seed=2)
     heights = npx.HeightField(values)
-    view = np.array([[1, 0, 0.3], [0, -1, 0.3], [0, 0, 1], [-1, 0, 0.0], [0.6, 0.8, 1e-4]], F)
+    view = np.array([[1, 0, 0.3], [0, -1, 0.3], [0, 0, 1], [-1, 0, 0.0], [0.6, 0.8, 1e-4], [0.6, -0.8, -0.2]], F)
     view /= np.linalg.norm(view, axis=1, keepdims=True)
-    uv = np.array([[0.5, 0.5], [0.25, 0.0], [0.125, 0.875], [0.0, 0.0], [0.9, 0.1]], F)
+    uv = np.array([[0.5, 0.5], [0.25, 0.0], [0.125, 0.875], [0.0, 0.0], [0.9, 0.1], [0.9999, 0.0001]], F)
     r = npx.trace("cone", uv, view, heights, SCALE, layers=32, cone_guard=True)
     assert np.isfinite(r.uv).all() and np.isfinite(r.depth).all()
     assert (r.depth >= 0).all() and (r.depth <= 1).all()
+    shift = np.linalg.norm(npx.offset_vector(view, SCALE), axis=1)  # V.z < 0 and edge-on: floored V.z
+    assert (np.linalg.norm(r.uv - uv, axis=1) <= shift * 1.0001 + 1e-7).all(), "within the shift bound"
     exact, _ = max_mip.exact_hit(uv[:3], view[:3], max_mip.depth_of(values), SCALE)
     assert npx.texel_error(r.uv[:3], exact, (64, 64)).max() < 0.05
 
