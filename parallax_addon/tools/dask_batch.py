@@ -343,7 +343,7 @@ def _key_part(stem):
 
 
 def _printable(text):
-    from .batch import _printable as printable
+    from .guard import printable  # control characters escaped: a newline in a name cannot forge a line
 
     return printable(text)
 
@@ -448,7 +448,7 @@ def _render_task(spec, path, frames, applied):
     t = time.perf_counter()
     job = _batch(spec, force=True)
     job.entry = {}  # what Batch._tick publishes (nothing, here)
-    stem = batch._printable(job.plan["stems"][path])
+    stem = _printable(job.plan["stems"][path])
     output = job.plan["outputs"][path]
     folder = os.path.join(job.plan["out"], job.plan["stems"][path])
     for frame in frames:  # a killed attempt's render folders (only this task renders these frames)
