@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast test-lts lint stress bench bench-quick bench-numpy bench-build package test-matrix assets clean
+.PHONY: demo test test-fast test-lts lint docs stress bench bench-quick bench-numpy bench-build package test-matrix assets clean
 
 $(STAMP): requirements.txt
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +18,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# The manual (MkDocs, docs/ -> out/site/): --strict, so a broken link or reference fails the build.
+# The CLI reference is generated from the argparse parsers (docs/hooks/cli_reference.py).
+docs: $(STAMP)
+	$(PY) -m mkdocs build --strict --quiet
 
 # ruff: lint and format check (CI runs it after the tests)
 lint: $(STAMP)

@@ -9,20 +9,21 @@ import sys
 TOOLS = {"batch": "batch", "library": "library", "stress": "stress"}
 
 
-def main(argv=None):
+def build_parser():
+    """The whole command line as one argparse parser (main() parses with it; the manual is generated from it)."""
     parser = argparse.ArgumentParser(prog="python -m parallax_addon", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="POM vs true displacement on a bundled material")
-    demo.add_argument("--out", default="out/demo")
-    demo.add_argument("--asset", default="bricks", choices=("bricks", "toybox"))
-    demo.add_argument("--resolution", type=int, default=256)
-    demo.add_argument("--samples", type=int, default=16)
-    demo.add_argument("--layers", type=int, default=32)
+    demo.add_argument("--out", default="out/demo", help="folder for the renders and the comparison")
+    demo.add_argument("--asset", default="bricks", choices=("bricks", "toybox"), help="bundled material")
+    demo.add_argument("--resolution", type=int, default=256, help="render width and height, pixels")
+    demo.add_argument("--samples", type=int, default=16, help="Cycles samples per pixel")
+    demo.add_argument("--layers", type=int, default=32, help="POM layers")
     demo.add_argument("--scale", type=float, default=0.08, help="relief depth, metres (Object space)")
     bench_build = sub.add_parser("bench-build", help="group build time and node count per method/layers")
-    bench_build.add_argument("--repeats", type=int, default=3)
+    bench_build.add_argument("--repeats", type=int, default=3, help="builds per config (the median is kept)")
     bench = sub.add_parser("bench", help="run time against error: parallax vs true displacement (Cycles)")
-    bench.add_argument("--out", default="out/bench")
+    bench.add_argument("--out", default="out/bench", help="folder for bench.csv, bench.json, bench.md and the plots")
     bench.add_argument("--quick", action="store_true", help="2 scenes, 2 configs, small renders (CI)")
     bench.add_argument("--numpy", action="store_true", help="numpy sweep: error against reads, exact hit")
     bench.add_argument("--rays", action="store_true", help="room corner: render time per rays= mode")
@@ -50,7 +51,11 @@ def main(argv=None):
     for name, module in TOOLS.items():
         tool = importlib.import_module(f".tools.{module}", __package__)
         tool.add_arguments(sub.add_parser(name, help=tool.HELP, description=tool.__doc__))
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
 
     if args.command in TOOLS:
         return importlib.import_module(f".tools.{TOOLS[args.command]}", __package__).run(args)

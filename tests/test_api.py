@@ -1,5 +1,14 @@
 """The scripting API: apply/remove restore exactly, groups are shared and rebuilt in place, and bad
-input raises a clear error and changes nothing."""
+input raises a clear error and changes nothing.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+Apply/remove restores a serialised snapshot exactly, sharing, in-place rebuilds, bad input refused with
+nothing changed, procedural height groups.
+
+A group built with `api.build_group` survives another material's apply, update and remove (calls purge only
+the groups they orphaned).
+"""
 
 import bpy
 import numpy as np

@@ -1,7 +1,15 @@
 """Distance bands (update(band=...)): a cheaper config from a view distance on, up to the distance
 switch. Hard switches, so every pixel is exactly one of the three renders: the full config nearer than
 the band, the band's config from there to lod_distance (or the other way round: side "near"), flat
-beyond; turning them off or remove() restores the material."""
+beyond; turning them off or remove() restores the material.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+A distance band on each side (far: the cheaper config from its distance to `lod_distance`; near: nearer than
+it), every pixel exactly its band's config's own render (full, cheaper or flat), a change of the full config
+keeps the band, `band=None` takes its nodes and group out and the material is as it was, bad bands refused
+before any change.
+"""
 
 import bpy
 import numpy as np

@@ -1,6 +1,21 @@
 """The batch command, run as a pipeline runs it: a subprocess over .blend files built here like users'
 files. Checks statuses, the report, exit codes 0/1/2, untouched inputs, idempotence, shards, dry runs,
-and that the outputs render with parallax in a process that cannot import the add-on."""
+and that the outputs render with parallax in a process that cannot import the add-on.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The batch command as a subprocess over files built in the test (a Displacement material, an unlinked height
+image, no height, a mesh without UV map, a linked material, an appended material whose image name collides
+with the file's own): statuses and reasons, exit 0/1/2, inputs byte-identical, a second run over the outputs
+adds no node group or node, shards cover every (file, frame) once and save every output once, dry run writes
+no .blend and predicts, auto layers in place, outputs render identically in `python -I` without the add-on,
+the Blender-binary script finds `bl_ext.<repo>.<id>` or the checkout. The shadow options: bad usage
+(`--shadow-steps` without `--shadow`, `--light` with `OFF`, 0 or 49 steps, a negative softness, an unknown
+mode) exits 2 with nothing written; on a file with two Suns the shadow follows the named one (not the
+strongest), the report lists shadow, steps, softness 20 and the Sun and counts 6 more reads, a second run
+skips, `--shadow OFF` takes the mix away; a file without that Sun, and one with no Sun at all, fail per
+material with the fix (exit 1).
+"""
 
 import hashlib
 import json

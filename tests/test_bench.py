@@ -1,5 +1,14 @@
 """The benchmark runs as a user runs it (`python -m parallax_addon bench --quick`) and writes what the
-README promises: the CSV columns, JSON, the Pareto plot and the comparison images."""
+README promises: the CSV columns, JSON, the Pareto plot and the comparison images.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+`bench --quick` and `bench --numpy --quick` run as a user runs them; the CSV has every column, the reference
+has zero error against itself, parallax is within a texel of the exact hit, displacement needs several times
+the memory on the floor, and the plots and images exist. On the low-sun scene (quick, toybox) hard and soft S8
+gain more than 3 dB over no shadow (measured 5.9 and 5.5 at 64 px), stay under their perfect-shadow bound,
+match over 70 % of displacement's shadowed pixels, and the shadow table and image are written.
+"""
 
 import csv
 import json

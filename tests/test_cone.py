@@ -1,5 +1,16 @@
 """Relaxed cone step maps (parallax_addon.cone_maps, no bpy): the vectorised bake equals the pair-by-pair
-reference, the guard never widens a cone, and the cone trace meets the issue's error goal at 20 degrees."""
+reference, the guard never widens a cone, and the cone trace meets the issue's error goal at 20 degrees.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The bake against the brute force, the bounded bake never wider than it.
+
+The cone bake equals the pair-by-pair reference exactly (16 px, 12x20 px, a 16 px fractal with plateaus;
+chunks that split rows), the guard is the 3x3 minimum (wrapping), the digital line's chain, a trace over no
+relief stays put and one over a flat floor ends on it, and at 20 degrees with 24 reads the cone trace is
+within mean 0.1 / p95 0.5 texel of the exact hit on toybox and fbm_rough and has a lower p95 than POM at equal
+reads.
+"""
 
 import numpy as np
 import pytest

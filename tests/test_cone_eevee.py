@@ -1,5 +1,11 @@
 """The cone method through EEVEE (software OpenGL here): both loops compile and match cone_maps.cone_trace
-within half-float readback precision (the Combined pass), as the other methods do."""
+within half-float readback precision (the Combined pass), as the other methods do.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+(eevee) both loops against numpy, within half-float readback with Closest, half a texel at p95 with Linear
+(the GPU's 8-bit filter weights).
+"""
 
 import numpy as np
 import pytest

@@ -1,5 +1,15 @@
 """The cone method as node groups: Cycles against numpy (cone_maps.cone_trace over the baked image), both
-loops; what apply / update / remove do with the cone image; the settings it refuses."""
+loops; what apply / update / remove do with the cone image; the settings it refuses.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The cone method through Cycles against `cone_maps.cone_trace` over the baked image (1, 8, 24 steps, both
+loops, steep and smooth maps, 20 and 45 degrees, reference 0.25): p99 at most 1e-4 texel (measured about
+8e-6), depth p99 1e-4; 256 steps fit the SVM stack; zone equals unrolled (p99 1e-4 texel, the same flattened
+node count, one zone's nodes at any step count); `apply` bakes and wires the cone image and `remove` restores
+the material exactly and removes it; `settings()` never bakes, `update` rebakes changed pixels, switching
+method removes the unused image; the unsupported settings refused with nothing changed.
+"""
 
 import bpy
 import numpy as np

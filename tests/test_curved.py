@@ -1,6 +1,20 @@
 """Curved relief mapping (GroupSpec.curvature): the curvature the group measures on a cylinder and a
 sphere against the geometry, the curved trace rendered through Cycles against numpy_parallax.trace
-(bend=...) per pixel, the shell mask, and the exact reduction to the flat trace at curvature 0."""
+(bend=...) per pixel, the shell mask, and the exact reduction to the flat trace at curvature 0.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+On a 192-segment cylinder and a sphere band, the curvature the group measures along the view against the
+geometry ((e . around)^2 / r and 1 / r; p99 error below 0.02 per metre of 2, measured 0.004-0.008); the curved
+trace (POM, secant, relief, steep) against `numpy_parallax.trace (bend=...)` fed with the group's own frame
+and curvature: p99 at most 0.01 texel (measured 1e-5) and the Shell output equal to numpy's on 99.5% of the
+pixels, where the flat trace is several texels away; Shell is 1 at views within 45 degrees of the normal and 0
+on many grazing pixels; on a rotated, non-uniformly scaled plane the curved groups render exactly the flat
+groups' UVs and depths; numpy with zero curvature is bit for bit the flat trace; the option off leaves groups
+as they were, and curvature with UV units or a single-tap method is refused. EEVEE (marker `eevee`): the
+Normal output against numpy within half-float readback, and the curvature on the cylinder against the
+geometry.
+"""
 
 import math
 

@@ -1,7 +1,24 @@
 """engine_layers="DYNAMIC": adaptive layers per engine in one material. The Material Output targets
 Cycles and keeps the constant max count; a second output targets EEVEE and reads a copy of the surface
 whose group runs min(ceil(n) + 1, max) steps per pixel. Each engine is checked against numpy, and the
-material is restored exactly, updated consistently and kept across a save."""
+material is restored exactly, updated consistently and kept across a save.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+`engine_layers="DYNAMIC"` (Loops, above): in numpy the per-pixel count gives the fixed-max trace bit for bit
+for steep, POM, relief and secant on 4000 random views, half of it would not, and `ceil(n)` without the + 1
+would not on the relief's floor; the material's layout (outputs, the copy, the linked count); Cycles renders
+it through its output as numpy's fixed-max trace (p99 at most 1e-4 texel) while the dynamic group alone runs 0
+steps there; EEVEE (marker `eevee`) renders the EEVEE output's copy (a change to its group node alone shows)
+as numpy's trace at the per-pixel count, within half-float readback; refusals (fixed layers, UNROLL, single
+tap, curvature, an output not targeting All, another EEVEE output, 4.x) change nothing; updates, the shadow's
+Light, true displacement and remove (with clip edges, `rays="CAMERA"` and a shadow) keep it consistent and
+restore the snapshot; a saved file reopens, renders the same (Cycles, and EEVEE with marker `eevee`) and
+updates; `batch --engine-layers DYNAMIC` applies it (a second run skips), the library JSON records it and
+`apply_spec` restores it, bad combinations exit 2; a renamed first output is still found; a 4.x target
+rebuilds both groups unrolled; on every Blender (smoke) DYNAMIC is refused where it cannot run (4.x, UNROLL)
+with nothing changed.
+"""
 
 import dataclasses
 import json

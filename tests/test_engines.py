@@ -1,4 +1,10 @@
-"""Engine parameters and catalog UUIDs on numbers (no bpy)."""
+"""Engine parameters and catalog UUIDs on numbers (no bpy).
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The conversions on numbers (0.04 m -> `_HeightPoMAmplitude` 4.0 and Godot 4.0 or 2.0 by UV density, layer
+clipping, flags, what each engine cannot express, the `.tres` text, stable catalog UUIDs).
+"""
 
 import uuid
 

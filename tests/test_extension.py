@@ -1,5 +1,15 @@
 """The built extension: `make package`'s zip installs into a local repository with bpy, enables as
-bl_ext.<repo>.parallax_mapping, and its operators apply and remove parallax on a material exactly."""
+bl_ext.<repo>.parallax_mapping, and its operators apply and remove parallax on a material exactly.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The installed extension's export runs from the installed files.
+
+`tests/ui/` (registration, panels, operators, prediction, reads) and `test_extension.py`: reads on a file
+saved by an older group version change no ID, and its load handler upgrades such groups; the panels' controls
+are bound to real properties; the operators through `bpy.ops`; Apply then Remove restores the snapshot; the
+packaged zip installs and works, and holds exactly what this README says it ships.
+"""
 
 import importlib.util
 import os
@@ -70,8 +80,8 @@ def test_zip_layout(installed):
     package = _package_script()
     assert {n for n in names if not n.endswith("/")} == package.expected_files()
     assert not [n for n in names if n.startswith("parallax_addon/bench/")], "the demo and bench stay in the checkout"
-    # The README says what the zip ships, in the words of scripts/package.py.
-    with open(os.path.join(ROOT, "README.md")) as fh:
+    # The manual's install page says what the zip ships, in the words of scripts/package.py.
+    with open(os.path.join(ROOT, "docs", "guide", "install.md")) as fh:
         readme = fh.read()
     shipped = ", ".join(f"`{p}`" for p in package.SHIPPED)
     assert f"The zip ships {shipped}, less {', '.join(f'`{p}`' for p in package.SHIPPED_EXCEPT)}" in readme

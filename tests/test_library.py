@@ -1,5 +1,23 @@
 """Material-library export: the library a user gets from .blend files built here, checked in a process
-that cannot import the add-on, re-export stability, and the settings JSON round trip (apply_spec)."""
+that cannot import the add-on, re-export stability, and the settings JSON round trip (apply_spec).
+
+What it checks (the manual's test page is generated from these docstrings):
+
+A library exported by the command from files built in the test (two inputs with a colliding material name and
+image name) and loaded with `assets_only=True` in a `python -I` process where `import parallax_addon` fails:
+every material is an asset with a known catalog UUID, tags, a description, a 128 px preview with pixels,
+packed images, and its group is an asset; appended into a file with its own `height` and `albedo` images, it
+renders the same UVs as the source file (64 px exact readback, within 1e-6, and parallax moved them). Re-
+export: same catalogs and UUIDs, no `.001` names; a changed library file is kept with exit status 2 and a
+message naming `--force`, which then overwrites it. Parallax options apply parallax before export and the
+input is not saved. `api.apply_spec` on a fresh material from the JSON gives the same `settings()` and bit-
+identical rendered UVs (secant adaptive with clip edges and channel L, POM in Object units with a depth map,
+plain parallax). The UV density of a scaled and of a stretched plane. The plane preview of a parallax material
+differs from the same material without parallax (mean 0.079 per channel) and leaves no scene behind.
+
+The exported JSON carries the shadow on the named Sun, a file without it fails alone, `--shadow-steps` alone
+exits 2.
+"""
 
 import json
 import os

@@ -1,6 +1,11 @@
 """The distance switch (lod_distance): a hard switch, so every pixel is exactly the traced surface or
 exactly the flat one, traced nearer than the threshold, flat beyond it, and at the threshold the flat
-surface is within the pixel budget of the relief."""
+surface is within the pixel budget of the relief.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The distance switch (above) and its threshold formula (it halves with the resolution).
+"""
 
 import math
 

@@ -1,4 +1,11 @@
-"""Every method, rendered through Cycles with exact readback, equals the numpy implementation per pixel."""
+"""Every method, rendered through Cycles with exact readback, equals the numpy implementation per pixel.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+All six methods through Cycles with exact EXR readback, at view elevations 15, 35, 70 degrees, on a smooth and
+a steep-walled map, at 1, 8, 32, 128 layers, against `numpy_parallax.trace` per pixel: p99 at most 0.01 texel
+(measured: about 1e-5). Adaptive layers with a 0.5 reference plane, and 256 layers.
+"""
 
 import numpy as np
 import pytest

@@ -1,5 +1,13 @@
 """A subset through EEVEE (software OpenGL here): the same groups compile, 64 layers included, and
-match the numpy implementation within half-float readback precision."""
+match the numpy implementation within half-float readback precision.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+POM 64 (it compiles), secant 16, relief 32 and steep 8 through EEVEE against numpy with both loops (unrolled
+and repeat zone), and adaptive POM as a zone, within half-float readback precision. On steep walls EEVEE's
+bilinear filter (llvmpipe, 8-bit weights) moves heights by up to ~0.003 and flips layer decisions on ~14% of
+pixels, so those cases use Closest.
+"""
 
 import numpy as np
 import pytest

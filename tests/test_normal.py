@@ -1,6 +1,20 @@
 """The Normal output (GroupSpec.shading_normal): the relief's world normal at the traced UV, rendered
 through Cycles against numpy_parallax.relief_normal per pixel; off, groups are what they were; the API
-wires it into the free BSDF Normal inputs and remove() takes it out again."""
+wires it into the free BSDF Normal inputs and remove() takes it out again.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The Normal output through Cycles against `numpy_parallax.relief_normal` per pixel (UV units on rotated planes
+with mirrored UVs, Object units under non-uniform scale, World units; POM, secant, relief; smooth and steep
+maps; a procedural height group, with its fixed 1/1024 step): p99 at most 1e-3 (measured about 1e-6, 1e-5 for
+the group), on planes where the relief tilts the normal by more than 2 degrees on at least a fifth of the
+pixels; at texel centres it is a central-difference normal map's normal and between them the bilinear slope;
+Parallax 0 passes the shading normal through; off, the settings, key and outputs are those of groups built
+before the option; apply/update wire it into free shader Normal inputs only and remove restores the snapshot;
+on the bench's lit close-up (96 px, secant 8+3) the height-only material lit by it is within 1 dB of the
+normal-map material's PSNR against true displacement (bricks 45.2 against 45.3 dB, 34.5 with no normal; toybox
+37.2 against 38.0).
+"""
 
 import bpy
 import numpy as np

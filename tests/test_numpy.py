@@ -1,5 +1,12 @@
 """The numpy module on its own (no bpy): the tutorial's GLSL loop, transcribed literally, gives the
-same answer as the vectorised unroll; the exact intersection is exact where it can be checked."""
+same answer as the vectorised unroll; the exact intersection is exact where it can be checked.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+Also checks V.z = 0 and V.z < 0 for every method with floating-point errors raised, per-point scale and
+reference against one call each, and that the unclamped march traces a float map spanning -1 to 2 bit for bit
+as one that clamps every read (every layered method, 1-32 layers, both conventions).
+"""
 
 import numpy as np
 import pytest

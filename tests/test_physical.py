@@ -1,7 +1,21 @@
 """Physical depth: the node groups' frame in Displacement-node units, against geometry and numpy.
 
 The plane here is the hard case of issue 3: non-uniform object scale, rotation, and UVs stretched 2:1,
-rotated and mirrored, or tiled 0..20."""
+rotated and mirrored, or tiled 0..20.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The surface view against the geometry (stretched 2:1 + rotated, mirrored, tiled 0..20 UVs; non-uniform scale
+and rotated objects; Object and World space; 70 and 25 degrees): p99 relative error below 2e-4. The whole
+group in Object units against numpy fed with that geometry. POM 64 in physical units against
+`api.use_true_displacement` at 0.5 px on a non-uniformly scaled plane with stretched, rotated UVs and on a 40
+m floor tiled 20 times: mean at most 0.05 texel (measured 0.002-0.004), and against the exact numpy hit on
+every pixel: at most 0.02. On the floor the displacement comparison is over pixels where 0.5 px dicing
+resolves the map (micro-polygons of at most 4 texels): further out a 0.5 px micro-polygon spans tens of texels
+and the displacement render, not parallax, is off (parallax stays within 0.003 texel of the exact hit on every
+row; the displacement render drifts to 0.5 texel mean near the far edge). The switch is reversible to the
+snapshot and follows `api.update`.
+"""
 
 import math
 

@@ -1,6 +1,18 @@
 """The camera-view prediction (api.prediction) on curved meshes and with shadows: the curvature it reads
 from the mesh's corner normals against the cylinder's geometry, its flat-trace error on a cylinder
-against the error Cycles renders, and the shadow against the exact shadow ray, with its reads."""
+against the error Cycles renders, and the shadow against the exact shadow ray, with its reads.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The curvature the prediction reads from a 192-segment cylinder's corner normals against the geometry (M = (e .
+around)^2 / r, p99 within 0.05 per metre of 2, measured 0.035: the facets' normals; K likewise where vz > 0.3)
+and none on a flat face; on the bench's cylinder (bricks, POM 16, 96 px) the flat trace's predicted p95 within
+30 % of the error Cycles renders against 0.5 px displacement (measured 1.14 against 1.03 texel), the curved
+trace's under a tenth of it, both marked curved with their notes; on a plane nothing is curved and there is no
+note; the light taken into each point's frame equals `light_view` of the plane's geometry (1e-5); the shadow's
+mean difference from the exact shadow ray recomputed by hand, under 0.05 with 16 steps and above it with 2,
+the shadow's steps in `reads`, and no Sun said in the note.
+"""
 
 import math
 

@@ -1,6 +1,15 @@
 """rays= modes: the flat copy of the traced network behind a Light Path switch. The camera sees exactly
 what ALL shows, glossy rays see the relief or the flat surface as the mode says, and remove() restores
-the material exactly."""
+the material exactly.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+`rays=` modes: the camera's view bit-identical to `ALL` (a UV probe), a mirror's reflection of the surface
+flat in `CAMERA` and traced in `CAMERA_GLOSSY` (= `ALL`, bit for bit); the copy is exactly the traced part
+(same settings and values node for node, colour ramp included; not the nodes that do not read the UV), follows
+a rebuilt group, survives clip edges, true displacement and updates, and `remove` restores the snapshot;
+unknown modes and uncopyable (curve) nodes are refused before any change.
+"""
 
 import math
 

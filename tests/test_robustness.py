@@ -1,6 +1,15 @@
 """Real files break things demo scenes never show: linked and override materials, renamed and colliding
 images, numbers of other types, hand edits of the generated nodes, textures inside user groups. Each
-case is built here as a user's file would have it."""
+case is built here as a user's file would have it.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+Linked and override materials refused with nothing changed; renamed height images (update, true displacement,
+a scale change with it on); an appended material with a colliding image name; image copies; integral numbers
+of any type; bad numbers refused before anything is built (`apply` and `build_group` alike); float32 range; a
+renamed Parallax node; deleted internal and parallax groups; textures inside user groups reported; the height
+detection rule; `apply_or_update` idempotent.
+"""
 
 import blendfiles
 import bpy

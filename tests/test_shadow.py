@@ -1,5 +1,20 @@
 """The Shadow output (GroupSpec.shadow): the relief's shadow at the traced hit toward the Light input,
-rendered through Cycles against numpy_parallax.shadow per pixel; off, groups are what they were."""
+rendered through Cycles against numpy_parallax.shadow per pixel; off, groups are what they were.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The Shadow output through Cycles against `numpy_parallax.shadow` per pixel (UV units hard, Object units under
+non-uniform scale soft, World units hard; POM, secant, relief; the traced UV and depth rendered by the same
+group; exact for hard, max 2e-5 for soft), on planes where it shadows 16-27% of the pixels; Parallax 0 gives 1
+and a light below the surface 0; off, groups keep their keys and outputs; numpy's hard shadow agrees with a
+quarter-texel march of the same ray on 95.3 / 97.0 / 97.9% of random points at 4 / 8 / 32 steps (a third of
+them shadowed); apply/update wire the shadow mix (inside the clip edges, whichever came first), follow the
+strongest or a chosen Sun, and remove restores the snapshot (with clip edges and with `rays="CAMERA"` too);
+bad lights, softness and combinations refused with nothing changed; a shadow turned on by `update` gets
+Softness 20 (the default; the rebuilt group gave it 0), also after it was off; the most steps allowed (48,
+with the Normal output) still compile in Cycles and light most of the surface as without the shadow (above
+about 56 steps it renders black). EEVEE (marker `eevee`): soft, Closest, p95 0 (p99 0.002).
+"""
 
 import bpy
 import numpy as np

@@ -1,5 +1,14 @@
 """Numerical stress: views no camera gives on a plane (edge-on, below the surface) through the Cycles
-groups against numpy, the shift bound, and `stress --quick` as CI runs it."""
+groups against numpy, the shift bound, and `stress --quick` as CI runs it.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The groups fed views no camera gives a plane (V.z exactly 0, -0.1, -20 and -90 degrees, 0.1 degree up; per
+pixel through `tools/stress_render.py`) through Cycles equal numpy (p99 at most 0.01 texel), stay finite and
+shift as at `sin 1 deg` (not 0, not a jump); the shift bound is reached and never passed; a non-finite result
+makes `stress` exit 1 and say so on its last line; `stress --quick` as CI runs it (exit 0, the last line, the
+JSON: every map, both engines, at least 2000 Cycles pixels; an existing `--json` is never overwritten).
+"""
 
 import argparse
 import json

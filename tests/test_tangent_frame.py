@@ -1,5 +1,12 @@
 """The tangent-space view vector is right on rotated objects, mirrored and rotated UVs, negative and
-uniform scale, and the full parallax result does not change under those transforms."""
+uniform scale, and the full parallax result does not change under those transforms.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The view vector against the analytic frame for plain, rotated object, mirrored U / V, rotated UVs, negative
+and uniform scale; and POM results equal under rotation, uniform scale, mirrored UVs (u' = 1 - u) and negative
+scale (= mirrored UVs).
+"""
 
 import math
 

@@ -1,4 +1,11 @@
-"""Parallax against the real thing: Cycles true displacement (adaptive subdivision, 0.5 px)."""
+"""Parallax against the real thing: Cycles true displacement (adaptive subdivision, 0.5 px).
+
+What it checks (the manual's test page is generated from these docstrings):
+
+POM 32 layers vs Cycles true displacement (adaptive, 0.5 px), smooth map, 35 degrees: mean UV error at most
+0.05 texel (measured 0.0007); the numpy exact hit agrees with the displacement render to the same level (it is
+the oracle for sweeps).
+"""
 
 import pytest
 from harness import RES, Rig, smooth_field

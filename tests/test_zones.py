@@ -1,4 +1,15 @@
-"""Repeat-zone loops (Blender 5.0+) against the unrolled chunks and numpy; the rules for 4.x."""
+"""Repeat-zone loops (Blender 5.0+) against the unrolled chunks and numpy; the rules for 4.x.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+Zone against unrolled groups through Cycles for steep, POM, relief and secant at 1, 8, 32, 128, 256 layers and
+adaptive layers (p99 at most 1e-4 texel between them, each within 0.01 of numpy; the same flattened node
+count; one zone's worth of nodes at any layer count); the loop rules on every Blender (smoke: default,
+`loop_for_target`, ZONE refused on 4.x with nothing built); zone groups rebuilt unrolled where zones are
+missing and by `rebuild_for_target`; `batch` and `library --target-blender 4.5` write unrolled groups, bad
+targets exit 2; on 4.x (smoke), a file saved by 5.0 with a zone group: 4.5 rebuilds and renders 5.0's UVs, 4.2
+cannot open it.
+"""
 
 import os
 import subprocess

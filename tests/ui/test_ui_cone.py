@@ -1,5 +1,10 @@
 """The cone method in the UI: in the method menu from the vocabulary, the panel shows its steps and loop
-(no adaptive layers, refinement or shadow), Predict Error works for it, and Apply, Update and Remove do."""
+(no adaptive layers, refinement or shadow), Predict Error works for it, and Apply, Update and Remove do.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The panel's fields for the method, Apply / Update / Remove with it.
+"""
 
 import bpy
 from ui_support import assert_bound, draw, override

@@ -1,5 +1,13 @@
 """File > Export > Parallax Material Library and the panel's button: the current file's parallax
-materials become a library (through the library command, on a copy) and the file itself is unchanged."""
+materials become a library (through the library command, on a copy) and the file itself is unchanged.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The export's Target Blender (4.5 writes unrolled groups, 4.2 refused before anything is written).
+
+The operator writes the library and leaves the open file unchanged (snapshot, images, scenes), refuses a
+changed file without Force; the menu entry and the panel button.
+"""
 
 import json
 

@@ -1,5 +1,12 @@
 """The operators through bpy.ops with context overrides: apply, update, remove, true displacement,
-Auto Layers, Parallax from Displacement, the Add menu."""
+Auto Layers, Parallax from Displacement, the Add menu.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+Engine Layers in the panel;
+
+The Rays setting through Apply, Update and Remove.
+"""
 
 import bpy
 import pytest

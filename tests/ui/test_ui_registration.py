@@ -1,4 +1,9 @@
-"""The add-on's registration, its rollback on failure, and the preferences the settings fall back to."""
+"""The add-on's registration, its rollback on failure, and the preferences the settings fall back to.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The installed extension's export runs from the installed files.
+"""
 
 import bpy
 import pytest

@@ -1,5 +1,11 @@
 """The shadow's Light input follows its Sun through the add-on's handlers: a moved Sun (depsgraph
-update) and an animated one (frame change), with no driver and no script in the file."""
+update) and an animated one (frame change), with no driver and no script in the file.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The handlers keep the Light input on a moved and an animated Sun; the panel's Shadow settings apply, show a
+pending change and update.
+"""
 
 import bpy
 import numpy as np
