@@ -24,7 +24,7 @@ test: $(STAMP)
 docs: $(STAMP)
 	$(PY) -m mkdocs build --strict --quiet
 
-# ruff: lint and format check (CI runs it after the tests)
+# ruff: lint and format check (CI runs it first)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .

@@ -17,10 +17,10 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from parallax_addon import cone_maps  # noqa: E402
-from parallax_addon.bench import numpy_sweep  # noqa: E402
+from parallax_addon import cone_maps
+from parallax_addon.bench import numpy_sweep
 
 
 def maps(size, names):

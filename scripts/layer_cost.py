@@ -24,10 +24,10 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import bpy  # noqa: E402  (bpy before the add-on, which imports mathutils)
+import bpy
 
-from parallax_addon import api, render  # noqa: E402
-from parallax_addon.bench import setups  # noqa: E402
+from parallax_addon import api, render
+from parallax_addon.bench import setups
 
 # The cheapest configs within p95 0.5 texel of the 0.5 px render on the close-up (bench, this branch).
 CHEAPEST = {"bricks": ["secant 1+1", "secant 1+2", "pom 3"], "toybox": ["secant 1+2", "secant 2+2", "pom 4"]}

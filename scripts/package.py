@@ -14,8 +14,8 @@ import tomllib
 import zipfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-# What the extension zip ships (the manual's install page, docs/guide/install.md, says the same): these files and folders
-# of the source tree, less SHIPPED_EXCEPT.
+# What the extension zip ships (docs/guide/install.md says the same): these files and folders of the source
+# tree, less SHIPPED_EXCEPT.
 SHIPPED = ("blender_manifest.toml", "__init__.py", "LICENSE", "parallax_addon/", "node_groups/")
 SHIPPED_EXCEPT = ("parallax_addon/bench/",)
 REQUIRED = (

@@ -16,10 +16,10 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import bpy  # noqa: E402  (bpy before the add-on, which imports mathutils)
+import bpy
 
-from parallax_addon import api  # noqa: E402
-from parallax_addon.bench import setups  # noqa: E402
+from parallax_addon import api
+from parallax_addon.bench import setups
 
 STEPS = (0, 4, 8, 16, 32)
 ROUNDS = 5

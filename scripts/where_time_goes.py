@@ -13,10 +13,10 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import bpy  # noqa: E402  (bpy before the add-on, which imports mathutils)
+import bpy
 
-from parallax_addon import api  # noqa: E402
-from parallax_addon.bench import run as bench  # noqa: E402
+from parallax_addon import api
+from parallax_addon.bench import run as bench
 from parallax_addon.bench import setups as bench_scenes
 
 

@@ -26,12 +26,12 @@ import time
 os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import bpy  # noqa: E402  (bpy before the add-on, which imports mathutils)
-import numpy as np  # noqa: E402
+import bpy
+import numpy as np
 
-from parallax_addon import api, render, scenes  # noqa: E402
-from parallax_addon.bench import run as bench  # noqa: E402
-from parallax_addon.bench import setups  # noqa: E402
+from parallax_addon import api, render, scenes
+from parallax_addon.bench import run as bench
+from parallax_addon.bench import setups
 
 
 def main():

@@ -91,4 +91,3 @@ def test_apply_replaces_a_bump_of_the_height(fresh, layered):
         assert api.settings(mat)["replaced_bumps"] == []
     api.remove(mat)
     assert api.snapshot(mat) == before
-

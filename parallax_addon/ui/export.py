@@ -37,7 +37,7 @@ class PARALLAX_OT_export_library(bpy.types.Operator):
 
     bl_idname = "parallax.export_library"
     bl_label = "Export Parallax Material Library"
-    bl_options = {"REGISTER"}  # noqa: RUF012  (Blender reads a set; nothing in the file changes)
+    bl_options = {"REGISTER"}
 
     directory: StringProperty(name="Library Folder", subtype="DIR_PATH")
     catalog: StringProperty(name="Catalog", description="Catalog path for the assets (default Parallax/<file name>)")

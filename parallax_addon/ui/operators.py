@@ -58,7 +58,7 @@ class PARALLAX_OT_apply(bpy.types.Operator):
 
     bl_idname = "parallax.apply"
     bl_label = "Apply Parallax"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
+    bl_options = {"REGISTER", "UNDO"}
 
     target: EnumProperty(
         name="Target",
@@ -112,7 +112,7 @@ class PARALLAX_OT_from_displacement(bpy.types.Operator):
 
     bl_idname = "parallax.from_displacement"
     bl_label = "Parallax from Displacement"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -154,7 +154,7 @@ class PARALLAX_OT_from_displacement(bpy.types.Operator):
 class _OnParallax:
     """Base of the operators that change a material's parallax: undoable; poll needs an applied material."""
 
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -232,7 +232,7 @@ class PARALLAX_OT_auto_layers(bpy.types.Operator):
 
     bl_idname = "parallax.auto_layers"
     bl_label = "Auto Layers"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
+    bl_options = {"REGISTER", "UNDO"}
 
     all_cameras: BoolProperty(
         name="All Cameras", description="Use every camera in the scene, not only the active one", default=True
@@ -293,7 +293,7 @@ class PARALLAX_OT_predict_error(bpy.types.Operator):
 
     bl_idname = "parallax.predict_error"
     bl_label = "Predict Error"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (it changes no data; the undo step is empty)
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -322,7 +322,7 @@ class PARALLAX_OT_add_node(bpy.types.Operator):
 
     bl_idname = "parallax.add_node"
     bl_label = "Add Parallax Node"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
+    bl_options = {"REGISTER", "UNDO"}
 
     method: EnumProperty(name="Method", items=METHOD_ITEMS, default="pom")
     location: FloatVectorProperty(name="Location", size=2, options={"HIDDEN", "SKIP_SAVE"})
@@ -380,7 +380,7 @@ class PARALLAX_OT_optimize_scene(bpy.types.Operator):
 
     bl_idname = "parallax.optimize_scene"
     bl_label = "Optimize for Scene"
-    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012  (Blender reads a set)
+    bl_options = {"REGISTER", "UNDO"}
 
     budget: FloatProperty(
         name="Budget (texels)",

@@ -208,7 +208,7 @@ class PARALLAX_PT_material(_ParallaxPanel, bpy.types.Panel):
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
     bl_context = "material"
-    bl_options = {"DEFAULT_CLOSED"}  # noqa: RUF012  (Blender reads a set)
+    bl_options = {"DEFAULT_CLOSED"}
 
     @staticmethod
     def material_of(context):
