@@ -28,6 +28,7 @@ docs: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy  # the bpy-free core: files and settings in pyproject.toml's [tool.mypy]
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not eevee and not slow"

@@ -91,7 +91,8 @@ def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, 
 def _ring_table(rings, w, h):
     """Per ring k = 1..rings: offsets (dx, dy), their UV distances and the index of each one's parent in
     the ring before (None for k = 1: nothing lies between a texel and its neighbours)."""
-    table, before = [], None
+    table: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]] = []
+    before: dict[tuple[int, int], int] | None = None
     for k in range(1, rings + 1):
         offsets = _ring(k)
         dx = np.array([o[0] for o in offsets])
