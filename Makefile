@@ -4,6 +4,9 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# The Khronos glTF validator (npm, pinned in tests/engine_checks.py) under .node/, for the engine
+# export's glTF checks: installed before the tests so that they run, never skip (needs node and npm).
+VALIDATOR := $(PY) tests/engine_checks.py install-validator
 
 .PHONY: demo test test-fast test-lts lint docs stress bench bench-quick bench-numpy bench-build package test-matrix assets clean
 
@@ -17,6 +20,7 @@ demo: $(STAMP)
 	$(PY) -m parallax_addon demo --out out/demo
 
 test: $(STAMP)
+	$(VALIDATOR)
 	$(PY) -m pytest -q
 
 # The manual (MkDocs, docs/ -> out/site/): --strict, so a broken link or reference fails the build.
@@ -31,6 +35,7 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy  # the bpy-free core: files and settings in pyproject.toml's [tool.mypy]
 
 test-fast: $(STAMP)
+	$(VALIDATOR)
 	$(PY) -m pytest -q -m "not eevee and not slow"
 
 # numerical stress: every method at extreme views, scales and maps (numpy, Cycles, EEVEE)
