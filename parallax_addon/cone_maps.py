@@ -15,7 +15,14 @@ closer than max_ratio matter. Then each cone is replaced by the minimum over its
 bilinear filtering of the cone channel never widens a cone (the study's guard).
 """
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
+
+if TYPE_CHECKING:  # numpy_parallax imports this module's trace lazily, and this one its helpers
+    from .numpy_parallax import Result
+
+Array = np.ndarray
 
 F32 = np.float32
 MAX_RATIO = 0.1  # UV per unit depth: at 20 degrees and 0.04 UV of relief a capped step still halves the gap
@@ -25,19 +32,19 @@ MAX_RATIO = 0.1  # UV per unit depth: at 20 degrees and 0.04 UV of relief a capp
 EXACT_RADIUS = 32
 
 
-def parent(dx, dy):
+def parent(dx: int, dy: int) -> tuple[int, int]:
     """The previous texel of the digital line from (0, 0) to (dx, dy): its rounded (k-1)/k point, k the
     Chebyshev length. Rounds half away from zero so that the chain is symmetric under sign flips."""
     k = max(abs(dx), abs(dy))
 
-    def r(a):
+    def r(a: int) -> int:
         q = abs(a) * (k - 1)
         return int(np.sign(a)) * ((2 * q + k) // (2 * k))
 
     return r(dx), r(dy)
 
 
-def chain(dx, dy):
+def chain(dx: int, dy: int) -> list[tuple[int, int]]:
     """The texels strictly between (0, 0) and (dx, dy) on the digital line, nearest to the far end first."""
     out = []
     p = parent(dx, dy)
@@ -47,7 +54,7 @@ def chain(dx, dy):
     return out
 
 
-def _ring(k):
+def _ring(k: int) -> list[tuple[int, int]]:
     """The offsets at Chebyshev distance k (k >= 1)."""
     r = np.arange(-k, k + 1)
     top = [(x, k) for x in r] + [(x, -k) for x in r]
@@ -55,7 +62,9 @@ def _ring(k):
     return top + sides
 
 
-def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, tile=1 << 12):
+def relaxed_cone_map(
+    depth: Array, max_ratio: float = MAX_RATIO, guard: bool = True, exact_radius: int | None = None, tile: int = 1 << 12
+) -> Array:
     """Cone ratios (H, W) float32 of a depth map (H, W) in [0, 1].
 
     Offsets are visited ring by ring (Chebyshev distance k texels) up to `exact_radius` (None: every ring
@@ -88,7 +97,7 @@ def relaxed_cone_map(depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, 
     return guard_min(cone) if guard else cone
 
 
-def _ring_table(rings, w, h):
+def _ring_table(rings: int, w: int, h: int) -> list[tuple[Array, Array, Array, Array | None]]:
     """Per ring k = 1..rings: offsets (dx, dy), their UV distances and the index of each one's parent in
     the ring before (None for k = 1: nothing lies between a texel and its neighbours)."""
     table: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]] = []
@@ -104,7 +113,7 @@ def _ring_table(rings, w, h):
     return table
 
 
-def _bake_tile(pad, pw, base, d_s, table, n, cap):
+def _bake_tile(pad: Array, pw: int, base: Array, d_s: Array, table: list, n: int, cap: float | np.floating) -> Array:
     best = np.full(d_s.shape, cap, F32)
     live = np.arange(d_s.size)  # texels still open, indices into this tile
     horizon = None  # (ring offsets, live texels): the smallest d_m / |m| along each offset's chain
@@ -133,7 +142,7 @@ def _bake_tile(pad, pw, base, d_s, table, n, cap):
     return best
 
 
-def far_bound(depth, first, rings, cap):
+def far_bound(depth: Array, first: int, rings: int, cap: float | np.floating) -> Array:
     """A lower bound on every cone constraint from rings first+1..rings: a texel e on ring k is at least
     k / max(W, H) UV away and no shallower than the shallowest texel within k (a square minimum filter),
     so its ratio |e| / (d_s - d_e) is at least k / max(W, H) / (d_s - that minimum); hidden or not.
@@ -152,12 +161,12 @@ def far_bound(depth, first, rings, cap):
     return out
 
 
-def _min3x3(a):
+def _min3x3(a: Array) -> Array:
     a = np.minimum(np.minimum(a, np.roll(a, 1, axis=0)), np.roll(a, -1, axis=0))
     return np.minimum(np.minimum(a, np.roll(a, 1, axis=1)), np.roll(a, -1, axis=1))
 
 
-def guard_min(cone):
+def guard_min(cone: Array) -> Array:
     """Each texel's cone as the minimum over its 3x3 neighbourhood (wrapping), against bilinear widening."""
     out = cone.copy()
     for dy in (-1, 0, 1):
@@ -166,7 +175,7 @@ def guard_min(cone):
     return out
 
 
-def relaxed_cone_map_brute(depth, max_ratio=MAX_RATIO, guard=True):
+def relaxed_cone_map_brute(depth: Array, max_ratio: float = MAX_RATIO, guard: bool = True) -> Array:
     """The same cone map pair by pair (every texel against every other, each chain walked): the reference
     for small images."""
     depth = np.asarray(depth, F32)
@@ -199,17 +208,17 @@ def relaxed_cone_map_brute(depth, max_ratio=MAX_RATIO, guard=True):
 class ConeField:
     """A baked (depth, cone) pair sampled as the node group's one RGBA fetch reads it (REPEAT)."""
 
-    def __init__(self, depth, cone, interpolation="Linear"):
+    def __init__(self, depth: Array, cone: Array, interpolation: str = "Linear") -> None:
         self.depth = np.ascontiguousarray(depth, F32)
         self.cone = np.ascontiguousarray(cone, F32)
         self.interpolation = interpolation
 
     @property
-    def size(self):
+    def size(self) -> Array:
         h, w = self.depth.shape
         return np.array([w, h], dtype=np.float64)
 
-    def __call__(self, uv):
+    def __call__(self, uv: Array) -> tuple[Array, Array]:
         """(depth, cone) at uv (N, 2)."""
         from .numpy_parallax import sample_image
 
@@ -219,7 +228,7 @@ class ConeField:
         )
 
 
-def field_of(heights):
+def field_of(heights: Any) -> ConeField:
     """The ConeField of a numpy_parallax.HeightField (its depth at texel centres and their cone map, as
     api.cone_image bakes them), baked once per field and kept on it."""
     cached = getattr(heights, "_cone_field", None)
@@ -232,7 +241,7 @@ def field_of(heights):
     return cached
 
 
-def cone_trace(uv, view, field, scale, reads, reference=0.0):
+def cone_trace(uv: Any, view: Any, field: ConeField, scale: Any, reads: int, reference: Any = 0.0) -> "Result":
     """The cone method: `reads` fetches of a ConeField (each gives depth and cone ratio). Until a fetch
     lands inside the solid (t >= depth) each one steps to the edge of the fetched texel's cone,
     dt = c (d - t) / (|P| + c); after that each fetch halves the bracket [last above, first inside], and
@@ -263,7 +272,13 @@ def cone_trace(uv, view, field, scale, reads, reference=0.0):
     return Result((neg_p * t_f[:, None] + start).astype(F32), t_f, int(reads))
 
 
-def bake(field_values, convention="HEIGHT", invert=False, max_ratio=MAX_RATIO, exact_radius=EXACT_RADIUS):
+def bake(
+    field_values: Any,
+    convention: str = "HEIGHT",
+    invert: bool = False,
+    max_ratio: float = MAX_RATIO,
+    exact_radius: int | None = EXACT_RADIUS,
+) -> tuple[Array, Array]:
     """(depth, cone) of a stored height channel (H, W): depth as HeightField reads it at texel centres.
     exact_radius: see relaxed_cone_map (None: the exact map at any size)."""
     values = np.asarray(field_values, F32)

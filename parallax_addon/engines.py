@@ -14,8 +14,13 @@ tests/test_engines.py writes each formula out and compares the relief depth it g
 """
 
 import math
+from collections.abc import Sequence
 from typing import Any
 from urllib.parse import quote
+
+Settings = dict[str, Any]  # what api.settings() returns (or a library JSON's "parallax")
+Density = dict[str, Any]  # what surface() returns
+Entry = dict[str, Any]  # one engine's parameters, sources and limits
 
 # The tutorial's layer rule: layers = mix(max, min, max(V.z, 0)); a fixed count is min = max.
 ENGINE_LAYERS = {"godot": (1, 64), "unity_hdrp": (1, 64), "unreal": (1, 256)}
@@ -70,15 +75,15 @@ SOURCES = {
 
 
 def surface(
-    uv_area,
-    world_area,
-    texture_width=None,
-    object_scale=1.0,
-    metres_per_u=None,
-    metres_per_v=None,
-    object_metres_per_u=None,
-    object_metres_per_v=None,
-):
+    uv_area: float,
+    world_area: float,
+    texture_width: int | None = None,
+    object_scale: float = 1.0,
+    metres_per_u: float | None = None,
+    metres_per_v: float | None = None,
+    object_metres_per_u: float | None = None,
+    object_metres_per_v: float | None = None,
+) -> Density | None:
     """The UV density of a mesh: UV units per metre (isotropic: sqrt of UV area over world area),
     metres per UV unit (and per U and per V unit, when measured: they differ on stretched UVs),
     the same per U and per V in the mesh's own (object-space) coordinates, before the object's scale
@@ -103,24 +108,25 @@ def surface(
     return out
 
 
-def relief_depth(settings, density):
+def relief_depth(settings: Settings, density: Density | None) -> tuple[float, float, bool]:
     """(depth_m, depth_uv, assumed): the relief depth in metres and in UV units. Without a measured
     density one UV unit is taken as one metre, and `assumed` says so."""
     assumed = density is None
-    uv_per_metre = 1.0 if assumed else density["uv_per_metre"]
+    known: Density = {} if density is None else density  # read only when measured
+    uv_per_metre = 1.0 if assumed else known["uv_per_metre"]
     scale = float(settings["scale"])
     units = settings.get("units", "UV")
     if units == "UV":
         depth_uv = scale
         depth_m = scale / uv_per_metre
     else:
-        factor = 1.0 if units == "WORLD" or assumed else float(density.get("object_scale", 1.0))
+        factor = 1.0 if units == "WORLD" or assumed else float(known.get("object_scale", 1.0))
         depth_m = scale * factor
         depth_uv = depth_m * uv_per_metre
     return depth_m, depth_uv, assumed
 
 
-def layer_range(settings, lo, hi):
+def layer_range(settings: Settings, lo: int, hi: int) -> tuple[int, int]:
     """(min, max) layers clipped to an engine's [lo, hi]; a fixed count gives min = max. Single-tap
     methods give (1, 1)."""
     method = settings["method"]
@@ -133,13 +139,13 @@ def layer_range(settings, lo, hi):
     return min(max(low, lo), hi), min(max(high, lo), hi)
 
 
-def _flips_depth(settings):
+def _flips_depth(settings: Settings) -> bool:
     """Whether the map is a depth map (0 is the top) once invert is applied."""
     h = settings.get("height") or {}
     return (h.get("convention", "HEIGHT") == "DEPTH") != bool(h.get("invert", False))
 
 
-def _limits(settings, engine, extra=()):
+def _limits(settings: Settings, engine: str, extra: Sequence[str] = ()) -> list[str]:
     """What an engine cannot express of these settings, in plain words."""
     out = list(extra)
     method, lo_hi = settings["method"], ENGINE_LAYERS[engine]
@@ -158,7 +164,7 @@ def _limits(settings, engine, extra=()):
     return out
 
 
-def _channel_limits(settings):
+def _channel_limits(settings: Settings) -> list[str]:
     h = settings.get("height") or {}
     out = []
     channel = h.get("channel", "R")
@@ -174,14 +180,14 @@ def _channel_limits(settings):
     return out
 
 
-def _reference(settings):
+def _reference(settings: Settings) -> float:
     """The add-on's reference plane (0: the relief hangs below the polygon; 1 - midlevel)."""
     if "reference" in settings:
         return float(settings["reference"])
     return 1.0 - float(settings.get("midlevel", 1.0))
 
 
-def _stretch_limits(density):
+def _stretch_limits(density: Density | None) -> list[str]:
     """On stretched UVs one depth in UV units is right along one axis only: the export uses the
     isotropic density (sqrt of UV area over world area), so the error is split between U and V."""
     if density is None:
@@ -198,12 +204,12 @@ def _stretch_limits(density):
     ]
 
 
-def addon_layers(lo, hi, angle_deg):
+def addon_layers(lo: float, hi: float, angle_deg: float) -> float:
     """The add-on's layer count at a view angle from the normal: mix(max, min, cos)."""
     return hi + (lo - hi) * max(math.cos(math.radians(angle_deg)), 0.0)
 
 
-def hdrp_steps(lo, hi, angle_deg, depth_uv):
+def hdrp_steps(lo: int, hi: int, angle_deg: float, depth_uv: float) -> int:
     """HDRP's linear-search count at a view angle (LitDataDisplacement.hlsl): the angle of the view in
     UV space, whose slope is the view's slope times the depth in UV units (uvSpaceScale x the inverse
     object scale), interpolated from _PPDMinSamples to _PPDMaxSamples and truncated."""
@@ -212,7 +218,7 @@ def hdrp_steps(lo, hi, angle_deg, depth_uv):
     return int(lo + (hi - lo) * unit_angle)
 
 
-def godot(settings, depth_uv, texture_path, density=None):
+def godot(settings: Settings, depth_uv: float, texture_path: str | None, density: Density | None = None) -> Entry:
     """Godot 4 BaseMaterial3D. Its deep parallax marches P = view_dir.xy * heightmap_scale * 0.01 in UV
     units, so heightmap_scale = 100 * depth_uv (on a mesh with one UV unit per metre, centimetres:
     Godot's 5.0 = 5 cm between values 0 and 255). Godot normalizes the tangent frame, so the object's
@@ -260,7 +266,9 @@ def godot(settings, depth_uv, texture_path, density=None):
     }
 
 
-def unity_hdrp(settings, depth_m, depth_uv, density, texture_path):
+def unity_hdrp(
+    settings: Settings, depth_m: float, depth_uv: float, density: Density | None, texture_path: str | None
+) -> Entry:
     """Unity HDRP Lit, pixel displacement. HDRP divides the tangent-space view by the object's scale
     and multiplies it by _InvPrimScale * maxHeight, so the primitive size is written in the mesh's own
     metres per U and V (before the object's scale) and the amplitude in world metres; with
@@ -354,7 +362,7 @@ def unity_hdrp(settings, depth_m, depth_uv, density, texture_path):
     }
 
 
-def unreal(settings, depth_uv, texture_path, density=None):
+def unreal(settings: Settings, depth_uv: float, texture_path: str | None, density: Density | None = None) -> Entry:
     """Unreal's ParallaxOcclusionMapping material function (inputs named as in the editor)."""
     lo, hi = layer_range(settings, *ENGINE_LAYERS["unreal"])
     channel = (settings.get("height") or {}).get("channel", "R")
@@ -387,7 +395,7 @@ def unreal(settings, depth_uv, texture_path, density=None):
     }
 
 
-def gltf(settings, depth_uv, texture_path, density=None):
+def gltf(settings: Settings, depth_uv: float, texture_path: str | None, density: Density | None = None) -> Entry:
     """glTF has no ratified height extension; KHR_materials_parallax_mapping (a closed draft) is the
     closest. heightTexture is a textureInfo: an index into the document's textures (gltf_document)."""
     extra = ["everything but the texture and the factor: the draft leaves the method to the viewer"]
@@ -419,7 +427,7 @@ def gltf(settings, depth_uv, texture_path, density=None):
     return entry
 
 
-def gltf_document(entry, texture_path, name=None):
+def gltf_document(entry: Entry, texture_path: str, name: str | None = None) -> dict[str, Any]:
     """A glTF 2.0 fragment with the material alone (no meshes): its image (the height map, relative to
     the JSON beside it), a repeating sampler, the texture and the material with the extension."""
     material: dict[str, Any] = {"extensions": {GLTF_EXTENSION: entry["parameters"]}}
@@ -435,7 +443,9 @@ def gltf_document(entry, texture_path, name=None):
     }
 
 
-def engine_parameters(settings, density, texture_path, name=None):
+def engine_parameters(
+    settings: Settings, density: Density | None, texture_path: str | None, name: str | None = None
+) -> dict[str, Any]:
     """Everything written to a material's JSON beside the library: the add-on's own settings
     (api.apply_spec reads them back), the measured surface, the depths and each engine's parameters."""
     depth_m, depth_uv, assumed = relief_depth(settings, density)
@@ -466,7 +476,7 @@ def engine_parameters(settings, density, texture_path, name=None):
     }
 
 
-def godot_tres(name, godot_entry):
+def godot_tres(name: str, godot_entry: Entry) -> str:
     """A Godot 4 StandardMaterial3D resource (.tres, plain text) with the height parameters; the
     texture path is relative to the .tres (res:// paths depend on where the user puts the file)."""
     params = godot_entry["parameters"]
@@ -488,7 +498,7 @@ def godot_tres(name, godot_entry):
     return "\n".join(lines) + "\n"
 
 
-def _godot_value(value):
+def _godot_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int):
@@ -496,5 +506,5 @@ def _godot_value(value):
     return repr(float(value))
 
 
-def _godot_string(text):
+def _godot_string(text: str) -> str:
     return '"{}"'.format(str(text).replace("\\", "\\\\").replace('"', '\\"'))
