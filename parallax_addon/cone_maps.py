@@ -15,6 +15,7 @@ closer than max_ratio matter. Then each cone is replaced by the minimum over its
 bilinear filtering of the cone channel never widens a cone (the study's guard).
 """
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -30,6 +31,10 @@ MAX_RATIO = 0.1  # UV per unit depth: at 20 degrees and 0.04 UV of relief a capp
 # to 320 px maps (the cap reaches 32 rings there); at 2048 px, exact within 1/64 UV. The error cost of
 # the bound is measured in `bench --numpy` ("cone, bound beyond 1/64 UV").
 EXACT_RADIUS = 32
+
+
+class Cancelled(Exception):
+    """The bake's progress callback asked it to stop."""
 
 
 def parent(dx: int, dy: int) -> tuple[int, int]:
@@ -63,7 +68,12 @@ def _ring(k: int) -> list[tuple[int, int]]:
 
 
 def relaxed_cone_map(
-    depth: Array, max_ratio: float = MAX_RATIO, guard: bool = True, exact_radius: int | None = None, tile: int = 1 << 12
+    depth: Array,
+    max_ratio: float = MAX_RATIO,
+    guard: bool = True,
+    exact_radius: int | None = None,
+    tile: int = 1 << 12,
+    progress: Callable[[float], Any] | None = None,
 ) -> Array:
     """Cone ratios (H, W) float32 of a depth map (H, W) in [0, 1].
 
@@ -73,7 +83,8 @@ def relaxed_cone_map(
     carries its segment's hidden test from its parent on the ring before (`horizon`: the smallest d_m / |m|
     along its chain, itself included), and a texel drops out once the ring's distance alone rules out
     anything narrower than its cone. Beyond `exact_radius` each ring k only bounds the cone from below
-    (far_bound): never wider than the exact map, so a step never skips the surface."""
+    (far_bound): never wider than the exact map, so a step never skips the surface.
+    progress(fraction): called after each tile; a true return stops the bake (Cancelled)."""
     depth = np.ascontiguousarray(depth, dtype=F32)
     h, w = depth.shape
     n = max(w, h)
@@ -89,6 +100,8 @@ def relaxed_cone_map(
         idx = np.arange(start, min(start + tile, h * w))
         base = ((idx // w + near) * pw + idx % w + near).astype(np.int32)
         cone[idx] = _bake_tile(pad, pw, base, flat[idx], table, n, cap)
+        if progress is not None and progress(min(start + tile, h * w) / (h * w)):
+            raise Cancelled("the cone bake was stopped")
     cone = cone.reshape(h, w)
     # Ring k can narrow only the cones with k / n < cone * depth: no ring beyond the widest of those.
     last = min(rings, int(np.ceil(float((cone * depth).max()) * n)) + 1)
@@ -278,10 +291,11 @@ def bake(
     invert: bool = False,
     max_ratio: float = MAX_RATIO,
     exact_radius: int | None = EXACT_RADIUS,
+    progress: Callable[[float], Any] | None = None,
 ) -> tuple[Array, Array]:
     """(depth, cone) of a stored height channel (H, W): depth as HeightField reads it at texel centres.
-    exact_radius: see relaxed_cone_map (None: the exact map at any size)."""
+    exact_radius: see relaxed_cone_map (None: the exact map at any size); progress: as there."""
     values = np.asarray(field_values, F32)
     flip = (convention == "HEIGHT") != bool(invert)
     depth = np.clip(F32(1.0) - values if flip else values, F32(0.0), F32(1.0)).astype(F32)
-    return depth, relaxed_cone_map(depth, max_ratio=max_ratio, exact_radius=exact_radius)
+    return depth, relaxed_cone_map(depth, max_ratio=max_ratio, exact_radius=exact_radius, progress=progress)

@@ -20,7 +20,8 @@ remove, settings), record (the change record remove() undoes), consumers (who re
 dicing), reading (an existing Output/Displacement),
 detection (find_height: which texture is the height map), ensure (apply_or_update: idempotent set-up),
 specs (apply_spec: parallax again from a stored settings() dict), cones (cone_image: the baked
-relaxed cone step map of a height image, kept current by a hash of its pixels),
+relaxed cone step map of a height image, kept current by a hash of its pixels), pyramids
+(max_mip_image: the max-mip method's baked atlas, kept current the same way),
 prediction (the camera-view error prediction the panel and the batch command show),
 rays (which rays trace, and how far: the flat copy behind a Light Path / distance switch),
 engine_layers (adaptive layers per engine: EEVEE's own output with a per-pixel count), lod (the
@@ -29,8 +30,8 @@ a budget for a scene's cameras).
 """
 
 from ..snapshot import snapshot
-from . import cones
-from .cones import cone_image
+from . import cones, pyramids
+from .cones import cone_image, set_bake_limits
 from .detection import HeightFound, find_height, resolve_image
 from .displacement import DICING_MODIFIER, adaptive_subdivision
 from .engine_layers import MODES as ENGINE_LAYERS
@@ -65,7 +66,7 @@ from .optimize import optimize
 from .prediction import Prediction, predict_error
 from .prediction import smallest_layers_applied as smallest_layers
 from .rays import MODES as RAY_MODES
-from .record import STATE_PROP, has_record
+from .record import STATE_PROP, ForeignRecord, foreign_problem, has_record
 from .shadow import strongest_sun
 from .shadow import update_all as update_shadow_lights
 from .specs import apply_spec
@@ -77,6 +78,8 @@ __all__ = [
     "NODE_NAME",
     "STATE_PROP",
     "ParallaxError",
+    "ForeignRecord",
+    "foreign_problem",
     "Prediction",
     "HeightFound",
     "RAY_MODES",
@@ -88,7 +91,10 @@ __all__ = [
     "fix_bumps",
     "build_group",
     "cone_image",
+    "set_bake_limits",
     "cones",
+    "max_mip_image",
+    "pyramids",
     "check_loop",
     "default_loop",
     "group_spec",

@@ -5,7 +5,8 @@ The rule, in order:
    midlevel are taken (apply(from_displacement=True)). When the add-on cannot read it (a procedural
    height, coordinates it cannot trace...), the material has a height all the same: `how` is "refused"
    with the reason, and commands report it failed, never skipped.
-2. Else the one image whose texture feeds a Bump node's Height (through Reroutes and scalar nodes).
+2. Else the one image whose texture feeds a Bump node's Height (through Reroutes and scalar nodes: a
+   chain the add-on can follow is the height, api/height_chain.py).
 3. Else the one Non-Color image, in Image Textures, whose outputs feed nothing, or only Bump and
    Displacement heights. A texture that feeds a shader or a Normal Map (albedo, roughness, metallic,
    AO, normal...) is never a height, nor is an unlinked one named like those maps. Two or more such
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 
 import bpy
 
-from . import reading, record
+from . import height_chain, reading, record
 from .errors import ParallaxError
 
 # Words of image names that say what a map is (split at anything not a letter or digit, and at case changes).
@@ -45,13 +46,16 @@ class HeightFound:
     `how` ("displacement", "bump", "image", "fallback", "none", "refused" or "ambiguous"), a `reason`
     when none, refused or ambiguous, the `candidates` (image names) rules 2-3 considered, and
     `settings`: the api keyword arguments that apply the height ({"from_displacement": True} or
-    {"height": ...})."""
+    {"height": ...}). `through`: for a height read through scalar nodes (ColorRamp, Math...: api/height_chain.py)
+    by the Displacement or Bump node, their names; the image alone is then not the height, `settings`
+    (from_displacement, or height= the chain) is."""
 
     height: object = None
     how: str = "none"
     reason: str = ""
     candidates: list = field(default_factory=list)
     settings: dict = field(default_factory=dict)
+    through: list = field(default_factory=list)
 
     @property
     def ok(self):
@@ -74,7 +78,10 @@ def find_height(material, fallback=None):
         except ParallaxError as err:
             refused = "its Displacement node has a height the add-on cannot take: {}".format(err)
         else:
-            return HeightFound(taken["height"], "displacement", settings={"from_displacement": True})
+            chain = taken["height"] if hasattr(taken["height"], "image_node") else None  # through nodes
+            height = chain.image_node if chain is not None else taken["height"]
+            through = chain.names if chain is not None else []
+            return HeightFound(height, "displacement", settings={"from_displacement": True}, through=through)
     bumped = _unique([n for n in height_candidates(tree) if _uses(n) and _uses(n) <= {"ShaderNodeBump"}])
     candidates = bumped or _unique(height_candidates(tree)) or _unique(_named_heights(tree))
     names = [node.image.name for node in candidates]
@@ -87,6 +94,9 @@ def find_height(material, fallback=None):
         return HeightFound(how="refused", reason=refused, candidates=names)
     if len(candidates) == 1:
         how = "bump" if bumped else "image"
+        chain = _bump_chain(tree, candidates[0]) if bumped else None
+        if chain is not None:  # the Bump shows the image through a ColorRamp, Math...: trace that
+            return HeightFound(candidates[0], how, candidates=names, settings={"height": chain}, through=chain.names)
         return HeightFound(candidates[0], how, candidates=names, settings={"height": candidates[0]})
     if candidates:
         return HeightFound(
@@ -99,6 +109,24 @@ def find_height(material, fallback=None):
         reason="no Displacement node, no Bump of an image and no Non-Color image texture that only a height "
         "could be; pass a height image (--height NAME, or height= in the api)"
     )
+
+
+def _bump_chain(tree, texture):
+    """The height chain (api/height_chain.py) through which the first Bump (by name) that reads
+    `texture` reads it, or None: read directly or through a Separate Color, or through nodes the chain
+    cannot follow (a noise mixed in...), the image alone is the height, as before chains were read."""
+    bumps = sorted(
+        (n for n in tree.nodes if n.bl_idname == "ShaderNodeBump" and not n.mute and n.inputs["Height"].is_linked),
+        key=lambda n: n.name,
+    )
+    for bump in bumps:
+        try:
+            node, _channel, chain = height_chain.read_height(bump, "")
+        except ParallaxError:
+            continue
+        if node == texture:
+            return chain
+    return None
 
 
 def height_candidates(tree):

@@ -2,14 +2,14 @@
 the groups a change left without users."""
 
 import dataclasses
+import hashlib
 import os
-import uuid
 
 import bpy
 
 from .._deps import node_groups
-from . import cones
-from .errors import ParallaxError, depth_scale, whole
+from . import cones, height_chain, pyramids
+from .errors import ParallaxError, depth_scale, flag, text, whole
 
 DEFAULT_REFINE = node_groups.DEFAULT_REFINE
 
@@ -38,6 +38,7 @@ def make_spec(
 ):
     """Validated GroupSpec from keyword settings (see build_group). Counts may be any integral number
     (17, 17.0, numpy.int64(17)); they are stored as int."""
+    method, units = text("method", method, "pom"), text("units", units, "UV")
     layers, min_layers, max_layers = (
         whole("layers", layers),
         whole("min_layers", min_layers),
@@ -55,7 +56,7 @@ def make_spec(
     spec = node_groups.GroupSpec(
         method=method,
         layers=layers,
-        adaptive=bool(adaptive),
+        adaptive=bool(flag("adaptive", adaptive)),
         min_layers=min_layers,
         max_layers=max_layers,
         refine_steps=refine_steps,
@@ -88,12 +89,16 @@ def shadow_mode(value):
 def build_group(method="pom", layers=32, height=None, scale=None, **options):
     """Get or build the parallax node group; returns the bpy.types.ShaderNodeTree.
 
-    method: parallax | offset_limited | steep | pom | relief | secant | cone
+    method: parallax | offset_limited | steep | pom | relief | secant | cone | maxmip
     layers: fixed layer count (1-256), or adaptive=True with min_layers/max_layers (the tutorial's
         mix(max, min, V.z)). For cone: its steps, each one read of the height image's baked cone image
         (api.cone_image, made or rebaked here first), which bisect by themselves once one lands inside;
         it needs an image height with extension REPEAT and Linear or Closest interpolation, and takes
-        no refine_steps, adaptive, curvature or shadow.
+        no refine_steps, adaptive, curvature or shadow. For maxmip: its traversal steps, each one read
+        of the height image's baked max-mip atlas (api.max_mip_image, made or rebaked here first), then
+        a tail of 1 + 4 layer reads and refine_steps secant steps (default 3) for the rays the traversal
+        has not finished; it needs a power-of-two image height with extension REPEAT and Linear
+        interpolation, and takes no adaptive or curvature.
     height: a bpy.types.Image, an Image Texture node (its interpolation and extension are used), or a
         shader node group with a vector input (UV) and a value output.
     refine_steps: relief/secant steps after the linear search (defaults 6 and 3).
@@ -173,8 +178,10 @@ def check_loop(loop):
 
 
 def build(spec, group=None):
-    """node_groups.build with its errors as ParallaxError; the cone method's image baked first."""
+    """node_groups.build with its errors as ParallaxError; the cone method's image or the max-mip
+    method's atlas baked first."""
     cones.ensure_for(spec)
+    pyramids.ensure_for(spec)
     try:
         return node_groups.build(spec, group=group)
     except node_groups.SpecError as err:
@@ -260,7 +267,7 @@ def purge(candidates):
     """Remove those of `candidates` (from used_groups) that no longer have any user. Groups the call did
     not orphan, such as one a script built with build_group for later, are left alone."""
     names = {g.name_full for g in candidates}
-    images = [n.image for g in candidates for n in g.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image]
+    images = {n.image.name_full for g in candidates for n in g.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image}
     while True:
         unused = [g for g in bpy.data.node_groups if g.name_full in names and g.users == 0]
         if not unused:
@@ -268,7 +275,9 @@ def purge(candidates):
         for g in unused:
             names.discard(g.name_full)
             bpy.data.node_groups.remove(g)
-    cones.purge_unused(images)  # a cone image the removed groups alone read
+    # By name, looked up after each purge: one removes what the next would otherwise touch (a removed image)
+    cones.purge_unused([i for i in bpy.data.images if i.name_full in images])  # what the groups alone read
+    pyramids.purge_unused([i for i in bpy.data.images if i.name_full in images])
 
 
 def height_source(height, channel, convention, invert, interpolation, extension):
@@ -279,6 +288,7 @@ def height_source(height, channel, convention, invert, interpolation, extension)
     group = ""
     image = ""
     image_uid = ""
+    chain = height if isinstance(height, height_chain.Chain) else None  # from_displacement, through nodes
     extra = {}
     node = None
     if isinstance(height, bpy.types.ShaderNodeTexImage):
@@ -296,6 +306,8 @@ def height_source(height, channel, convention, invert, interpolation, extension)
             )
         image = height.name
         image_uid = height.get(node_groups.IMAGE_UID_PROP, "")
+    elif chain is not None:
+        group = chain.group_name  # built by tagged(), in the changing phase
     elif isinstance(height, bpy.types.NodeTree):
         if height.bl_idname != "ShaderNodeTree":
             raise ParallaxError(
@@ -318,7 +330,7 @@ def height_source(height, channel, convention, invert, interpolation, extension)
         group=group,
         channel=channel,
         convention=convention,
-        invert=bool(invert),
+        invert=bool(flag("invert", invert)),
         interpolation=interpolation or "Linear",
         extension=extension or "REPEAT",
         image_uid=image_uid,
@@ -414,7 +426,11 @@ def tagged(spec, height):
     """`spec` with its image identified by the tag on the datablock `height` (an Image or Image Texture
     node), tagging the image first when it has no tag: a write, for the changing phase of apply /
     update / build_group. Image.copy() copies the tag too: of the images sharing one, the image the
-    existing groups sample keeps it and the others get new tags."""
+    existing groups sample keeps it and the others get new tags. A height chain (height_chain.Chain)
+    has its generated height group built here instead."""
+    if isinstance(height, height_chain.Chain):
+        height.ensure()
+        return spec
     if isinstance(height, bpy.types.ShaderNodeTexImage):
         height = height.image
     if not isinstance(height, bpy.types.Image) or not spec.height.image:
@@ -427,8 +443,35 @@ def tagged(spec, height):
     if not uid:
         sharing = [height]
     for image in sharing:
-        image[prop] = uuid.uuid4().hex[:16]
+        image[prop] = new_image_uid(image)
     uid = height[prop]
     if uid == spec.height.image_uid:
         return spec
     return dataclasses.replace(spec, height=dataclasses.replace(spec.height, image_uid=uid))
+
+
+def new_image_uid(image):
+    """A tag for an image that has none (or shares one with its copy): derived from what the image is
+    (its name, library, path and the bytes of its file or packed data, or a generated image's
+    settings), so exporting or applying on the same unchanged file twice gives the same tag and so
+    the same group names; a tag another image already has is never reused."""
+    h = hashlib.sha1()
+    h.update(
+        "{}\0{}\0{}\0".format(image.name, image.library.filepath if image.library else "", image.filepath).encode()
+    )
+    if image.packed_file is not None:
+        h.update(image.packed_file.data)
+    elif image.source == "GENERATED":
+        h.update("{}:{}:{}".format(tuple(image.size), image.generated_type, tuple(image.generated_color)).encode())
+    else:
+        path = bpy.path.abspath(image.filepath, library=image.library)
+        if os.path.isfile(path):
+            with open(path, "rb") as f:
+                for block in iter(lambda: f.read(1 << 20), b""):
+                    h.update(block)
+    taken = {i.get(node_groups.IMAGE_UID_PROP) for i in bpy.data.images if i != image}
+    uid, n = h.hexdigest()[:16], 1
+    while uid in taken:
+        n += 1
+        uid = hashlib.sha1("{}:{}".format(h.hexdigest(), n).encode()).hexdigest()[:16]
+    return uid

@@ -40,15 +40,17 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
+from .. import chain_numpy, max_mip, scenes
 from .. import numpy_parallax as npx
-from .. import scenes
 from .._deps import node_groups
+from . import height_chain, kinds
 from . import shadow as shadows
-from .errors import ParallaxError
+from .errors import ParallaxError, count, positive
 
 LAYERED = node_groups.LAYERED
 
 MAX_POINTS = 1024
+MAX_POINTS_LIMIT = 1 << 18  # the samples' memory and time grow with it
 REFERENCE_LAYERS = 256  # the curved reference: relief under the curved surface, converged
 REFERENCE_STEPS = 12
 FLAT_BEND = 1e-9  # |K| and |M| (per unit of Scale) below this everywhere: a flat surface
@@ -422,6 +424,47 @@ def height_field(
     return _memo(("field", key, convention, invert, interpolation, extension), field)
 
 
+def chain_field(group):
+    """chain_numpy.ChainField of a generated height-chain group (api/height_chain.py): the chain on
+    the image's interpolated samples, as the render runs it."""
+    chain, image = height_chain.chain_of(group), height_chain.chain_image(group)
+    props = chain["nodes"][[n["type"] for n in chain["nodes"]].index("ShaderNodeTexImage")]["props"]
+
+    def field():
+        w, h = image.size
+        buf = np.empty(w * h * image.channels, np.float32)
+        image.pixels.foreach_get(buf)
+        px = buf.reshape(h, w, image.channels)
+        if image.channels != 4:  # as Blender hands them to the node: grey or RGB, alpha 1
+            rgb = px[..., :1].repeat(3, axis=2) if image.channels < 3 else px[..., :3]
+            px = np.concatenate([rgb, np.ones((h, w, 1), np.float32)], axis=2)
+        return chain_numpy.ChainField(chain, px, props["interpolation"], props["extension"])
+
+    return _memo(("chain", group.get("px_key"), image_key(image)), field)
+
+
+def _chain_reason(height):
+    """Why a height-chain group cannot be predicted, or "" (also for any other height)."""
+    chain = height_chain.chain_of(height) if isinstance(height, bpy.types.NodeTree) else None
+    if chain is None:
+        return ""
+    image = height_chain.chain_image(height)
+    if image is None or 0 in tuple(image.size):
+        return "the height chain {!r} reads no image with pixels".format(height.name)
+    why = chain_numpy.unsupported(chain)
+    return "prediction does not model the height chain's {} (the render does)".format(why) if why else ""
+
+
+def _field(height, s, frame=None):
+    """The numpy height of the source `height` with the settings `s` (at the sequence frame `frame`),
+    and its cache key."""
+    if height_chain.chain_of(height) is not None:
+        field = chain_field(height)
+        return field, (height.name, height.get("px_key"), image_key(height_chain.chain_image(height)))
+    field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension, frame=frame)
+    return field, (height.name, image_key(height), frame)
+
+
 def sequence_frame(image, scene, source=None):
     """The frame file a sequence height reads at the scene's current frame: by the frame mapping of
     `source` (a HeightSource) or else of the user's Image Texture nodes showing it; None for other images."""
@@ -440,6 +483,11 @@ def sequence_frame(image, scene, source=None):
 def quick_reason(height, cameras):
     """Why no prediction can be made for `height` (the height source) and the cameras, from what costs
     nothing to check (the panel shows it), or ""."""
+    if isinstance(height, bpy.types.NodeTree) and height_chain.chain_of(height) is not None:
+        reason = _chain_reason(height)
+        if reason:
+            return reason
+        height = height_chain.chain_image(height)
     if not isinstance(height, bpy.types.Image):
         return "prediction needs a height image (node-group heights cannot be read as pixels)"
     if height.source == "MOVIE":
@@ -451,11 +499,38 @@ def quick_reason(height, cameras):
     return ""
 
 
+def _projected(material):
+    """Why nothing is predicted for a height on Object / Generated coordinates or in Box projection
+    (applied or about to be): the samples follow the mesh's UV map, not the projection's frame."""
+    from . import projection, record
+
+    if material is None or material.node_tree is None:
+        return ""
+    try:
+        if record.has_record(material):
+            found = record.load(material).get("projection") or {}
+            kind, origin = found.get("kind"), found.get("origin")
+        else:
+            found = projection.detect(material.node_tree)
+            kind, origin = (found.kind, found.origin) if found is not None else (None, None)
+    except ParallaxError:
+        return ""
+    if kind is None:
+        return ""
+    return (
+        "the prediction samples the mesh's UV map, and this height reads {} coordinates{}; compare a "
+        "render with api.use_true_displacement instead".format(origin, " in Box projection" if kind == "BOX" else "")
+    )
+
+
 def _inputs(material, s, height, cameras, scene, max_points):
     """The points the cameras see and their reference hits, or a reason string: a dict with uv, view,
     cos, frame, bend ((K, M) or None), field, exact (uv), exact_depth, inside (points the reference
     ray does not leave the curved shell at), curved (the reference is the curved one) and key."""
-    reason = quick_reason(height, cameras)
+    reason = quick_reason(height, cameras) or _projected(material)
+    if not reason and s.method == "maxmip":  # its pyramid is baked for power-of-two maps only
+        problem = max_mip.check_size(*height.size)
+        reason = "method 'maxmip' needs a power-of-two height image: " + problem if problem else ""
     if reason:
         return reason
     cameras = [c for c in cameras if c is not None and c.type == "CAMERA"]
@@ -470,18 +545,18 @@ def _inputs(material, s, height, cameras, scene, max_points):
     if all(x["bend"] is not None for x in found):
         bend = tuple(np.concatenate([x["bend"][i] for x in found]) for i in (0, 1))
     curved = bend is not None and max(float(np.max(np.abs(b), initial=0.0)) for b in bend) > FLAT_BEND
-    try:
-        frame = sequence_frame(height, scene, getattr(s, "source", None))
-    except ParallaxError as err:
-        return str(err)
-    field = height_field(height, s.channel, s.convention, s.invert, s.interpolation, s.extension, frame=frame)
+    frame = None
+    if height_chain.chain_of(height) is None:  # a chain reads a still image (height_chain refuses others)
+        try:
+            frame = sequence_frame(height, scene, getattr(s, "source", None))
+        except ParallaxError as err:
+            return str(err)
+    field, height_key = _field(height, s, frame)
     exact_key = (
         "exact",
         keys,
-        height.name,
+        height_key,
         field.values.shape,
-        image_key(height),
-        frame,
         s.channel,
         s.convention,
         s.invert,
@@ -738,6 +813,8 @@ def coverage(material, cam, scene, uv_map="", units="UV", max_points=MAX_POINTS)
 def predict_error(material, cameras=None, scene=None, max_points=MAX_POINTS):
     """The predicted UV error (a Prediction: mean, p95 in texels, n points, or the reason there is none)
     of the parallax applied on `material`, as `cameras` (default: the scene camera) see it. Reads only."""
+    cameras, scene = kinds.cameras_of(cameras), kinds.scene_of(scene)
+    max_points = count("max_points", max_points, 1, MAX_POINTS_LIMIT)
     s, height = applied(material)
     return predict(material, s, height, cameras, scene, max_points)
 
@@ -746,7 +823,9 @@ def smallest_layers_applied(material, budget, cameras=None, scene=None, max_poin
     """(layers, Prediction, met): the fewest layers (max layers when adaptive) for which the parallax
     applied on `material` has a predicted p95 error within `budget` texels for `cameras` (default: every
     camera of the scene). Reads only; api.update(material, layers=...) sets it."""
-    scene = scene or bpy.context.scene
+    budget = positive("budget", budget, 0.5)
+    cameras, scene = kinds.cameras_of(cameras), kinds.scene_of(scene)
+    max_points = count("max_points", max_points, 1, MAX_POINTS_LIMIT)
     if cameras is None:
         cameras = [o for o in scene.objects if o.type == "CAMERA"]
     s, height = applied(material)

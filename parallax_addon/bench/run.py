@@ -23,7 +23,7 @@ import time
 import bpy
 import numpy as np
 
-from .. import api, render, scenes
+from .. import api, max_mip, render, scenes
 from .. import numpy_parallax as npx
 from .._deps import node_groups
 from . import geometry, setups
@@ -61,8 +61,10 @@ QUICK_SHADOW_CONFIGS = [("secant", 8, 3), ("secant", 8, 3, "S8"), ("secant", 8, 
 # The cone method (one read of the baked cone image per step), at the read counts of bench --numpy's
 # equal-reads table.
 CONE_CONFIGS = [("cone", n, 0) for n in (12, 16, 24)]
+# The max-mip method (traversal steps + its tail's secant steps: steps + 8 reads), run when asked by label.
+MAX_MIP_CONFIGS = [("maxmip", n, 3) for n in (8, 16, 24)]
 QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3), ("pom", 16, 0, "N")]
-ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS + SHADOW_CONFIGS + CONE_CONFIGS
+ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS + SHADOW_CONFIGS + CONE_CONFIGS + MAX_MIP_CONFIGS
 SHADOW_LIT = 0.05  # shadow masks: pixels the unshadowed config lights above this fraction of its p95
 DICING = (1.0, 0.5)  # true-displacement rows, pixels; the last is the reference
 RESOLVED_TEXELS = 4.0  # micro-polygon size (texels) up to which displacement resolves a map
@@ -424,13 +426,16 @@ def run_scene(scene_def, height_name, quick, samples, repeats, eevee, log, confi
         label = config_label(method, layers, refine, flags)
         if len(loops) > 1 and method in node_groups.spec.STEPPED and "C" not in flags:
             label += " " + loop.lower()  # a run of both loops: 'pom 16 zone', 'pom 16 unroll'
+        if method == "maxmip" and max_mip.check_size(*size):  # its pyramid needs a power-of-two map
+            print(f"  {scene_def.name}  {name}  {label}: skipped, {max_mip.check_size(*size)}", flush=True)
+            continue
         setups.use_group_normal(mat, normal)
         t0 = time.perf_counter()
         api.update(
             mat,
             method=method,
             layers=layers,
-            refine_steps=refine if method in ("relief", "secant") else None,
+            refine_steps=refine if method in node_groups.spec.REFINE_COUNTED else None,
             curvature="C" in flags,
             shadow=shadow_mode_of(flags),
             shadow_steps=shadow_steps or None,

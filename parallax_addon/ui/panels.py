@@ -46,10 +46,12 @@ def draw_settings(layout, context, material):
             sub.prop(s, "max_layers", text="Max")
         else:
             col.prop(s, "layers")
-    elif s.method == "cone":  # each step one read of the cone image; it bisects by itself once inside
+    elif s.method in ("cone", "maxmip"):  # each step one read of the cone image or the max-mip atlas
         col.prop(s, "layers", text="Steps")
     if s.method in REFINED:
         col.prop(s, "refine_steps")
+    elif s.method == "maxmip":  # the secant steps of its tail
+        col.prop(s, "refine_steps", text="Tail Secant Steps")
     if s.method in STEPPED:
         col.prop(s, "loop")
         if s.loop == "ZONE" and not api.zones_supported():
@@ -69,8 +71,11 @@ def draw_settings(layout, context, material):
         box.prop(s, "height_image")
         if s.height_image is None:
             detected = properties.detect_height_image(material)
+            through = properties.chain_height(material)
             if detected is not None:
                 box.label(text="Using {}".format(detected.name), icon="INFO")
+            elif through:  # Apply traces that chain, as batch does
+                box.label(text="Using the height through {}".format(", ".join(through))[:120], icon="INFO")
             else:  # the reason api.find_height gives (ambiguous candidates, a Displacement it cannot take...)
                 box.label(text="No height image found", icon="INFO")
                 reason = api.find_height(material).reason if material.node_tree is not None else ""

@@ -223,10 +223,52 @@ def detect_height_image(material):
     if material.node_tree is None:
         return None
     found = api.find_height(material)
+    if found.through:  # the image alone is not the height: Parallax from Displacement traces the chain
+        return None
     height = found.height
     if isinstance(height, bpy.types.ShaderNodeTexImage):
         return height.image
     return height if isinstance(height, bpy.types.Image) else None
+
+
+def chain_height(material):
+    """The names of the scalar nodes (ColorRamp, Math...) the detected height goes through on its way to
+    the Displacement (or Bump) node, when the panel names no height of its own; else []. Apply then
+    takes that chain, as batch does (chain_kwargs: api.find_height's settings)."""
+    s = material.parallax
+    if s.height_source != "IMAGE" or s.height_image is not None or material.node_tree is None:
+        return []
+    return api.find_height(material).through
+
+
+FROM_DISPLACEMENT_KEEPS = (
+    "method",
+    "layers",
+    "adaptive",
+    "min_layers",
+    "max_layers",
+    "refine_steps",
+    "uv_map",
+    "shading_normal",
+    "curvature",
+)
+
+
+def from_displacement_kwargs(material):
+    """api.apply's keyword arguments for a height read from the Displacement node: the panel's trace
+    settings; height, units, scale and midlevel come from the node."""
+    s = material.parallax
+    keep = {k: v for k, v in spec_kwargs(material).items() if k in FROM_DISPLACEMENT_KEEPS}
+    return dict(keep, from_displacement=True, clip_edges=s.clip_edges, rays=s.rays)
+
+
+def chain_kwargs(material):
+    """api.apply's keyword arguments for a detected height chain: from the Displacement node, or (a
+    Bump's chain) the chain with the panel's own settings."""
+    settings = api.find_height(material).settings
+    if settings.get("from_displacement"):
+        return from_displacement_kwargs(material)
+    return dict(api_kwargs(material), **settings)
 
 
 def height_of(material):
@@ -298,6 +340,8 @@ def adopt_applied(material):
     h = a["height"]
     if h["image"]:
         s.height_source, s.height_image = "IMAGE", bpy.data.images[h["image"]]
+    elif h["group"]:  # a height through scalar nodes: its generated group (api/height_chain.py)
+        s.height_source, s.height_group = "GROUP", bpy.data.node_groups[h["group"]]
     for key in ("channel", "convention", "invert", "interpolation", "extension"):
         setattr(s, key, h[key])
     s.units, s.scale, s.reference, s.rays = a["units"], a["scale"], a["reference"], a["rays"]
@@ -328,7 +372,7 @@ def pending_changes(material):
     applied.pop("dicing_rate")  # belongs to that switch too
     applied.pop("unrouted")  # a report about the material, not a setting
     applied.pop("traced_bumps")  # a report too
-    for report in ("vector", "other_coordinates", "replaced_bumps"):  # what the trace follows and replaced
+    for report in ("vector", "other_coordinates", "replaced_bumps", "projection"):  # what the trace follows
         applied.pop(report, None)
     applied.pop("lod_distance")  # set through the API (lod_distance=), not from the panel
     applied.pop("band")  # likewise (band=, or Optimize for Scene)
