@@ -32,6 +32,7 @@ a budget for a scene's cameras).
 from ..snapshot import snapshot
 from . import cones, pyramids
 from .cones import cone_image, set_bake_limits
+from .pyramids import max_mip_image
 from .detection import HeightFound, find_height, resolve_image
 from .displacement import DICING_MODIFIER, adaptive_subdivision
 from .engine_layers import MODES as ENGINE_LAYERS
