@@ -53,7 +53,10 @@ nav:
       - EEVEE and loops: guide/eevee-loops.md
       - Skipping work (rays, distance, bands, optimize): guide/skipping-work.md
       - The cone method: guide/cone.md
+      - An exact method, max-mip: guide/max-mip.md
       - Batch over production files: guide/batch.md
+      - Hostile files and faults: guide/hostile-files.md
+      - Beyond one machine: guide/farm.md
       - The material library export: guide/library.md
       - Game engines: guide/engines.md
   - Reference:
