@@ -23,11 +23,11 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests"))
 
-import bpy  # noqa: E402,F401  (bpy before the add-on, which imports mathutils)
-from harness import Rig  # noqa: E402
+import bpy  # noqa: F401  (bpy before the add-on, which imports mathutils)
+from harness import Rig
 
-from parallax_addon import api, max_mip, relief_maps, render  # noqa: E402
-from parallax_addon import numpy_parallax as npx  # noqa: E402
+from parallax_addon import api, max_mip, relief_maps, render
+from parallax_addon import numpy_parallax as npx
 
 SCALE = 0.08
 BAR = 0.05  # texels, p95

@@ -2,7 +2,14 @@
 (outputs, report and renders), the real `dask scheduler` / `dask worker` commands with a worker killed by
 PID in the middle of a render, a file that crashes Blender every time (beside one whose height lies
 outside its folder), --dry-run and --optimize, SIGINT and the resume, the workers' checks and the usage
-errors. Renders are 32 px, 1 sample, 2-8 frames; every wait is bounded."""
+errors. Renders are 32 px, 1 sample, 2-8 frames; every wait is bounded.
+
+What is checked: `--scheduler local:2` against a plain run (report equal but for times and the tasks,
+renders within 1e-6, no temp file left); the real `dask scheduler` and two `dask worker` processes
+started and stopped by PID, the worker rendering a frame killed with SIGKILL between Cycles' write and the
+move into place (the task reruns: 2 attempts, exit 0, outputs equal); a file that kills its worker every
+time fails after `--retries 1` while the others are saved (exit 1); bad usage and an unreachable
+scheduler exit 2."""
 
 import glob
 import json

@@ -1,6 +1,9 @@
 """batch --device: the Cycles device of every render. CPU renders what the default does; a GPU kind this
 machine lacks fails each frame with the reason (exit 1) instead of falling back to the CPU unseen. The
-GPU kinds themselves are not rendered here (no GPU on this machine)."""
+GPU kinds themselves are not rendered here (no GPU on this machine).
+
+What is checked: `--device CPU` equals the default render; a missing GPU kind fails the frame with the
+reason ("no CUDA device on this machine")."""
 
 import json
 import os

@@ -1,7 +1,13 @@
 """The render-farm templates in parallax_addon/farm/: the Open Job Description template checked with
 `openjd check` and run with `openjd run` over 3 shards, and the Flamenco 3 job type compiled under Node.js
 against a stand-in of Flamenco's author API, its compiled commands then run as the batch. Neither
-Deadline Cloud nor a Flamenco Manager is run here."""
+Deadline Cloud nor a Flamenco Manager is run here.
+
+What is checked: `openjd check` and `openjd run` of the OpenJD template over 3 shards (each file saved
+once); the Flamenco job type compiled under Node against a stand-in `author` API
+(tests/flamenco_standin.js) and its commands run; the `bat pack` recipe
+(test_bat_pack_then_batch_on_a_machine_without_the_originals: a height outside the file's folder, the
+originals removed, the batch reads it from the pack)."""
 
 import json
 import os

@@ -1,6 +1,11 @@
 """Parallax on Object / Generated coordinates (Flat projection, through a Mapping) and on Box-projected
 Image Textures: the numpy mirror of Cycles' Box mapping, renders against true displacement of the
-material's own Displacement node, remove() exact, and the refusals (64 px, 1 sample)."""
+material's own Displacement node, remove() exact, and the refusals (64 px, 1 sample).
+
+What is checked: Object / Generated (Flat) and Box traces against numpy's POM of each projection, and
+the Box blend against Cycles' Box texture (1e-6); renders against the file's own Displacement as true
+displacement; `batch` with no hints (exit 0, and 1 on Window coordinates); `use_true_displacement` on
+Flat and Box projections and back; refusals with nothing changed; `remove()` exact."""
 
 import math
 

@@ -32,7 +32,6 @@ a budget for a scene's cameras).
 from ..snapshot import snapshot
 from . import cones, pyramids
 from .cones import cone_image, set_bake_limits
-from .pyramids import max_mip_image
 from .detection import HeightFound, find_height, resolve_image
 from .displacement import DICING_MODIFIER, adaptive_subdivision
 from .engine_layers import MODES as ENGINE_LAYERS
@@ -66,6 +65,7 @@ from .materials import (
 from .optimize import optimize
 from .prediction import Prediction, predict_error
 from .prediction import smallest_layers_applied as smallest_layers
+from .pyramids import max_mip_image
 from .rays import MODES as RAY_MODES
 from .record import STATE_PROP, ForeignRecord, foreign_problem, has_record
 from .shadow import strongest_sun

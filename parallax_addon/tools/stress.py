@@ -228,7 +228,7 @@ def _jittered_reads(field, step):
 
     def moved(du, dv):
         offset = np.array([du, dv], F32)
-        read = lambda uv: field((uv + offset).astype(F32))  # noqa: E731
+        read = lambda uv: field((uv + offset).astype(F32))
         if hasattr(field, "values"):  # max-mip: the same atlas (read at texel centres), the tail's reads moved
             base = max_mip.field_of(field)
             read._max_mip_field = max_mip.MaxMipField(base.atlas, read, base.w, base.h)
