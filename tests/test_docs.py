@@ -52,7 +52,9 @@ def _options():
 def test_the_parsers_are_walked():
     options = _options()
     commands = {c for c, _ in options}
-    assert {"demo", "bench", "bench-build", "batch", "library", "stress"} <= commands
+    assert {"demo", "bench", "bench-build", "batch", "library", "stress", "fuzz"} <= commands
+    assert {("batch", o) for o in ("--scheduler", "--chunk", "--retries", "--device", "--max-cone-px")} <= set(options)
+    assert ("library", "--allow-path") in options and ("library", "--max-image-mb") in options
     assert ("batch", "--shadow-steps") in options and ("library", "--no-pack") in options
     assert ("batch", "--no-invert") in options  # BooleanOptionalAction's negative form
     assert not [o for o in options if o[1] == "--copy-of"], "argparse.SUPPRESS options are internal"
