@@ -65,6 +65,7 @@ from .materials import (
 from .optimize import optimize
 from .prediction import Prediction, predict_error
 from .prediction import smallest_layers_applied as smallest_layers
+from .pyramids import max_mip_image
 from .rays import MODES as RAY_MODES
 from .record import STATE_PROP, ForeignRecord, foreign_problem, has_record
 from .shadow import strongest_sun
