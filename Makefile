@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # export's glTF checks: installed before the tests so that they run, never skip (needs node and npm).
 VALIDATOR := $(PY) tests/engine_checks.py install-validator
 
-.PHONY: demo test test-fast test-lts lint stress bench bench-quick bench-numpy bench-build package test-matrix assets clean
+.PHONY: demo test test-fast test-lts lint docs stress bench bench-quick bench-numpy bench-build package test-matrix assets clean
 
 $(STAMP): requirements.txt
 	$(PYTHON) -m venv $(VENV)
@@ -23,10 +23,16 @@ test: $(STAMP)
 	$(VALIDATOR)
 	$(PY) -m pytest -q
 
-# ruff: lint and format check (CI runs it after the tests)
+# The manual (MkDocs, docs/ -> out/site/): --strict, so a broken link or reference fails the build.
+# The CLI reference is generated from the argparse parsers (docs/hooks/cli_reference.py).
+docs: $(STAMP)
+	$(PY) -m mkdocs build --strict --quiet
+
+# ruff: lint and format check (CI runs it first)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy  # the bpy-free core: files and settings in pyproject.toml's [tool.mypy]
 
 test-fast: $(STAMP)
 	$(VALIDATOR)

@@ -22,7 +22,15 @@ conservative: p95 0.11 there, same reads, but slower where relaxed cones were ri
 5.5 at 24 reads). Figures and the variants that lost: scripts/cone_guard_study.py.
 """
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
+
+if TYPE_CHECKING:  # numpy_parallax imports this module's trace lazily, and this one its helpers
+    from .numpy_parallax import Result
+
+Array = np.ndarray
 
 F32 = np.float32
 MAX_RATIO = 0.1  # UV per unit depth: at 20 degrees and 0.04 UV of relief a capped step still halves the gap
@@ -40,19 +48,19 @@ class Cancelled(Exception):
     """The bake's progress callback asked it to stop."""
 
 
-def parent(dx, dy):
+def parent(dx: int, dy: int) -> tuple[int, int]:
     """The previous texel of the digital line from (0, 0) to (dx, dy): its rounded (k-1)/k point, k the
     Chebyshev length. Rounds half away from zero so that the chain is symmetric under sign flips."""
     k = max(abs(dx), abs(dy))
 
-    def r(a):
+    def r(a: int) -> int:
         q = abs(a) * (k - 1)
         return int(np.sign(a)) * ((2 * q + k) // (2 * k))
 
     return r(dx), r(dy)
 
 
-def chain(dx, dy):
+def chain(dx: int, dy: int) -> list[tuple[int, int]]:
     """The texels strictly between (0, 0) and (dx, dy) on the digital line, nearest to the far end first."""
     out = []
     p = parent(dx, dy)
@@ -62,7 +70,7 @@ def chain(dx, dy):
     return out
 
 
-def _ring(k):
+def _ring(k: int) -> list[tuple[int, int]]:
     """The offsets at Chebyshev distance k (k >= 1)."""
     r = np.arange(-k, k + 1)
     top = [(x, k) for x in r] + [(x, -k) for x in r]
@@ -71,8 +79,14 @@ def _ring(k):
 
 
 def relaxed_cone_map(
-    depth, max_ratio=MAX_RATIO, guard=True, exact_radius=None, tile=1 << 12, progress=None, strict=False
-):
+    depth: Array,
+    max_ratio: float = MAX_RATIO,
+    guard: bool = True,
+    exact_radius: int | None = None,
+    tile: int = 1 << 12,
+    progress: Callable[[float], Any] | None = None,
+    strict: bool = False,
+) -> Array:
     """Cone ratios (H, W) float32 of a depth map (H, W) in [0, 1].
 
     strict: the conservative cone instead (every shallower texel constrains it, hidden or not), which holds
@@ -111,10 +125,11 @@ def relaxed_cone_map(
     return guard_min(cone) if guard else cone
 
 
-def _ring_table(rings, w, h):
+def _ring_table(rings: int, w: int, h: int) -> list[tuple[Array, Array, Array, Array | None]]:
     """Per ring k = 1..rings: offsets (dx, dy), their UV distances and the index of each one's parent in
     the ring before (None for k = 1: nothing lies between a texel and its neighbours)."""
-    table, before = [], None
+    table: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]] = []
+    before: dict[tuple[int, int], int] | None = None
     for k in range(1, rings + 1):
         offsets = _ring(k)
         dx = np.array([o[0] for o in offsets])
@@ -126,7 +141,9 @@ def _ring_table(rings, w, h):
     return table
 
 
-def _bake_tile(pad, pw, base, d_s, table, n, cap, strict=False):
+def _bake_tile(
+    pad: Array, pw: int, base: Array, d_s: Array, table: list, n: int, cap: float | np.floating, strict: bool = False
+) -> Array:
     best = np.full(d_s.shape, cap, F32)
     live = np.arange(d_s.size)  # texels still open, indices into this tile
     horizon = None  # (ring offsets, live texels): the smallest d_m / |m| along each offset's chain
@@ -152,7 +169,7 @@ def _bake_tile(pad, pw, base, d_s, table, n, cap, strict=False):
     return best
 
 
-def _narrow(best, live, d_s, d_e, dist, hidden):
+def _narrow(best: Array, live: Array, d_s: Array, d_e: Array, dist: Array, hidden: Array) -> None:
     """best[live] narrowed by the ring's offsets: the gap d_s - d_e where e is hidden and shallower, else
     0, whose ratio dist / 0 is inf (d_e is overwritten)."""
     gap = np.subtract(d_s[live], d_e, out=d_e)
@@ -163,7 +180,7 @@ def _narrow(best, live, d_s, d_e, dist, hidden):
     best[live] = np.minimum(best[live], ratio.min(axis=0))
 
 
-def far_bound(depth, first, rings, cap):
+def far_bound(depth: Array, first: int, rings: int, cap: float | np.floating) -> Array:
     """A lower bound on every cone constraint from rings first+1..rings: a texel e on ring k is at least
     k / max(W, H) UV away and no shallower than the shallowest texel within k (a square minimum filter),
     so its ratio |e| / (d_s - d_e) is at least k / max(W, H) / (d_s - that minimum); hidden or not.
@@ -182,12 +199,12 @@ def far_bound(depth, first, rings, cap):
     return out
 
 
-def _min3x3(a):
+def _min3x3(a: Array) -> Array:
     a = np.minimum(np.minimum(a, np.roll(a, 1, axis=0)), np.roll(a, -1, axis=0))
     return np.minimum(np.minimum(a, np.roll(a, 1, axis=1)), np.roll(a, -1, axis=1))
 
 
-def guard_min(cone):
+def guard_min(cone: Array) -> Array:
     """Each texel's cone as the minimum over its 3x3 neighbourhood (wrapping), against bilinear widening."""
     out = cone.copy()
     for dy in (-1, 0, 1):
@@ -196,7 +213,9 @@ def guard_min(cone):
     return out
 
 
-def relaxed_cone_map_brute(depth, max_ratio=MAX_RATIO, guard=True, strict=False):
+def relaxed_cone_map_brute(
+    depth: Array, max_ratio: float = MAX_RATIO, guard: bool = True, strict: bool = False
+) -> Array:
     """The same cone map pair by pair (every texel against every other, each chain walked): the reference
     for small images."""
     depth = np.asarray(depth, F32)
@@ -231,7 +250,14 @@ class ConeField:
     `cell` (the guard's cell-minimum channel, cell_channel) the same fetch also gives a lower bound of the
     shallowest depth over the cell_size-texel cell holding the point."""
 
-    def __init__(self, depth, cone, interpolation="Linear", cell=None, cell_size=None):
+    def __init__(
+        self,
+        depth: Array,
+        cone: Array,
+        interpolation: str = "Linear",
+        cell: Array | None = None,
+        cell_size: int | None = None,
+    ) -> None:
         self.depth = np.ascontiguousarray(depth, F32)
         self.cone = np.ascontiguousarray(cone, F32)
         self.interpolation = interpolation
@@ -239,11 +265,11 @@ class ConeField:
         self.cell_size = GUARD_CELL if cell_size is None else int(cell_size)
 
     @property
-    def size(self):
+    def size(self) -> Array:
         h, w = self.depth.shape
         return np.array([w, h], dtype=np.float64)
 
-    def __call__(self, uv):
+    def __call__(self, uv: Array) -> tuple[Array, Array]:
         """(depth, cone) at uv (N, 2)."""
         from .numpy_parallax import sample_image
 
@@ -252,14 +278,14 @@ class ConeField:
             sample_image(self.cone, uv, self.interpolation, "REPEAT"),
         )
 
-    def cell_min(self, uv):
+    def cell_min(self, uv: Array) -> Array:
         """The cell channel at uv (N,): the same fetch's fourth channel."""
         from .numpy_parallax import sample_image
 
         return sample_image(self.cell, uv, self.interpolation, "REPEAT")
 
 
-def cell_minimum(depth, size=None):
+def cell_minimum(depth: Array, size: int | None = None) -> Array:
     """(H / S, W / S): the shallowest depth of the bilinear surface over each S-texel cell of patches
     (its (S + 1)^2 corner samples), as max_mip.bake's level of that cell size."""
     size = GUARD_CELL if size is None else int(size)
@@ -272,7 +298,7 @@ def cell_minimum(depth, size=None):
     return corner.reshape(h // size, size, w // size, size).min(axis=(1, 3)).astype(F32)
 
 
-def cell_channel(depth, size=None):
+def cell_channel(depth: Array, size: int | None = None) -> Array:
     """Per texel, the smallest cell minimum its bilinear footprint can reach: texel i is read by points
     x in (i - 1, i + 1) (x = u W - 0.5, texel i's centre at x = i), so the cell minimum of the cell holding
     x = i, min-filtered over 3x3 texels. A bilinear read of it at any point is a convex blend of values
@@ -283,7 +309,7 @@ def cell_channel(depth, size=None):
     return guard_min(np.repeat(np.repeat(level, size, 0), size, 1)[:h, :w])
 
 
-def field_of(heights, guard=False):
+def field_of(heights: Any, guard: bool = False) -> ConeField:
     """The ConeField of a numpy_parallax.HeightField (its depth at texel centres and their cone map, as
     api.cone_image bakes them), baked once per field and kept on it. guard: the safe cone method's field
     instead (strict cones and the cell-minimum channel)."""
@@ -303,7 +329,7 @@ def field_of(heights, guard=False):
     return cached
 
 
-def cone_trace(uv, view, field, scale, reads, reference=0.0):
+def cone_trace(uv: Any, view: Any, field: ConeField, scale: Any, reads: int, reference: Any = 0.0) -> "Result":
     """The cone method: `reads` fetches of a ConeField (each gives depth and cone ratio). Until a fetch
     lands inside the solid (t >= depth) each one steps to the edge of the fetched texel's cone,
     dt = c (d - t) / (|P| + c); after that each fetch halves the bracket [last above, first inside], and
@@ -348,23 +374,23 @@ def cone_trace(uv, view, field, scale, reads, reference=0.0):
     return Result((neg_p * t_f[:, None] + start).astype(F32), t_f, int(reads))
 
 
-def _cell_ray(start, p, w, h, size):
+def _cell_ray(start: Array, p: Array, w: int, h: int, size: int) -> tuple[Array, ...]:
     """(S0X, S0Y, DX, DY, UX, UY) in cell units: the ray's start in texel coordinates x = u W - 0.5 over
     the cell size, its travel per unit depth (each component's magnitude at least MIN_STEP, as max_mip's)
     and whether it moves up each axis (1 / 0)."""
-    f, size = F32, F32(size)
+    f, cell = F32, F32(size)
     out, ups = [], []
     for k, n in ((0, w), (1, h)):
-        out.append(((start[:, k] * f(n) - f(0.5)) / size).astype(f))
+        out.append(((start[:, k] * f(n) - f(0.5)) / cell).astype(f))
     for k, n in ((0, w), (1, h)):
-        d = (p[:, k] * f(-n) / size).astype(f)
+        d = (p[:, k] * f(-n) / cell).astype(f)
         up = (d >= 0).astype(f)
-        out.append((np.maximum(np.abs(d), MIN_STEP / size) * (up * f(2.0) - f(1.0))).astype(f))
+        out.append((np.maximum(np.abs(d), MIN_STEP / cell) * (up * f(2.0) - f(1.0))).astype(f))
         ups.append(up)
     return (*out, *ups)
 
 
-def _cell_clear(cells, t, m):
+def _cell_clear(cells: tuple[Array, ...], t: Array, m: Array) -> Array:
     """The depth the ray is known clear of the surface to, from t: the exit of the cell holding its point
     if it leaves above the cell minimum m, else m (never less than t)."""
     s0x, s0y, dx, dy, ux, uy = cells
@@ -374,8 +400,13 @@ def _cell_clear(cells, t, m):
 
 
 def bake(
-    field_values, convention="HEIGHT", invert=False, max_ratio=MAX_RATIO, exact_radius=EXACT_RADIUS, progress=None
-):
+    field_values: Any,
+    convention: str = "HEIGHT",
+    invert: bool = False,
+    max_ratio: float = MAX_RATIO,
+    exact_radius: int | None = EXACT_RADIUS,
+    progress: Callable[[float], Any] | None = None,
+) -> tuple[Array, Array]:
     """(depth, cone) of a stored height channel (H, W): depth as HeightField reads it at texel centres.
     exact_radius: see relaxed_cone_map (None: the exact map at any size); progress: as there."""
     values = np.asarray(field_values, F32)
@@ -385,8 +416,13 @@ def bake(
 
 
 def bake_guarded(
-    field_values, convention="HEIGHT", invert=False, max_ratio=MAX_RATIO, exact_radius=EXACT_RADIUS, progress=None
-):
+    field_values: Any,
+    convention: str = "HEIGHT",
+    invert: bool = False,
+    max_ratio: float = MAX_RATIO,
+    exact_radius: int | None = EXACT_RADIUS,
+    progress: Callable[[float], Any] | None = None,
+) -> tuple[Array, Array, Array]:
     """(depth, strict cone, cell channel) of a stored height channel: the safe cone method's three channels
     (an RGBA image would hold them as R, G, B, read in one fetch). Needs sides that are multiples of
     GUARD_CELL px."""
