@@ -14,12 +14,15 @@ The cap bounds the search: a texel r UV away constrains a ratio of at least r / 
 closer than max_ratio matter. Then each cone is replaced by the minimum over its 3x3 neighbourhood, so that
 bilinear filtering of the cone channel never widens a cone (the study's guard).
 
-Relaxed cones step over ridges one texel wide (the hidden test samples texel centres, not the bilinear
-tent between them): on relief_maps.thin_ridges, 20 degrees, 0.08 UV, 24 reads, p95 34 texels against the
-exact hit. The safe variant (field_of(guard=True), bake_guarded) takes strict cones (strict=True: every
-shallower texel constrains) and a max-mip skip inside 4-texel cells, whichever steps further; both are
-conservative: p95 0.11 there, same reads, but slower where relaxed cones were right (bricks p99 0.05 ->
-5.5 at 24 reads). Figures and the variants that lost: scripts/cone_guard_study.py.
+Relaxed cones step over ridges one texel wide: on relief_maps.thin_ridges, 20 degrees, 0.08 UV, 24 reads,
+p95 34 texels against the exact hit. The failing rays start beside a ridge and hit it within a few texels;
+a ridge texel is the first contact of the segment from the top point above s, never hidden, so it never
+narrows s's cone, and the step enters and leaves the ridge (two-texel ridges hide their second texel and
+trace fine; sampling the chain at its 3x3 minimum does not help: measured, not kept). The safe variant
+(field_of(guard=True), bake_guarded) takes strict cones (strict=True: every shallower texel constrains)
+and a max-mip skip inside 4-texel cells, whichever steps further; both are conservative: p95 0.11
+there, same reads, but slower where relaxed cones were right (bricks p99 0.05 -> 5.5 at 24 reads).
+Figures and the variants that lost: scripts/cone_guard_study.py.
 """
 
 from collections.abc import Callable

@@ -32,9 +32,11 @@ Measured (this script, 2048 rays, seed 7; mean/p95/p99 texels; reads = fetches, 
 | sine | 32 | 0.10/0.00/0.18 | 0.27/0.01/12.4 | 0.27/0.01/12.4 | 0.89/8.44/18.1 | 0.75/5.82/17.3 |
 (fbm8 follows fbm6; capped 2 equals relaxed except on boxes, p99 28.6 -> 3.4 at 32, and does not help
 thin_ridges.) What it found:
-- Relaxed cones step over one-texel ridges (thin_ridges; two-texel ridges are fine, p95 0.000): the
-  bake's hidden test samples the segment at texel centres and never sees the bilinear tent of a ridge one
-  texel wide. The bundled bricks read as ridges are not thin enough to show it in numpy (p95 0.005).
+- Relaxed cones step over one-texel ridges (thin_ridges; two-texel ridges are fine, p95 0.000): the rays
+  that fail start beside a ridge and hit it at t 0.02-0.14; a ridge texel is the first contact of the
+  bake's segment, never hidden, so it never narrows the cone, and one step enters and leaves the ridge.
+  Taking the chain's 3x3 minimum in the hidden test, or baking at 2x, does not fix it (measured). The
+  bundled bricks read as ridges are not thin enough to show it in numpy (p95 0.005 at 24 reads).
 - Bounding the relaxed step by the pyramid (pyramid, lazy) is the worst of both: every pull-back spends
   a read and lands where a strict step would, so it converges slower than strict cones alone.
 - Safe = strict cone step or the in-cell max-mip skip, whichever is longer: conservative (no step
