@@ -3,6 +3,8 @@
 Every function validates all of its input before it changes anything. Reads (settings, parallax_node)
 change nothing; stale groups are upgraded by the first write (and on file load, by the add-on)."""
 
+import dataclasses
+
 import bpy
 
 from .._deps import node_groups
@@ -24,7 +26,8 @@ from . import (
 from . import engine_layers as per_engine_layers  # the parameter is called engine_layers
 from . import rays as ray_switch  # the parameter is called rays
 from . import shadow as shadows
-from .errors import ParallaxError, depth_scale, flag, reference_plane, softness, text
+from .errors import ParallaxError, flag, text
+from .options import KEEP, Options
 
 NODE_NAME = "Parallax"
 
@@ -96,6 +99,9 @@ def apply(
     tree = record.editable_tree(material)
     clip_edges, from_displacement = flag("clip_edges", clip_edges), flag("from_displacement", from_displacement)
     uv_map, method = text("uv_map", uv_map, "UVMap"), text("method", method, "pom")
+    given = Options(scale=scale, reference=reference, midlevel=midlevel, clip_edges=clip_edges, uv_map=uv_map)
+    given = dataclasses.replace(given, rays=rays, lod_distance=lod_distance, engine_layers=engine_layers, bumps=bumps)
+    given = dataclasses.replace(given, shadow_softness=shadow_softness, light=light)
     if record.has_record(material):
         raise ParallaxError(
             "material {!r} already has parallax; use api.update() to change it or api.remove() first".format(
@@ -106,39 +112,84 @@ def apply(
     # Bumps of the height give way to the relief's normal as below, unless bumps="KEEP").
     projected = _projection_layout(tree, from_displacement, height)
     if projected is not None:
-        bump_nodes.check_mode(bumps)
-        if not from_displacement:
-            options.update(scale=scale, midlevel=midlevel, units=None if units == "UV" else units)
-        given = dict(rays=rays, engine_layers=engine_layers, lod_distance=lod_distance, clip_edges=clip_edges)
-        given.update(uv_map=uv_map, shadow_softness=shadow_softness, light=light, reference=reference)
-        return projection.apply(material, projected, method, layers, bumps=bumps, **given, **options)
+        return _apply_projected(material, projected, method, layers, units, from_displacement, given, options)
     displacement_link = None
     if from_displacement:
-        taken, displacement_link = reading.from_displacement(tree)
-        clash = sorted(k for k in taken if k in options or (k == "height" and height is not None))
-        if clash:
-            raise ParallaxError(
-                "from_displacement=True sets {} from the Displacement node; "
-                "drop them from the call or leave from_displacement off".format(", ".join(clash))
-            )
-        height = taken.pop("height")
-        scale, midlevel, units, reference = taken.pop("scale"), taken.pop("midlevel"), taken.pop("units"), None
-        options.update(taken)
-        # The Displacement shaded the relief (Bump Only, Blender's default, or Both): keep a look of it.
-        if material.displacement_method in ("BUMP", "BOTH") and options.get("shading_normal") is None:
-            options["shading_normal"] = True
+        height, units, given, displacement_link = _take_displacement(material, tree, height, given, options)
     else:
         _check_chain_kept(tree, height)
-    scale = depth_scale(scale)
-    reference = reference_plane(reference, midlevel, 0.0)
+    plan = _plan(material, tree, height, method, layers, units, given.depth(0.0), options, displacement_link)
+    return _insert(material, tree, plan)
+
+
+@dataclasses.dataclass
+class _Plan:
+    """What apply() validated, for _insert() to carry out."""
+
+    opts: Options
+    spec: object  # node_groups.GroupSpec
+    height: object
+    point: object  # layout.trace_point's
+    keep_flat: list
+    replaced: list  # the Bumps that give way: [(name, has_base)]
+    sun: object
+    output: object  # the Surface output clip_edges mixes, or None
+    unrouted: list
+    displacement_link: object
+
+
+def _apply_projected(material, projected, method, layers, units, from_displacement, given, options):
+    bump_nodes.check_mode(given.bumps)
+    if not from_displacement:
+        options.update(scale=given.scale, midlevel=given.midlevel, units=None if units == "UV" else units)
+    keys = ("rays", "engine_layers", "lod_distance", "clip_edges", "uv_map", "shadow_softness", "light", "reference")
+    passed = {k: getattr(given, k) for k in keys}  # projection.apply validates them for its traces
+    return projection.apply(material, projected, method, layers, bumps=given.bumps, **passed, **options)
+
+
+def _take_displacement(material, tree, height, given, options):
+    """from_displacement=True: the Displacement node's height, units, scale and midlevel (and its other
+    settings into `options`); returns (height, units, given, the link to unlink from the output)."""
+    taken, link = reading.from_displacement(tree)
+    clash = sorted(k for k in taken if k in options or (k == "height" and height is not None))
+    if clash:
+        raise ParallaxError(
+            "from_displacement=True sets {} from the Displacement node; "
+            "drop them from the call or leave from_displacement off".format(", ".join(clash))
+        )
+    height, units = taken.pop("height"), taken.pop("units")
+    given = dataclasses.replace(given, scale=taken.pop("scale"), midlevel=taken.pop("midlevel"), reference=None)
+    options.update(taken)
+    # The Displacement shaded the relief (Bump Only, Blender's default, or Both): keep a look of it.
+    if material.displacement_method in ("BUMP", "BOTH") and options.get("shading_normal") is None:
+        options["shading_normal"] = True
+    return height, units, given, link
+
+
+def _plan(material, tree, height, method, layers, units, opts, options, displacement_link):
+    """Every check apply() makes on the tree before it changes anything."""
     texture = _height_texture(tree, height)
     keep_flat = [texture] if displacement_link is not None and texture is not None else []
-    point = layout.trace_point(tree, texture, uv_map, keep_flat)
+    point = layout.trace_point(tree, texture, opts.uv_map, keep_flat)
     layout.check_units(point, units)
     uv_map = point.coords.uv_map or None
     consumers.check_uv_map(material, uv_map)
-    bump_nodes.check_mode(bumps)
-    replaced = bump_nodes.height_bumps(tree, _image_of(height)) if bumps == "REPLACE" else []
+    opts = dataclasses.replace(opts, uv_map=uv_map).checked()
+    replaced = _replaced_bumps(tree, height, opts.bumps, options)
+    spec = groups.make_spec(method, layers, height, uv_map=uv_map, units=units, **options)
+    sun = _check_shadow(material, tree, spec.shadow, opts.light) if spec.shadow else None
+    output = clip.surface_output(tree) if opts.clip_edges else None
+    unrouted = consumers.inside_groups(tree)
+    readers = [n for n, _ in point.readers]
+    ray_switch.check_can_twin(tree, readers, opts.rays, opts.lod_distance)
+    per_engine_layers.check(tree, spec, opts.engine_layers, readers)
+    return _Plan(opts, spec, height, point, keep_flat, replaced, sun, output, unrouted, displacement_link)
+
+
+def _replaced_bumps(tree, height, mode, options):
+    """The Bumps of the height that give way (bumps="REPLACE"); one with no normal below it turns
+    shading_normal on in `options`."""
+    replaced = bump_nodes.height_bumps(tree, _image_of(height)) if mode == "REPLACE" else []
     if any(not has_base for _name, has_base in replaced):
         if options.get("shading_normal") is False:
             raise ParallaxError(
@@ -148,24 +199,43 @@ def apply(
         options["shading_normal"] = True
     if options.get("shading_normal") is None:
         options.pop("shading_normal", None)
-    spec = groups.make_spec(method, layers, height, uv_map=uv_map, units=units, **options)
-    shadow_softness = softness(shadow_softness)
-    sun = _check_shadow(material, tree, spec.shadow, light) if spec.shadow else None
-    found = point.readers
-    output = clip.surface_output(tree) if clip_edges else None
-    unrouted = consumers.inside_groups(tree)
-    lod_distance = ray_switch.check_lod(lod_distance)
-    ray_switch.check_can_twin(tree, [n for n, _ in found], ray_switch.check_mode(rays), lod_distance)
-    per_engine_layers.check(tree, spec, engine_layers, [n for n, _ in found])
-    groups.upgrade_groups()
-    group = groups.build(groups.tagged(spec, height))
+    return replaced
 
-    # From here on nothing can fail on bad input: record every change for remove().
+
+def _insert(material, tree, plan):
+    """Carry out a validated apply(): nothing here can fail on bad input; every change is recorded."""
+    groups.upgrade_groups()
+    group = groups.build(groups.tagged(plan.spec, plan.height))
     added, rewired = [], []
+    node, untraced = _add_group_node(tree, group, plan, added)
+    _reroute(tree, node, untraced, plan, rewired)
+    if plan.displacement_link is not None:
+        link = plan.displacement_link
+        rewired.append(record.link_record(link.to_socket, link.from_socket))
+        tree.links.remove(link)
+    clipped = clip.add(tree, plan.output, node, rewired) if plan.output is not None else []
+    added += clipped
+    state = {"nodes": added, "links": rewired, "node": node.name, "uv_map": plan.opts.uv_map or "", "clip": clipped}
+    state["unrouted"] = plan.unrouted
+    point = plan.point
+    if point.socket is not None:
+        state["vector"] = [point.socket.node.name, point.socket.identifier, layout.describe(point)]
+    if point.unrouted:
+        state["other_coordinates"] = point.unrouted
+    if clipped:
+        state["clip_link"] = rewired[-1]  # the Surface link clip.add recorded last
+    _add_features(tree, node, state, plan)
+    record.save(material, state)
+    return node
+
+
+def _add_group_node(tree, group, plan, added):
+    """The group node, left of the textures it feeds, reading the untraced coordinates; returns it and them."""
+    found, point = plan.point.readers, plan.point
     x = min((n.location.x for n, _ in found), default=0.0) - 400
     y = max((n.location.y for n, _ in found), default=0.0)
     if point.socket is None:  # the plain UV: the group reads a source node of its own
-        source = _uv_source(tree, uv_map)
+        source = _uv_source(tree, plan.opts.uv_map)
         source.name = source.label = "Parallax UV"
         source.location = (x - 220, y)
         added.append(source.name)
@@ -181,46 +251,36 @@ def apply(
     node.width = 200
     added.append(node.name)
     tree.links.new(untraced, node.inputs["UV"])
-    node.inputs["Scale"].default_value = scale
-    node.inputs["Reference"].default_value = reference
+    node.inputs["Scale"].default_value = plan.opts.scale
+    node.inputs["Reference"].default_value = plan.opts.reference
+    return node, untraced
 
-    for _consumer, socket in found:
+
+def _reroute(tree, node, untraced, plan, rewired):
+    """Every reader of the flat coordinates reads the traced UV; the height textures kept flat do not."""
+    for _consumer, socket in plan.point.readers:
         old = socket.links[0].from_socket if socket.is_linked else None
         rewired.append(record.link_record(socket, old))
         tree.links.new(node.outputs["UV"], socket)
-    for texture in keep_flat:  # through a Reroute the textures share, it would now read the traced UV
+    for texture in plan.keep_flat:  # through a Reroute the textures share, it would now read the traced UV
         vector = texture.inputs["Vector"]
         if vector.is_linked and vector.links[0].from_socket != untraced:
             rewired.append(record.link_record(vector, vector.links[0].from_socket))
             tree.links.new(untraced, vector)
 
-    if displacement_link is not None:
-        rewired.append(record.link_record(displacement_link.to_socket, displacement_link.from_socket))
-        tree.links.remove(displacement_link)
-    clipped = []
-    if output is not None:
-        clipped = clip.add(tree, output, node, rewired)
-        added += clipped
 
-    state = {"nodes": added, "links": rewired, "node": node.name, "uv_map": uv_map or "", "clip": clipped}
-    state["unrouted"] = unrouted
-    if point.socket is not None:
-        state["vector"] = [point.socket.node.name, point.socket.identifier, layout.describe(point)]
-    if point.unrouted:
-        state["other_coordinates"] = point.unrouted
-    if clipped:
-        state["clip_link"] = rewired[-1]  # the Surface link clip.add recorded last
-    if spec.shading_normal:
-        state["normal"] = normals.wire(tree, node, rewired)
-    if replaced:
-        state["bumps"] = {"names": [n for n, _ in replaced], "links": bump_nodes.replace(tree, node, replaced, rewired)}
-    if sun is not None:
-        _add_shadow(tree, node, state, light, sun, shadow_softness)
+def _add_features(tree, node, state, plan):
+    """One step per feature, in the order their records need."""
+    if plan.spec.shading_normal:
+        state["normal"] = normals.wire(tree, node, state["links"])
+    if plan.replaced:
+        names = [n for n, _ in plan.replaced]
+        state["bumps"] = {"names": names, "links": bump_nodes.replace(tree, node, plan.replaced, state["links"])}
+    if plan.sun is not None:
+        _add_shadow(tree, node, state, plan.opts.light, plan.sun, plan.opts.shadow_softness)
     # before the flat copy: EEVEE's copy is of the traced network
-    per_engine_layers.add(tree, node, state, engine_layers)
-    ray_switch.add(tree, node, state, rays, lod_distance)
-    record.save(material, state)
-    return node
+    per_engine_layers.add(tree, node, state, plan.opts.engine_layers)
+    ray_switch.add(tree, node, state, plan.opts.rays, plan.opts.lod_distance)
 
 
 def remove(material):
@@ -334,68 +394,23 @@ def update(
     tree = material.node_tree
     state = record.load(material)
     record.sync_node_name(state, node)
-    if scale is not None:
-        scale = depth_scale(scale)
-    reference = reference_plane(reference, midlevel, None)
+    given = Options(scale=scale, reference=reference, midlevel=midlevel, clip_edges=clip_edges, uv_map=uv_map)
+    given = dataclasses.replace(given, rays=rays, lod_distance=lod_distance, band=band, engine_layers=engine_layers)
+    given = dataclasses.replace(given, shadow_softness=shadow_softness, light=light).depth(None, keep=True)
     if state.get("projection"):  # projection branch: every trace takes the change, or it is refused
-        asked = dict(changes, clip_edges=clip_edges, uv_map=uv_map, rays=rays, engine_layers=engine_layers)
-        asked.update(lod_distance=None if lod_distance is ... else lod_distance, shadow_softness=shadow_softness)
-        asked.update(band=None if band is ... else band, light=light)
-        projection.check_update(state, asked, node_groups.spec_of(node.node_tree).units)
-        changes.pop("shading_normal", None)  # as applied (check_update refuses a change)
-        new, height = merged_spec(node, state, changes) if changes else (None, None)
-        group = None
-        if new is not None:
-            spec = groups.tagged(new, height)
-            group = node_groups.find(spec) or groups.build(spec)
-        old = groups.used_groups([node.node_tree]) if group is not None else []
-        projection.sync(material, state, scale, reference, group)
-        groups.purge(old)
-        return node
-    if uv_map is not None:
-        if state.get("vector") and uv_map != state.get("uv_map", ""):
-            raise ParallaxError(
-                "the trace of {!r} follows {}; its UV map comes from there: change the UV Map node, or "
-                "api.remove() and apply again".format(material.name, state["vector"][2])
-            )
-        consumers.check_uv_map(material, uv_map)
-        changes["uv_map"] = uv_map
-    rays = ray_switch.mode(state) if rays is None else ray_switch.check_mode(rays)
+        return _update_projected(material, node, state, given, changes)
+    _check_uv_change(material, state, given.uv_map, changes)
+    opts = given.over(state).checked()
     readers = [link.to_node for sock in node.outputs for link in sock.links]
-    lod_distance = ray_switch.lod(state) if lod_distance is ... else ray_switch.check_lod(lod_distance)
-    band = ray_switch.check_band(ray_switch.band(state) if band is ... else band, lod_distance)
-    ray_switch.check_can_twin(tree, readers, rays, lod_distance, band)
-    output = clip.surface_output(tree) if clip_edges and not state.get("clip") else None
-    # A group recorded by image name only is re-keyed by the image's tag on this write (as a changed
-    # setting would be), so that true displacement and later calls read the image it samples.
-    legacy = groups.is_untagged(node.node_tree)
-    new, height = merged_spec(node, state, changes) if changes or legacy else (None, None)
-    if new is not None and state.get("displacement") and new.units == "UV":
-        raise ParallaxError(
-            "true displacement is on and needs physical units; turn it off first "
-            "(api.use_true_displacement(material, False)) or keep units OBJECT/WORLD"
-        )
-
-    engine_layers = (
-        per_engine_layers.mode(state) if engine_layers is None else per_engine_layers.check_mode(engine_layers)
-    )
-    per_engine_layers.check(tree, new or node_groups.spec_of(node.node_tree), engine_layers, readers, state)
+    ray_switch.check_can_twin(tree, readers, opts.rays, opts.lod_distance, opts.band)
+    output = clip.surface_output(tree) if opts.clip_edges and not state.get("clip") else None
+    new, height = _changed_spec(node, state, changes)
+    current = new or node_groups.spec_of(node.node_tree)
+    per_engine_layers.check(tree, current, opts.engine_layers, readers, state)
     if state.get("displacement") and new is None:  # the path is rebuilt from the current source
         displacement.check_height_exists(material, node.node_tree)
-    shadow_softness = softness(shadow_softness)
-    mode = (new or node_groups.spec_of(node.node_tree)).shadow
-    if (shadow_softness is not None or light is not None) and not mode:
-        raise ParallaxError("shadow_softness and light need shadow; pass shadow='HARD' or 'SOFT' too")
-    light_name = (state.get("shadow") or {}).get("light", "") if light is None else None
-    if mode and (light is not None or state.get("shadow") is None):  # a new Sun, or the shadow turns on
-        sun = _check_shadow(material, tree, mode, light, light_name)
-    else:  # other changes keep the Light input current where its Sun still exists
-        sun = shadows.sun_of(light_name, bpy.context.scene) if mode else None
-
-    band_spec = None
-    if band is not None:  # the node's settings (and any changed here) with the band's method and layers
-        band_changes = {k: band[k] for k in ("method", "layers", "refine_steps")}
-        band_spec = merged_spec(node, state, {**changes, **band_changes, "adaptive": False})
+    sun = _updated_sun(material, tree, state, current.shadow, opts)
+    band_spec = _band_spec(node, state, changes, opts.band)
 
     # Validated; now change things. The flat copy comes out first and is rebuilt last, from the
     # network as the other changes leave it; so does EEVEE's.
@@ -406,52 +421,134 @@ def update(
     displaced = state.get("displacement")
     if displaced:
         displacement.switch_off(material, tree, state)
+    _rebuild_group(tree, node, state, None if new is None else groups.tagged(new, height))
+    _update_shadow(tree, node, state, sun, opts)
+    _update_values(tree, node, state, opts, output)
+    if displaced:
+        displacement.switch_on(material, tree, node, state, displaced.get("dicing_rate"))
+    per_engine_layers.add(tree, node, state, opts.engine_layers)
+    ray_switch.add(tree, node, state, opts.rays, opts.lod_distance, opts.band, _band_group(band_spec))
+    groups.purge(dropped)
+    record.save(material, state)
+    return node
+
+
+def _update_projected(material, node, state, given, changes):
+    """update() of a projection: every trace takes the change, or it is refused (projection.check_update)."""
+    asked = dict(changes, clip_edges=given.clip_edges, uv_map=given.uv_map, rays=given.rays)
+    asked.update(engine_layers=given.engine_layers, shadow_softness=given.shadow_softness, light=given.light)
+    asked.update(lod_distance=None if given.lod_distance is KEEP else given.lod_distance)
+    asked.update(band=None if given.band is KEEP else given.band)
+    projection.check_update(state, asked, node_groups.spec_of(node.node_tree).units)
+    changes.pop("shading_normal", None)  # as applied (check_update refuses a change)
+    new, height = merged_spec(node, state, changes) if changes else (None, None)
+    group = None
     if new is not None:
-        new = groups.tagged(new, height)
+        spec = groups.tagged(new, height)
+        group = node_groups.find(spec) or groups.build(spec)
+    old = groups.used_groups([node.node_tree]) if group is not None else []
+    projection.sync(material, state, given.scale, given.reference, group)
+    groups.purge(old)
+    return node
+
+
+def _check_uv_change(material, state, uv_map, changes):
+    """A new UV map is the material's, and not one a traced UV Map node names; it joins `changes`."""
+    if uv_map is None:
+        return
+    if state.get("vector") and uv_map != state.get("uv_map", ""):
+        raise ParallaxError(
+            "the trace of {!r} follows {}; its UV map comes from there: change the UV Map node, or "
+            "api.remove() and apply again".format(material.name, state["vector"][2])
+        )
+    consumers.check_uv_map(material, uv_map)
+    changes["uv_map"] = uv_map
+
+
+def _changed_spec(node, state, changes):
+    """The (GroupSpec, height) update(**changes) builds, or (None, None) when the group stays."""
+    # A group recorded by image name only is re-keyed by the image's tag on this write (as a changed
+    # setting would be), so that true displacement and later calls read the image it samples.
+    legacy = groups.is_untagged(node.node_tree)
+    new, height = merged_spec(node, state, changes) if changes or legacy else (None, None)
+    if new is not None and state.get("displacement") and new.units == "UV":
+        raise ParallaxError(
+            "true displacement is on and needs physical units; turn it off first "
+            "(api.use_true_displacement(material, False)) or keep units OBJECT/WORLD"
+        )
+    return new, height
+
+
+def _updated_sun(material, tree, state, mode, opts):
+    """The Sun the shadow follows after update() (checked when new or turned on), or None."""
+    if (opts.shadow_softness is not None or opts.light is not None) and not mode:
+        raise ParallaxError("shadow_softness and light need shadow; pass shadow='HARD' or 'SOFT' too")
+    light_name = (state.get("shadow") or {}).get("light", "") if opts.light is None else None
+    if mode and (opts.light is not None or state.get("shadow") is None):  # a new Sun, or the shadow turns on
+        return _check_shadow(material, tree, mode, opts.light, light_name)
+    # other changes keep the Light input current where its Sun still exists
+    return shadows.sun_of(light_name, bpy.context.scene) if mode else None
+
+
+def _band_spec(node, state, changes, band):
+    """The band's (GroupSpec, height): the node's settings (and any changed here) with its method and layers."""
+    if band is None:
+        return None
+    band_changes = {k: band[k] for k in ("method", "layers", "refine_steps")}
+    return merged_spec(node, state, {**changes, **band_changes, "adaptive": False})
+
+
+def _band_group(band_spec):
+    if band_spec is None:
+        return None
+    spec = groups.tagged(*band_spec)
+    return node_groups.find(spec) or groups.build(spec)
+
+
+def _rebuild_group(tree, node, state, new):
+    """Swap the node to `new` (a tagged GroupSpec, or None: kept) and wire or unwire what it gains or loses."""
     cones.ensure_for(new or node_groups.spec_of(node.node_tree))  # rebaked if the height pixels changed
     pyramids.ensure_for(new or node_groups.spec_of(node.node_tree))
-    if new is not None and new != node_groups.spec_of(node.node_tree):
-        _swap_group(node, new)
-        if new.shading_normal and not state.get("normal"):
-            state["normal"] = normals.wire(tree, node, state["links"])
-        elif not new.shading_normal and state.get("normal"):
-            normals.unwire(tree, state)
-        if not new.shading_normal and state.get("bumps"):
-            bump_nodes.restore(tree, state)
-        if not new.shadow and state.get("shadow"):
-            shadows.unwire(tree, state)
-    if sun is not None:
-        if state.get("shadow") is None:
-            _add_shadow(tree, node, state, light, sun, shadow_softness)
-        else:
-            if light is not None:
-                state["shadow"]["light"] = light.name
-            shadows.write_light(node, sun)
-            if shadow_softness is not None:
-                node.inputs["Shadow Softness"].default_value = shadow_softness
-    if uv_map is not None and uv_map != state.get("uv_map", ""):
-        _set_uv_source(tree, node, state, uv_map)
-    if scale is not None:
-        node.inputs["Scale"].default_value = scale
-    if reference is not None:
-        node.inputs["Reference"].default_value = reference
+    if new is None or new == node_groups.spec_of(node.node_tree):
+        return
+    _swap_group(node, new)
+    if new.shading_normal and not state.get("normal"):
+        state["normal"] = normals.wire(tree, node, state["links"])
+    elif not new.shading_normal and state.get("normal"):
+        normals.unwire(tree, state)
+    if not new.shading_normal and state.get("bumps"):
+        bump_nodes.restore(tree, state)
+    if not new.shadow and state.get("shadow"):
+        shadows.unwire(tree, state)
+
+
+def _update_shadow(tree, node, state, sun, opts):
+    if sun is None:
+        return
+    if state.get("shadow") is None:
+        _add_shadow(tree, node, state, opts.light, sun, opts.shadow_softness)
+        return
+    if opts.light is not None:
+        state["shadow"]["light"] = opts.light.name
+    shadows.write_light(node, sun)
+    if opts.shadow_softness is not None:
+        node.inputs["Shadow Softness"].default_value = opts.shadow_softness
+
+
+def _update_values(tree, node, state, opts, output):
+    """The UV source, Scale, Reference and the clip nodes."""
+    if opts.uv_map is not None and opts.uv_map != state.get("uv_map", ""):
+        _set_uv_source(tree, node, state, opts.uv_map)
+    if opts.scale is not None:
+        node.inputs["Scale"].default_value = opts.scale
+    if opts.reference is not None:
+        node.inputs["Reference"].default_value = opts.reference
     if output is not None:
         state["clip"] = clip.add(tree, output, node, state["links"])
         state["clip_link"] = state["links"][-1]
         state["nodes"] += state["clip"]
-    elif clip_edges is False and state.get("clip"):
+    elif opts.clip_edges is False and state.get("clip"):
         clip.remove(tree, state)
-    if displaced:
-        displacement.switch_on(material, tree, node, state, displaced.get("dicing_rate"))
-    per_engine_layers.add(tree, node, state, engine_layers)
-    band_group = None
-    if band_spec is not None:
-        spec = groups.tagged(*band_spec)
-        band_group = node_groups.find(spec) or groups.build(spec)
-    ray_switch.add(tree, node, state, rays, lod_distance, band, band_group)
-    groups.purge(dropped)
-    record.save(material, state)
-    return node
 
 
 def merged_spec(node, state, changes):
