@@ -17,6 +17,8 @@ bilinear filtering of the cone channel never widens a cone (the study's guard).
 
 import numpy as np
 
+from .ray_math import Result, as_inputs, offset_vector, per_point, safe_div, sample_image
+
 F32 = np.float32
 MAX_RATIO = 0.1  # UV per unit depth: at 20 degrees and 0.04 UV of relief a capped step still halves the gap
 # The bake searches this many rings of texels exactly and bounds the rest from below (far_bound): exact up
@@ -217,8 +219,6 @@ class ConeField:
 
     def __call__(self, uv):
         """(depth, cone) at uv (N, 2)."""
-        from .numpy_parallax import sample_image
-
         return (
             sample_image(self.depth, uv, self.interpolation, "REPEAT"),
             sample_image(self.cone, uv, self.interpolation, "REPEAT"),
@@ -244,13 +244,11 @@ def cone_trace(uv, view, field, scale, reads, reference=0.0):
     dt = c (d - t) / (|P| + c); after that each fetch halves the bracket [last above, first inside], and
     the result is the secant point of the final bracket (or, if no fetch landed inside, the depth the last
     fetch read). Returns numpy_parallax.Result."""
-    from .numpy_parallax import Result, _as_inputs, _per_point, _safe_div, offset_vector
-
-    uv, view = _as_inputs(uv, view)
+    uv, view = as_inputs(uv, view)
     p = offset_vector(view, scale)
     neg_p = (-p).astype(F32)
     plen = np.sqrt((p[:, 0] * p[:, 0] + p[:, 1] * p[:, 1]).astype(F32)).astype(F32)
-    start = (p * _per_point(reference, uv.shape[0]) + uv).astype(F32)
+    start = (p * per_point(reference, uv.shape[0]) + uv).astype(F32)
     zero = np.zeros(uv.shape[0], F32)
     t, t_a, g_a, t_b, g_b, found, d = zero, zero, zero, zero, zero, zero, zero
     for _ in range(int(reads)):
@@ -260,9 +258,9 @@ def cone_trace(uv, view, field, scale, reads, reference=0.0):
         found = np.maximum(found, F32(1.0) - above)
         t_a, g_a = np.where(above > 0, t, t_a), np.where(above > 0, g, g_a)
         t_b, g_b = np.where(above > 0, t_b, t), np.where(above > 0, g_b, g)
-        step = (_safe_div(c, (plen + c).astype(F32)) * (d - t)).astype(F32)
+        step = (safe_div(c, (plen + c).astype(F32)) * (d - t)).astype(F32)
         t = np.where(found > 0, ((t_a + t_b) * F32(0.5)).astype(F32), (t + step).astype(F32))
-    w = np.clip(_safe_div(g_a, (g_a - g_b).astype(F32)), 0.0, 1.0).astype(F32)
+    w = np.clip(safe_div(g_a, (g_a - g_b).astype(F32)), 0.0, 1.0).astype(F32)
     # No fetch inside: the steps were closing in on a surface they never cross (a flat top shrinks the gap
     # geometrically), so end on the last fetched depth, as plain parallax would from there.
     t_f = np.where(found > 0, ((t_b - t_a) * w + t_a).astype(F32), np.maximum(d, t_a))

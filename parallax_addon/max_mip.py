@@ -24,6 +24,8 @@ hybrid tail) take the rays that have not converged: their t is a guaranteed lowe
 
 import numpy as np
 
+from .ray_math import Result, as_inputs, offset_vector, per_point, refine
+
 F32 = np.float32
 TOP_SIZE = 32  # the coarsest level's cells (texels): the study's start level 5
 TAIL_LAYERS = 4  # the tail's layered search over [t, 1], before its secant steps
@@ -243,8 +245,6 @@ def step(field, state, ray):
 def tail(depth_at, start, p, t_low, refine_steps=DEFAULT_TAIL_REFINE):
     """The hybrid tail from a lower bound t_low of the hit: read there, march TAIL_LAYERS equal layers
     down to depth 1, then `refine_steps` secant steps on the bracket. Returns the hit depth (N,)."""
-    from .numpy_parallax import _refine
-
     neg_p = _f(-p)
     at = lambda t_: _f(_f(t_[:, None] * neg_p) + start)
     ta = _f(t_low)
@@ -262,7 +262,7 @@ def tail(depth_at, start, p, t_low, refine_steps=DEFAULT_TAIL_REFINE):
         tb, gb = _pick(newly, tj, tb), _pick(newly, gj, gb)
         ta, ga = _pick(still, tj, ta), _pick(still, gj, ga)
         found = _f(np.maximum(found, newly))
-    _, t_f = _refine(depth_at, start, p, ta, ga, tb, gb, int(refine_steps), "secant")
+    _, t_f = refine(depth_at, start, p, ta, ga, tb, gb, int(refine_steps), "secant")
     return t_f
 
 
@@ -275,11 +275,9 @@ def trace(uv, view, field, scale, steps=DEFAULT_STEPS, refine_steps=DEFAULT_TAIL
     the depth field) for the rays that have not hit. Returns numpy_parallax.Result; `info` (a dict), if
     given, receives 'done' (N,) 1 where the traversal converged and 'converged_at' (N,) the read it did
     (steps + 1 where it did not)."""
-    from .numpy_parallax import Result, _as_inputs, _per_point, offset_vector
-
-    uv, view = _as_inputs(uv, view)
+    uv, view = as_inputs(uv, view)
     p = offset_vector(view, scale)
-    start = _f(_f(p * _per_point(reference, uv.shape[0])) + uv)
+    start = _f(_f(p * per_point(reference, uv.shape[0])) + uv)
     ray = ray_constants(start, p, field.w, field.h)
     state = initial_state(ray[0], ray[1], field.top)
     converged_at = np.full(uv.shape[0], int(steps) + 1)
@@ -304,9 +302,7 @@ def exact_hit(uv, view, depth, scale, reference=0.0, max_cells=None):
     `depth` (H, W), in float64: the ray walks the patches between texel centres cell by cell (a 2D DDA)
     and solves each patch's quadratic. V.z is floored as numpy_parallax.offset_vector floors it, so the
     reference traces the same ray the methods do."""
-    from .numpy_parallax import _as_inputs, offset_vector
-
-    uv, view = _as_inputs(uv, view)
+    uv, view = as_inputs(uv, view)
     d = np.asarray(depth, np.float64)
     h, w = d.shape
     p = offset_vector(view, 1.0).astype(np.float64) * np.asarray(scale, np.float64).reshape(-1, 1)

@@ -20,79 +20,19 @@ Conventions (shared with the node groups):
 
 import numpy as np
 
+from . import cone_maps, max_mip
 from ._deps import node_groups  # the vocabulary only (node_groups.spec is pure Python, no bpy)
+from .ray_math import F32, Result, as_inputs, offset_vector, per_point, refine, safe_div, sample_image
+from .ray_math import MIN_VIEW_Z as MIN_VIEW_Z  # the oracle's floor, named here too (tests, docs)
 
 METHODS = node_groups.METHODS
 INTERPOLATIONS = node_groups.spec.INTERPOLATIONS
 EXTENSIONS = node_groups.spec.EXTENSIONS
-F32 = np.float32
-MIN_VIEW_Z = F32(node_groups.spec.MIN_VIEW_Z)  # V.z is floored here before P's divide, as in the groups
 MAX_SHIFT_RATIO = node_groups.spec.MAX_SHIFT_RATIO
 
 
 # --------------------------------------------------------------------------------------------------
 # Height field sampling (mirrors Cycles' CPU image lookup)
-
-
-def _wrap(i, n, extension):
-    """Texel indices and a validity mask for one axis, per Blender's extension modes."""
-    if extension == "REPEAT":
-        return np.mod(i, n), None
-    if extension == "EXTEND":
-        return np.clip(i, 0, n - 1), None
-    if extension == "MIRROR":
-        m = np.abs(i + (i < 0)) % (2 * n)
-        return np.where(m >= n, 2 * n - m - 1, m), None
-    if extension == "CLIP":
-        return np.clip(i, 0, n - 1), (i >= 0) & (i < n)
-    raise ValueError(f"unknown extension {extension!r}; use one of {EXTENSIONS}")
-
-
-def _bspline_weights(f):
-    """Cubic B-spline weights, as Cycles uses for Cubic and Smart interpolation."""
-    w0 = (1.0 / 6.0) * (f * (f * (-f + 3.0) - 3.0) + 1.0)
-    w1 = (1.0 / 6.0) * (f * f * (3.0 * f - 6.0) + 4.0)
-    w2 = (1.0 / 6.0) * (f * (f * (-3.0 * f + 3.0) + 3.0) + 1.0)
-    w3 = (1.0 / 6.0) * (f * f * f)
-    return (w0, w1, w2, w3)
-
-
-def sample_image(data, uv, interpolation="Linear", extension="REPEAT"):
-    """Sample a (H, W) float array at uv (N, 2); row 0 is v = 0, as in Blender's pixel buffers."""
-    data = np.asarray(data, dtype=F32)
-    h, w = data.shape
-    u = np.asarray(uv[..., 0], dtype=F32)
-    v = np.asarray(uv[..., 1], dtype=F32)
-
-    def texel(ix, iy):
-        jx, okx = _wrap(ix, w, extension)
-        jy, oky = _wrap(iy, h, extension)
-        val = data[jy, jx]
-        if okx is not None:
-            val = np.where(okx & oky, val, F32(0.0))
-        return val
-
-    if interpolation == "Closest":
-        return texel(np.floor(u * w).astype(np.int64), np.floor(v * h).astype(np.int64))
-    x = u * F32(w) - F32(0.5)
-    y = v * F32(h) - F32(0.5)
-    fx, fy = np.floor(x), np.floor(y)
-    tx, ty = (x - fx).astype(F32), (y - fy).astype(F32)
-    ix, iy = fx.astype(np.int64), fy.astype(np.int64)
-    if interpolation == "Linear":
-        return (F32(1) - ty) * ((F32(1) - tx) * texel(ix, iy) + tx * texel(ix + 1, iy)) + ty * (
-            (F32(1) - tx) * texel(ix, iy + 1) + tx * texel(ix + 1, iy + 1)
-        )
-    if interpolation in ("Cubic", "Smart"):
-        wx, wy = _bspline_weights(tx), _bspline_weights(ty)
-        out = np.zeros_like(tx)
-        for j in range(4):
-            row = np.zeros_like(tx)
-            for i in range(4):
-                row = row + wx[i] * texel(ix + i - 1, iy + j - 1)
-            out = out + wy[j] * row
-        return out.astype(F32)
-    raise ValueError(f"unknown interpolation {interpolation!r}; use one of {INTERPOLATIONS}")
 
 
 class HeightField:
@@ -173,35 +113,6 @@ def clamp_depth(depth):
 # The methods
 
 
-def _as_inputs(uv, view):
-    uv = np.asarray(uv, dtype=F32).reshape(-1, 2)
-    view = np.asarray(view, dtype=F32).reshape(-1, 3)
-    if uv.shape[0] != view.shape[0]:
-        raise ValueError(f"uv has {uv.shape[0]} points but view has {view.shape[0]}")
-    return uv, view
-
-
-def _per_point(value, n):
-    """A setting given once or per point (N,), as float32 shaped to broadcast over (N, k) arrays."""
-    value = np.asarray(value, dtype=F32)
-    if value.ndim == 0:
-        return value
-    if value.shape != (n,):
-        raise ValueError(f"a per-point setting must have shape ({n},), got {value.shape}")
-    return value[:, None]
-
-
-def offset_vector(view, scale, limited=False):
-    """P: the UV shift from the top of the relief to its bottom along the view ray. V.z is floored at
-    MIN_VIEW_Z (Math Maximum, which like fmax ignores a NaN), then divides as Vector Math Divide does
-    (0 per component where the divisor is 0), so |P| <= |V.xy| * MAX_SHIFT_RATIO * scale."""
-    vxy = view[:, :2]
-    scale = _per_point(scale, view.shape[0])
-    if limited:
-        return (vxy * scale).astype(F32)
-    return (_safe_div(vxy, np.fmax(view[:, 2:3], MIN_VIEW_Z)) * scale).astype(F32)
-
-
 def surface_view(incoming, grad_u, grad_v, normal, w):
     """The physical-units view vector (N, 3), as node_groups.parts.surface_view computes it.
 
@@ -209,7 +120,7 @@ def surface_view(incoming, grad_u, grad_v, normal, w):
     (UV units per metre); normal: the geometric normal; w: the displacement per unit of Scale
     (the normal for World space, M @ normalize(M.T @ N) for Object space)."""
     dot = lambda a, b: np.einsum("ij,ij->i", np.asarray(a, np.float64), np.asarray(b, np.float64))
-    vz = _safe_div(dot(incoming, normal), dot(normal, w), dtype=np.float64)  # Math Divide: x / 0 = 0
+    vz = safe_div(dot(incoming, normal), dot(normal, w), dtype=np.float64)  # Math Divide: x / 0 = 0
     vx = dot(incoming, grad_u) - dot(grad_u, w) * vz
     vy = dot(incoming, grad_v) - dot(grad_v, w) * vz
     return np.stack([vx, vy, vz], axis=1).astype(F32)
@@ -238,21 +149,6 @@ def dynamic_count(n_layers, steps):
     return np.minimum(np.ceil(n_layers) + F32(1.0), F32(steps)).astype(np.int64)
 
 
-class Result:
-    """Displaced UV (N, 2), depth at the hit (N,), mask (N,: inside the UV square, and for curved
-    traces inside the relief's shell) and texture reads per point."""
-
-    def __init__(self, uv, depth, reads, inside=None):
-        self.uv = uv.astype(F32)
-        self.depth = depth.astype(F32)
-        self.reads = int(reads)
-        square = (self.uv >= 0.0) & (self.uv <= 1.0)
-        self.mask = (square[:, 0] & square[:, 1]).astype(F32)
-        self.inside = None if inside is None else np.asarray(inside, F32)  # curved: 0 where the ray left the shell
-        if inside is not None:
-            self.mask = (self.mask * self.inside).astype(F32)
-
-
 def _march(depth_at, uv_start, p, n_layers, steps, read_last=True, counts=None, unclamped=True):
     """The tutorial's layer loop, unrolled to `steps` and carrying its state forward.
 
@@ -279,31 +175,6 @@ def _march(depth_at, uv_start, p, n_layers, steps, read_last=True, counts=None, 
             d = read(uv)
             reads += 1
     return uv, t, clamp_depth(d), clamp_depth(prev), ld, neg_delta, reads
-
-
-def _refine(depth_at, uv_start, p, t_a, g_a, t_b, g_b, steps, kind):
-    """Shrink the bracket [a above, b below] by bisection (relief) or regula falsi (secant)."""
-    neg_p = (-p).astype(F32)
-    for _ in range(steps):
-        if kind == "relief":
-            t_m = ((t_a + t_b) * F32(0.5)).astype(F32)
-        else:
-            w = np.clip(_safe_div(g_a, g_a - g_b), 0.0, 1.0).astype(F32)
-            t_m = ((t_b - t_a) * w + t_a).astype(F32)
-        uv_m = (neg_p * t_m[:, None] + uv_start).astype(F32)
-        g_m = (t_m - depth_at(uv_m)).astype(F32)
-        above = g_m < 0
-        t_a, g_a = np.where(above, t_m, t_a), np.where(above, g_m, g_a)
-        t_b, g_b = np.where(above, t_b, t_m), np.where(above, g_b, g_m)
-    w = np.clip(_safe_div(g_a, g_a - g_b), 0.0, 1.0).astype(F32)
-    t_f = ((t_b - t_a) * w + t_a).astype(F32)
-    return (neg_p * t_f[:, None] + uv_start).astype(F32), t_f
-
-
-def _safe_div(a, b, dtype=F32):
-    """Blender's Math Divide (and Vector Math Divide, per component): 0 where the divisor is 0."""
-    a, b = np.broadcast_arrays(np.asarray(a, dtype), np.asarray(b, dtype))
-    return np.divide(a, b, out=np.zeros(a.shape, dtype), where=b != 0)
 
 
 def trace(method, uv, view, depth_at, scale, **options):
@@ -340,7 +211,7 @@ def _trace(
     value only with bend)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; use one of {METHODS}")
-    uv, view = _as_inputs(uv, view)
+    uv, view = as_inputs(uv, view)
     limited = method == "offset_limited"
     p = offset_vector(view, scale, limited=limited)
     if bend is not None:
@@ -353,15 +224,11 @@ def _trace(
         steps = unroll_count(layers, min_layers, max_layers)
         return _trace_curved(method, depth_at, uv, p, scale, ref, n, steps, int(refine_steps), bend)
     if method == "cone":  # its own field: the cone map baked from the height field's pixels
-        from . import cone_maps
-
         return cone_maps.cone_trace(uv, view, cone_maps.field_of(depth_at), scale, layers, reference)
     if method == "maxmip":  # its own field: the pyramid baked from the height field's pixels
-        from . import max_mip
-
         field = max_mip.field_of(depth_at)
         return max_mip.trace(uv, view, field, scale, layers, refine_steps, reference)
-    ref = _per_point(reference, uv.shape[0])
+    ref = per_point(reference, uv.shape[0])
     if method in ("parallax", "offset_limited"):
         d = depth_at(uv)
         return Result((uv - p * (d[:, None] - ref)).astype(F32), d, 1)
@@ -386,7 +253,7 @@ def _trace(
         prev_uv = (uv_s - neg_delta).astype(F32)
         after = (d - t).astype(F32)
         before = ((prev - t) + ld).astype(F32)
-        weight = np.clip(_safe_div(after, after - before), 0.0, 1.0).astype(F32)
+        weight = np.clip(safe_div(after, after - before), 0.0, 1.0).astype(F32)
         one_minus = (F32(1.0) - weight).astype(F32)
         out = (prev_uv * weight[:, None] + uv_s * one_minus[:, None]).astype(F32)
         depth = ((t - ld) * weight + t * one_minus).astype(F32)
@@ -395,7 +262,7 @@ def _trace(
     t_a = (t - ld).astype(F32)
     g_a = (t_a - prev).astype(F32)
     g_b = (t - d).astype(F32)
-    out, depth = _refine(depth_at, uv_start, p, t_a, g_a, t, g_b, int(refine_steps), method)
+    out, depth = refine(depth_at, uv_start, p, t_a, g_a, t, g_b, int(refine_steps), method)
     return Result(out, depth, reads + int(refine_steps))
 
 
@@ -433,7 +300,7 @@ def _trace_curved(method, depth_at, uv, p, scale, ref, n_layers, steps, refine_s
         below = (q * neg_k + t).astype(F32)
         after = (d - below).astype(F32)
         before = (neg_k * (q - sq((t - ld).astype(F32))) + ((prev - below) + ld)).astype(F32)
-        weight = np.clip(_safe_div(after, after - before), 0.0, 1.0).astype(F32)
+        weight = np.clip(safe_div(after, after - before), 0.0, 1.0).astype(F32)
         one_minus = (F32(1.0) - weight).astype(F32)
         out = (prev_uv * weight[:, None] + uv_s * one_minus[:, None]).astype(F32)
         depth = ((t - ld) * weight + t * one_minus).astype(F32)
@@ -447,7 +314,7 @@ def _trace_curved(method, depth_at, uv, p, scale, ref, n_layers, steps, refine_s
         if method == "relief":
             t_m = ((t_a + t_b) * F32(0.5)).astype(F32)
         else:
-            w = np.clip(_safe_div(g_a, g_a - g_b), 0.0, 1.0).astype(F32)
+            w = np.clip(safe_div(g_a, g_a - g_b), 0.0, 1.0).astype(F32)
             t_m = ((t_b - t_a) * w + t_a).astype(F32)
         q_m = sq(t_m)
         d_m = depth_at(bent((neg_p * t_m[:, None] + start).astype(F32), q_m))
@@ -455,7 +322,7 @@ def _trace_curved(method, depth_at, uv, p, scale, ref, n_layers, steps, refine_s
         above = g_m < 0
         t_a, g_a = np.where(above, t_m, t_a), np.where(above, g_m, g_a)
         t_b, g_b = np.where(above, t_b, t_m), np.where(above, g_b, g_m)
-    w = np.clip(_safe_div(g_a, g_a - g_b), 0.0, 1.0).astype(F32)
+    w = np.clip(safe_div(g_a, g_a - g_b), 0.0, 1.0).astype(F32)
     t_f = ((t_b - t_a) * w + t_a).astype(F32)
     return Result(bent((neg_p * t_f[:, None] + start).astype(F32), sq(t_f)), t_f, reads + refine_steps, inside)
 
@@ -603,7 +470,7 @@ def exact_hit(uv, view, depth_at, scale, reference=0.0, texel_size=None, substep
     Marches the ray at a quarter texel in UV (and at most 1/512 in depth), then bisects the first
     bracket. Returns (uv_hit (N, 2), depth (N,)). This is what true displacement shows.
     """
-    uv, view = _as_inputs(uv, view)
+    uv, view = as_inputs(uv, view)
     uv = uv.astype(np.float64)
     view = view.astype(np.float64)
     p = view[:, :2] / view[:, 2:3] * scale
