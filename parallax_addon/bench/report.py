@@ -12,6 +12,8 @@ from .. import numpy_parallax as npx
 from .. import render
 from .setups import CLOSEUPS
 
+SHADOW_LIT = 0.05  # shadow masks: pixels the unshadowed config lights above this fraction of its p95
+
 TARGET_P95 = 0.5  # texels
 CLOSEUP_RATIO = 0.6  # the issue's goal: the close-up's cheapest config within budget against 1 px displacement
 
@@ -188,6 +190,17 @@ def images(out, scene_rows, images, reference, size):
     return name
 
 
+def shadow_masks(shaded, plain, ref):
+    """(reference dark, shaded dark): the pixels below half the brightness of `plain` (the config without
+    the shadow), among those `plain` lights at all (5 % of its 95th percentile: near the terminator
+    both are black, and a ratio of two near-zero values says nothing)."""
+    lum = lambda a: a[..., :3].mean(axis=-1)
+    cover = (ref[..., 3] > 0.5) & (plain[..., 3] > 0.5)
+    base = lum(plain)
+    lit = cover & (base > SHADOW_LIT * np.percentile(base[cover], 95)) if cover.any() else cover
+    return (lum(ref) < 0.5 * base) & lit, (lum(shaded) < 0.5 * base) & lit
+
+
 def shadow_images(out, scene_rows, images, reference):
     """<scene>_<height>_shadow.png for a scene with shadow rows: displacement | the best shadow config
     (by PSNR) | the same config without the shadow, above the shadow masks (green: both dark, red: only
@@ -196,8 +209,6 @@ def shadow_images(out, scene_rows, images, reference):
     if not rows:
         return None
     best = max(rows, key=lambda r: r["shaded_psnr_db"])
-    from .run import shadow_masks
-
     shaded, plain, ref = images[best["config"]][0], images[best["shadow_of"]][0], reference[0]
     dark_ref, dark = shadow_masks(shaded, plain, ref)
     masks = np.zeros_like(ref)

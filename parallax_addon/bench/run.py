@@ -65,7 +65,6 @@ CONE_CONFIGS = [("cone", n, 0) for n in (12, 16, 24)]
 MAX_MIP_CONFIGS = [("maxmip", n, 3) for n in (8, 16, 24)]
 QUICK_CONFIGS = [("pom", 16, 0), ("secant", 8, 3), ("pom", 16, 0, "N")]
 ALL_CONFIGS = FULL_CONFIGS + NORMAL_CONFIGS + CURVED_CONFIGS + SHADOW_CONFIGS + CONE_CONFIGS + MAX_MIP_CONFIGS
-SHADOW_LIT = 0.05  # shadow masks: pixels the unshadowed config lights above this fraction of its p95
 DICING = (1.0, 0.5)  # true-displacement rows, pixels; the last is the reference
 RESOLVED_TEXELS = 4.0  # micro-polygon size (texels) up to which displacement resolves a map
 COLUMNS = [
@@ -205,24 +204,13 @@ def _shaded_error(a, b):
     return rmse, psnr
 
 
-def shadow_masks(shaded, plain, ref):
-    """(reference dark, shaded dark): the pixels below half the brightness of `plain` (the config without
-    the shadow), among those `plain` lights at all (5 % of its 95th percentile: near the terminator
-    both are black, and a ratio of two near-zero values says nothing)."""
-    lum = lambda a: a[..., :3].mean(axis=-1)
-    cover = (ref[..., 3] > 0.5) & (plain[..., 3] > 0.5)
-    base = lum(plain)
-    lit = cover & (base > SHADOW_LIT * np.percentile(base[cover], 95)) if cover.any() else cover
-    return (lum(ref) < 0.5 * base) & lit, (lum(shaded) < 0.5 * base) & lit
-
-
 def _shadow_masks(row, images, ref):
-    """For a shadow row: the fraction of the reference's shadowed pixels (shadow_masks) that the row
+    """For a shadow row: the fraction of the reference's shadowed pixels (report.shadow_masks) that the row
     also darkens so, and the count it darkens that the reference does not."""
     base = shadow_base(row["config"])
     if not shadow_steps_of(row["config"]) or base not in images:
         return {}
-    dark_ref, dark = shadow_masks(images[row["config"]][0], images[base][0], ref)
+    dark_ref, dark = bench_report.shadow_masks(images[row["config"]][0], images[base][0], ref)
     n = int(dark_ref.sum())
     return {
         "shadow_of": base,
