@@ -6,6 +6,7 @@ through its ID property keys, which belong to trees.py."""
 import json
 
 from . import image_files  # no bpy at import: tiles, frames and frame files of height images
+from .image_files import IMAGE_UID_PROP, image_of
 from .spec import (
     DEFAULT_REFINE,
     GROUP_VERSION,
@@ -53,7 +54,6 @@ __all__ = [
     "image_files",
 ]
 
-IMAGE_UID_PROP = "px_image_uid"  # on an Image: its identity in HeightSource.image_uid
 CONE_OF_PROP = "px_cone_of"  # on a baked cone image: cone_key of the height source it was baked from
 MAX_MIP_OF_PROP = "px_max_mip_of"  # on a baked max-mip atlas: max_mip_key of its height source
 
@@ -175,18 +175,6 @@ def node_counts(group):
     from . import trees
 
     return trees.node_counts(group)
-
-
-def image_of(source):
-    """The Image a HeightSource reads: the one carrying its identity tag (kept by renames and appends),
-    else the image of that name (sources saved before tags existed); None when there is none."""
-    import bpy
-
-    if source.image_uid:
-        tagged = [i for i in bpy.data.images if i.get(IMAGE_UID_PROP) == source.image_uid]
-        if tagged:
-            return next((i for i in tagged if i.name == source.image), tagged[0])
-    return bpy.data.images.get(source.image) if source.image else None
 
 
 def sampled_image(group):

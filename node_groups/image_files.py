@@ -1,12 +1,13 @@
-"""Tiled (UDIM) and sequence height images: which tiles there are, which file a frame reads, and
-their pixel size. The frame arithmetic is Blender's (BKE_image_user_frame_get), so the numpy reference
-reads the file the render reads."""
+"""Height images: which Image a HeightSource reads (image_of), and for tiled (UDIM) and sequence
+images which tiles there are, which file a frame reads, and their pixel size. The frame arithmetic is
+Blender's (BKE_image_user_frame_get), so the numpy reference reads the file the render reads."""
 
 import os
 import re
 
 from .spec import SpecError
 
+IMAGE_UID_PROP = "px_image_uid"  # on an Image: its identity in HeightSource.image_uid
 _DIGITS = re.compile(r"(\d+)(?!.*\d)")  # the last run of digits in a file name: the frame number
 
 
@@ -98,3 +99,15 @@ def image_size(image, source=None):
         return tuple(probe.size)
     finally:
         bpy.data.images.remove(probe)
+
+
+def image_of(source):
+    """The Image a HeightSource reads: the one carrying its identity tag (kept by renames and appends),
+    else the image of that name (sources saved before tags existed); None when there is none."""
+    import bpy
+
+    if source.image_uid:
+        tagged = [i for i in bpy.data.images if i.get(IMAGE_UID_PROP) == source.image_uid]
+        if tagged:
+            return next((i for i in tagged if i.name == source.image), tagged[0])
+    return bpy.data.images.get(source.image) if source.image else None

@@ -16,6 +16,7 @@ Internal groups are named with a leading dot so Blender's group menus hide them.
 import bpy
 
 from . import trees
+from .image_files import image_of, image_size
 from .spec import PROCEDURAL_NORMAL_STEP, SpecError, tile_bounds
 
 CHUNK = 16  # layer steps per chunk group
@@ -195,13 +196,9 @@ def normal_step(height):
     them the exact slope of the bilinear relief (one texel each side smooths the steep walls and lit
     the toybox close-up 1 dB worse than its normal map). PROCEDURAL_NORMAL_STEP for a node group."""
     if height.image:
-        from . import image_of
-
         image = image_of(height)
         if image is None:
             raise SpecError("height image {!r} is not in this file; load it or pick another".format(height.image))
-        from .image_files import image_size
-
         w, h = image_size(image, height)  # a sequence's frame size; a UDIM's first tile
         return (0.5 / max(w, 1), 0.5 / max(h, 1))
     return (PROCEDURAL_NORMAL_STEP, PROCEDURAL_NORMAL_STEP)
@@ -251,8 +248,6 @@ def read_height(t, height, uv, top=0.0, clamp=True):
         a, b = -a, 1.0 - b
     col = t.col
     if height.image:
-        from . import image_of
-
         image = image_of(height)
         if image is None:
             raise SpecError("height image {!r} is not in this file; load it or pick another".format(height.image))
