@@ -6,7 +6,7 @@ import hashlib
 import bpy
 import numpy as np
 
-from .. import cone_maps, scenes
+from .. import cone_maps, pixels
 from .._deps import node_groups
 from .errors import ParallaxError
 
@@ -53,7 +53,7 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
             "with the pixels: minutes at 4096 px); scale the image down, use another method, or raise the "
             "limit (api.set_bake_limits(max_size=...), --max-cone-px)".format(height.name, w, h, _limits["max_size"])
         )
-    values = scenes.image_channel(height, channel)
+    values = pixels.image_channel(height, channel)
     key = "{}:{}:{}".format(channel, convention, bool(invert))
     digest = hashlib.sha1(values.tobytes())
     digest.update("{}|{}|{}|{}|{}".format(key, w, cone_maps.MAX_RATIO, cone_maps.EXACT_RADIUS, BAKE_VERSION).encode())

@@ -40,7 +40,7 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
-from .. import chain_numpy, max_mip, scenes
+from .. import chain_numpy, max_mip, pixels
 from .. import numpy_parallax as npx
 from .._deps import node_groups
 from . import height_chain, kinds
@@ -408,10 +408,10 @@ def height_field(
 
     def values():
         if tiled:
-            return scenes.tile_channels(image, channel)
+            return pixels.tile_channels(image, channel)
         if image.source == "SEQUENCE":
-            return scenes.frame_channel(image, frame, channel)
-        return scenes.image_channel(image, channel)
+            return pixels.frame_channel(image, frame, channel)
+        return pixels.image_channel(image, channel)
 
     def field():
         got = _memo(key, values)

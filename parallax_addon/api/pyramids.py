@@ -7,7 +7,7 @@ import uuid
 import bpy
 import numpy as np
 
-from .. import max_mip, scenes
+from .. import max_mip, pixels
 from .._deps import node_groups
 from .errors import ParallaxError
 
@@ -36,7 +36,7 @@ def max_mip_image(height, channel="R", convention="HEIGHT", invert=False):
     ):
         if value not in allowed:
             raise ParallaxError("{}={!r} is not supported; use one of {}".format(name, value, ", ".join(allowed)))
-    values = scenes.image_channel(height, channel)
+    values = pixels.image_channel(height, channel)
     key = "{}:{}:{}".format(channel, convention, bool(invert))
     digest = hashlib.sha1(values.tobytes())
     digest.update("{}|{}|{}|{}|{}".format(key, w, h, max_mip.TOP_SIZE, BAKE_VERSION).encode())
