@@ -367,12 +367,10 @@ class GroupSpec:
     @property
     def reads(self):
         """Height reads per shading point (reads_per_point), the Normal output's included."""
-        extra = NORMAL_READS if self.shading_normal else 0
-        if self.curvature and self.method == "steep":
-            extra += 1  # the last plane's read feeds the shell mask
-        if self.shadow:
-            extra += self.shadow_steps
-        return reads_per_point(self.method, self.steps, self.refine_steps) + extra
+        shadow_steps = self.shadow_steps if self.shadow else 0
+        return total_reads(
+            self.method, self.steps, self.refine_steps, self.shading_normal, self.curvature, shadow_steps
+        )
 
     def canonical(self):
         """The settings that matter for this method, as a plain dict (unused ones at defaults)."""
@@ -449,6 +447,16 @@ def reads_per_point(method, steps, refine_steps=0):
     if method == "steep":
         return int(steps)
     return int(steps) + 1 + (int(refine_steps) if method in REFINED else 0)
+
+
+def total_reads(method, steps, refine_steps=0, shading_normal=False, curvature=False, shadow_steps=0):
+    """Height reads per shading point of a whole group: the trace's (reads_per_point), the Normal
+    output's, the curved steep's last plane (it feeds the shell mask) and the shadow's steps. The one
+    count GroupSpec.reads and the panel (before a spec exists) report."""
+    extra = NORMAL_READS if shading_normal else 0
+    if curvature and method == "steep":
+        extra += 1
+    return reads_per_point(method, steps, refine_steps) + extra + int(shadow_steps)
 
 
 def spec_from_json(text):

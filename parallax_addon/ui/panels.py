@@ -3,7 +3,7 @@ error and the operator buttons. Both panels draw the same thing."""
 
 import bpy
 
-from .. import api, numpy_parallax
+from .. import api
 from .._deps import node_groups
 from . import predict, properties
 from .vocabulary import LAYERED, PHYSICAL, REFINED, STEPPED
@@ -17,18 +17,12 @@ def node_counts(tree):
 
 
 def reads_per_point(s):
-    """Texture reads per shading point for the settings (numpy_parallax.reads_per_point), the Normal
-    output's included."""
-    extra = node_groups.spec.NORMAL_READS if s.shading_normal else 0
-    if s.curvature and s.method == "steep" and s.units in PHYSICAL:
-        extra += 1  # GroupSpec.reads: the last plane's read feeds the shell mask
-    if properties.shadow_on(s):
-        extra += s.shadow_steps
-    if s.adaptive and s.method in LAYERED:
-        return extra + numpy_parallax.reads_per_point(
-            s.method, min_layers=s.min_layers, max_layers=s.max_layers, refine_steps=s.refine_steps
-        )
-    return extra + numpy_parallax.reads_per_point(s.method, layers=s.layers, refine_steps=s.refine_steps)
+    """Texture reads per shading point for the settings, counted as their group's GroupSpec.reads
+    (node_groups.spec.total_reads), without building a spec (the height may not be chosen yet)."""
+    steps = 0 if s.method not in STEPPED else s.max_layers if s.adaptive and s.method in LAYERED else s.layers
+    curved = s.curvature and s.units in PHYSICAL  # spec_kwargs's rule: only where it applies
+    shadow_steps = s.shadow_steps if properties.shadow_on(s) else 0
+    return node_groups.spec.total_reads(s.method, steps, s.refine_steps, s.shading_normal, curved, shadow_steps)
 
 
 def draw_settings(layout, context, material):
