@@ -357,46 +357,55 @@ def applied_settings(material):
         return None
 
 
+# What api.settings() reports beside the panel's settings: the True Displacement switch, reports about
+# the material and what the trace follows, and settings made through the API only (lod_distance, band).
+NOT_PANEL_SETTINGS = (
+    "true_displacement",
+    "dicing_rate",
+    "unrouted",
+    "traced_bumps",
+    "vector",
+    "other_coordinates",
+    "replaced_bumps",
+    "projection",
+    "lod_distance",
+    "band",
+)
+
+
 def pending_changes(material):
     """True when the settings differ from what is applied, False when not, or an api error message."""
     try:
         spec = api.make_spec(**spec_kwargs(material))
-        wanted = spec.canonical()
         applied = api.settings(material)
     except api.ParallaxError as err:
         return str(err)
+    applied = {k: v for k, v in applied.items() if k not in NOT_PANEL_SETTINGS}
+    return not _same(applied, panel_settings(material, spec))
+
+
+def panel_settings(material, spec):
+    """The panel's settings in api.settings()'s shape (`spec`: the GroupSpec they make)."""
     s = material.parallax
-    keys = ("scale", "reference", "midlevel", "clip_edges", "uv_map", "rays", "engine_layers")
-    values = {k: applied.pop(k) for k in keys}
-    applied.pop("true_displacement")  # a switch of its own (the True Displacement button), not a setting
-    applied.pop("dicing_rate")  # belongs to that switch too
-    applied.pop("unrouted")  # a report about the material, not a setting
-    applied.pop("traced_bumps")  # a report too
-    for report in ("vector", "other_coordinates", "replaced_bumps", "projection"):  # what the trace follows
-        applied.pop(report, None)
-    applied.pop("lod_distance")  # set through the API (lod_distance=), not from the panel
-    applied.pop("band")  # likewise (band=, or Optimize for Scene)
-    softness, light = applied.pop("shadow_softness"), applied.pop("light")
-    wanted.pop("uv_map")  # settings() reports the map the material reads, whatever the units
-    wanted.setdefault("shading_normal", False)  # canonical() leaves these out when off
-    wanted.setdefault("curvature", False)
-    wanted.setdefault("shadow", None)
-    wanted.setdefault("shadow_steps", 0)
-    if shadow_on(s):
-        wanted_light = s.shadow_light.name if s.shadow_light else ""
-        if light != wanted_light or abs(softness - s.shadow_softness) > 1e-6:
-            return True
-    wanted["loop"] = spec.loop_used  # settings() reports it always; canonical() leaves UNROLL out
-    same = (
-        applied == wanted
-        and abs(values["scale"] - s.scale) < 1e-6
-        and abs(values["reference"] - s.reference) < 1e-6
-        and values["clip_edges"] == s.clip_edges
-        and values["rays"] == s.rays
-        and values["engine_layers"] == engine_layers(material)
-        and values["uv_map"] == s.uv_map
+    out = spec.canonical()
+    out.pop("uv_map")  # settings() reports the map the material reads, whatever the units
+    out.update(shading_normal=spec.shading_normal, curvature=spec.curvature, loop=spec.loop_used)
+    out.update(shadow=spec.shadow or None, shadow_steps=spec.shadow_steps, uv_map=s.uv_map)
+    out.update(scale=s.scale, reference=s.reference, midlevel=1.0 - s.reference, clip_edges=s.clip_edges)
+    out.update(rays=s.rays, engine_layers=engine_layers(material))
+    on = shadow_on(s)
+    out["shadow_softness"] = s.shadow_softness if on else None
+    out["light"] = (s.shadow_light.name if s.shadow_light else "") if on else None
+    return out
+
+
+def _same(a, b):
+    """Two settings dicts equal, floats to 1e-6 (the panel's properties are float32)."""
+    if a.keys() != b.keys():
+        return False
+    return all(
+        abs(a[k] - b[k]) < 1e-6 if isinstance(a[k], float) and isinstance(b[k], float) else a[k] == b[k] for k in a
     )
-    return not same
 
 
 def register_pointer():
