@@ -1,6 +1,18 @@
 """Engine parameters and catalog UUIDs on numbers (no bpy); each engine's relief depth derived from
 its own shader formula; the glTF fragment through the Khronos validator; the .tres through a Godot
-resource parser."""
+resource parser.
+
+What it checks (the manual's test page is generated from these docstrings):
+
+The conversions on numbers (0.04 m -> `_HeightPoMAmplitude` 4.0 and Godot 4.0 or 2.0 by UV density, layer
+clipping, flags, what each engine cannot express, the `.tres` text, stable catalog UUIDs); each engine's
+relief depth from its shader formula, written out in the test with its source (HDRP `LitDataDisplacement.hlsl`
+/ `PerPixelDisplacement.hlsl`, Godot `material.cpp`; Unreal and glTF taken as UV-unit POM, marked
+unconfirmed), on plain, tiled, uniformly and non-uniformly scaled planes in each unit: within 1% of Blender's;
+HDRP's adaptive step count against its formula; the glTF fragment through the Khronos validator (and a broken
+one refused); the `.tres` through `godot-parser` (Height-group properties only, a stray line refused).
+`tests/engine_checks.py` holds the validator and parser checks.
+"""
 
 import json
 import math
