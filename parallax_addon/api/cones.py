@@ -9,6 +9,7 @@ import numpy as np
 from .. import cone_maps, pixels
 from .._deps import node_groups
 from .errors import ParallaxError
+from .image_uids import new_image_uid
 
 HASH_PROP = "px_cone_hash"  # on the cone image: the hash of what it was baked from
 OF_PROP = node_groups.CONE_OF_PROP  # on the cone image: the height image's tag and the channel settings
@@ -69,8 +70,6 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
         stopped = "the cone bake of {!r} was stopped; the material is left as it was".format(height.name)
         raise ParallaxError(stopped) from None
     if not uid:
-        from .groups import new_image_uid  # groups imports this module
-
         uid = height[node_groups.IMAGE_UID_PROP] = new_image_uid(height)
     image = found[0] if found else None
     if image is None:
