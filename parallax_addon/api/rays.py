@@ -153,20 +153,8 @@ def add(tree, node, state, rays, lod_distance=None, band=None, band_group=None):
     shader = surface.links[0].from_socket
     added = []
     traced, band_node = shader, None
-    if band is not None:  # the band's side reads the band's twin, the other side the original network
-        new_band = node_maker(tree, BAND_PREFIX, added)
-        band_node, band_shader = twin(tree, node, out, new_band, group=band_group, dy=-1200)
-        camera = new_band("ShaderNodeCameraData", "Camera", (out.location.x - 600, out.location.y + 900))
-        near = new_band("ShaderNodeMath", "Near", (out.location.x - 400, out.location.y + 900))
-        near.operation = "LESS_THAN"
-        tree.links.new(camera.outputs["View Distance"], near.inputs[0])
-        near.inputs[1].default_value = band["distance"]
-        inner = new_band("ShaderNodeMixShader", "Switch", (out.location.x - 350, out.location.y + 200))
-        tree.links.new(near.outputs[0], inner.inputs["Fac"])
-        nearer, farther = (band_shader, shader) if band["side"] == "near" else (shader, band_shader)
-        tree.links.new(farther, inner.inputs[1])  # factor 0: from the band's distance on
-        tree.links.new(nearer, inner.inputs[2])  # factor 1: nearer than it
-        traced = inner.outputs[0]
+    if band is not None:
+        traced, band_node = _band_switch(tree, node, out, shader, band, band_group, added)
     if rays == "ALL" and lod_distance is None:
         link = record.link_record(surface, shader)
         tree.links.new(traced, surface)
@@ -177,6 +165,37 @@ def add(tree, node, state, rays, lod_distance=None, band=None, band_group=None):
     # Parallax 0: Cycles folds the trace away (UV through, Depth 0, Mask 1)
     _, flat_shader = twin(tree, node, out, new, parallax=0.0, dy=-600)
     switch = new("ShaderNodeMixShader", "Switch", (out.location.x - 200, out.location.y + 200))
+    tree.links.new(_traced_factor(tree, out, new, rays, lod_distance), switch.inputs["Fac"])
+    tree.links.new(flat_shader, switch.inputs[1])  # factor 0: the flat twin
+    tree.links.new(traced, switch.inputs[2])  # factor 1: the traced network (or the band's switch)
+    link = record.link_record(surface, shader)
+    tree.links.new(switch.outputs[0], surface)
+    state["rays"] = {"mode": rays, "lod_distance": lod_distance, "nodes": added, "link": link}
+    if band is not None:
+        state["rays"].update(band=band, band_node=band_node.name)
+
+
+def _band_switch(tree, node, out, shader, band, band_group, added):
+    """The band's twin (reading `band_group`) and the View Distance switch between it and `shader`: the
+    band's side reads the twin, the other side the original network. Returns (switch output, twin node)."""
+    new_band = node_maker(tree, BAND_PREFIX, added)
+    band_node, band_shader = twin(tree, node, out, new_band, group=band_group, dy=-1200)
+    camera = new_band("ShaderNodeCameraData", "Camera", (out.location.x - 600, out.location.y + 900))
+    near = new_band("ShaderNodeMath", "Near", (out.location.x - 400, out.location.y + 900))
+    near.operation = "LESS_THAN"
+    tree.links.new(camera.outputs["View Distance"], near.inputs[0])
+    near.inputs[1].default_value = band["distance"]
+    inner = new_band("ShaderNodeMixShader", "Switch", (out.location.x - 350, out.location.y + 200))
+    tree.links.new(near.outputs[0], inner.inputs["Fac"])
+    nearer, farther = (band_shader, shader) if band["side"] == "near" else (shader, band_shader)
+    tree.links.new(farther, inner.inputs[1])  # factor 0: from the band's distance on
+    tree.links.new(nearer, inner.inputs[2])  # factor 1: nearer than it
+    return inner.outputs[0], band_node
+
+
+def _traced_factor(tree, out, new, rays, lod_distance):
+    """The socket that is 1 where the traced network shows: the rays' Light Path flags (or-ed), and
+    nearer than lod_distance (and-ed)."""
     factor = None
     if rays != "ALL":
         path = new("ShaderNodeLightPath", "Light Path", (out.location.x - 600, out.location.y + 400))
@@ -189,28 +208,20 @@ def add(tree, node, state, rays, lod_distance=None, band=None, band_group=None):
             tree.links.new(factor, either.inputs[0])
             tree.links.new(path.outputs[name], either.inputs[1])
             factor = either.outputs[0]
-    if lod_distance is not None:
-        camera = new("ShaderNodeCameraData", "Camera", (out.location.x - 600, out.location.y + 600))
-        near = new("ShaderNodeMath", "Near", (out.location.x - 400, out.location.y + 600))
-        near.operation = "LESS_THAN"
-        tree.links.new(camera.outputs["View Distance"], near.inputs[0])
-        near.inputs[1].default_value = lod_distance
-        if factor is None:
-            factor = near.outputs[0]
-        else:  # both 0 or 1: their minimum is their "and"
-            both = new("ShaderNodeMath", "Rays and Near", (out.location.x - 300, out.location.y + 500))
-            both.operation = "MINIMUM"
-            tree.links.new(factor, both.inputs[0])
-            tree.links.new(near.outputs[0], both.inputs[1])
-            factor = both.outputs[0]
-    tree.links.new(factor, switch.inputs["Fac"])
-    tree.links.new(flat_shader, switch.inputs[1])  # factor 0: the flat twin
-    tree.links.new(traced, switch.inputs[2])  # factor 1: the traced network (or the band's switch)
-    link = record.link_record(surface, shader)
-    tree.links.new(switch.outputs[0], surface)
-    state["rays"] = {"mode": rays, "lod_distance": lod_distance, "nodes": added, "link": link}
-    if band is not None:
-        state["rays"].update(band=band, band_node=band_node.name)
+    if lod_distance is None:
+        return factor
+    camera = new("ShaderNodeCameraData", "Camera", (out.location.x - 600, out.location.y + 600))
+    near = new("ShaderNodeMath", "Near", (out.location.x - 400, out.location.y + 600))
+    near.operation = "LESS_THAN"
+    tree.links.new(camera.outputs["View Distance"], near.inputs[0])
+    near.inputs[1].default_value = lod_distance
+    if factor is None:
+        return near.outputs[0]
+    both = new("ShaderNodeMath", "Rays and Near", (out.location.x - 300, out.location.y + 500))  # 0/1: min is "and"
+    both.operation = "MINIMUM"
+    tree.links.new(factor, both.inputs[0])
+    tree.links.new(near.outputs[0], both.inputs[1])
+    return both.outputs[0]
 
 
 def twin(tree, node, out, new, group=None, parallax=None, dy=-600):
