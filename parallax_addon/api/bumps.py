@@ -98,6 +98,20 @@ def check_mode(value):
     return value
 
 
+def giving_way(tree, image, mode, shading_normal):
+    """(the Bumps of `image` that give way under bumps=`mode`, the shading_normal that leaves): True when
+    one has no normal below it (refused where shading_normal=False was asked), else as given."""
+    replaced = height_bumps(tree, image) if check_mode(mode) == "REPLACE" else []
+    if any(not has_base for _name, has_base in replaced):
+        if shading_normal is False:
+            raise ParallaxError(
+                "Bump {} read the height and give way to the relief's normal, which needs shading_normal; "
+                "drop shading_normal=False or pass bumps='KEEP'".format(", ".join(repr(n) for n, _ in replaced))
+            )
+        shading_normal = True
+    return replaced, shading_normal
+
+
 def height_bumps(tree, image):
     """Names of the Bump nodes whose Height depends on an Image Texture of `image` (a bpy Image) and whose
     output is used, each with whether it was layered on another normal: [(name, has_base), ...]."""

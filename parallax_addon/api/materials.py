@@ -188,17 +188,12 @@ def _plan(material, tree, height, method, layers, units, opts, options, displace
 
 def _replaced_bumps(tree, height, mode, options):
     """The Bumps of the height that give way (bumps="REPLACE"); one with no normal below it turns
-    shading_normal on in `options`."""
-    replaced = bump_nodes.height_bumps(tree, _image_of(height)) if mode == "REPLACE" else []
-    if any(not has_base for _name, has_base in replaced):
-        if options.get("shading_normal") is False:
-            raise ParallaxError(
-                "Bump {} read the height and give way to the relief's normal, which needs shading_normal; "
-                "drop shading_normal=False or pass bumps='KEEP'".format(", ".join(repr(n) for n, _ in replaced))
-            )
-        options["shading_normal"] = True
-    if options.get("shading_normal") is None:
+    shading_normal on in `options` (bumps.giving_way)."""
+    replaced, shading = bump_nodes.giving_way(tree, _image_of(height), mode, options.get("shading_normal"))
+    if shading is None:
         options.pop("shading_normal", None)
+    else:
+        options["shading_normal"] = shading
     return replaced
 
 

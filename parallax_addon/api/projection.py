@@ -175,6 +175,37 @@ def apply(
     check_options(layout.kind, options)
     for name in _REFUSED:
         options.pop(name, None)
+    units, scale, reference = _depth_of(layout, units, scale, midlevel, reference)
+    options.setdefault("channel", layout.channel)
+    replaced, shading = bump_nodes.giving_way(tree, layout.height.image, bumps, options.get("shading_normal"))
+    if shading is None:  # the Displacement shaded the relief (Bump Only, Blender's default, or Both): keep a look of it
+        shading = material.displacement_method in ("BUMP", "BOTH")
+    options["shading_normal"] = bool(shading) or layout.kind == "BOX"  # Box: the relief's normal picks the axes
+    spec = groups.make_spec(method, layers, layout.height_source, units=units, **options)
+    groups.upgrade_groups()
+    group = groups.build(groups.tagged(spec, layout.height_source))
+
+    # From here on nothing fails on bad input: record every change for remove().
+    added, rewired = [], []
+    node, traces, relief = _add_traces(tree, layout, group, units, scale, reference, shading, added, rewired)
+    dl = output_node(tree).inputs["Displacement"].links[0]
+    rewired.append(record.link_record(dl.to_socket, dl.from_socket))
+    tree.links.remove(dl)
+    state = {"nodes": added, "links": rewired, "node": node.name, "uv_map": "", "clip": [], "unrouted": []}
+    state["projection"] = {"kind": layout.kind, "origin": layout.origin, "traces": traces, "shading": bool(shading)}
+    state["projection"].update(height=layout.height.name, displacement=layout.displacement.name)
+    state["vector"] = [layout.vector.node.name, layout.vector.identifier, describe(layout)]
+    if shading:  # every free shader Normal reads the relief's (world-space) normal; remove() frees them
+        state["normal"] = _wire_normal(tree, relief, rewired)
+    if replaced:
+        records = bump_nodes.replace(tree, node, replaced, rewired, normal=relief)
+        state["bumps"] = {"names": [n for n, _ in replaced], "links": records}
+    record.save(material, state)
+    return node
+
+
+def _depth_of(layout, units, scale, midlevel, reference):
+    """(units, scale, reference): as given, else the Displacement node's (its inputs or Value nodes)."""
     disp = layout.displacement
     hint = "or pass scale= and midlevel= yourself"
     value = lambda name: height_chain.constant_input(disp, name, hint)  # the node's, or a Value node's
@@ -186,67 +217,23 @@ def apply(
     scale = depth_scale(value("Scale") if scale is None else scale)
     if midlevel is None and reference is None:
         midlevel = value("Midlevel")
-    reference = reference_plane(reference, midlevel, 0.0)
-    options.setdefault("channel", layout.channel)
-    # The Displacement shaded the relief (Bump Only, Blender's default, or Both): keep a look of it.
-    shading = options.get("shading_normal")
-    replaced = bump_nodes.height_bumps(tree, layout.height.image) if bump_nodes.check_mode(bumps) == "REPLACE" else []
-    if any(not has_base for _name, has_base in replaced):
-        if shading is False:
-            raise ParallaxError(
-                "Bump {} read the height and give way to the relief's normal, which needs shading_normal; "
-                "drop shading_normal=False or pass bumps='KEEP'".format(", ".join(repr(n) for n, _ in replaced))
-            )
-        shading = True
-    if shading is None:
-        shading = material.displacement_method in ("BUMP", "BOTH")
-    options["shading_normal"] = bool(shading) or layout.kind == "BOX"  # Box: the relief's normal picks the axes
-    spec = groups.make_spec(method, layers, layout.height_source, units=units, **options)
-    groups.upgrade_groups()
-    group = groups.build(groups.tagged(spec, layout.height_source))
+    return units, scale, reference_plane(reference, midlevel, 0.0)
 
-    # From here on nothing fails on bad input: record every change for remove().
-    added, rewired = [], []
+
+def _add_traces(tree, layout, group, units, scale, reference, shading, added, rewired):
+    """The trace group node(s) and what reads them: (first node, trace names, relief Normal socket or None)."""
     x = min(n.location.x for n in layout.textures) - 500
     y = max(n.location.y for n in layout.textures)
-    if layout.kind == "FLAT":
-        node = _trace(tree, group, layout.vector, (x, y), "Parallax", scale, reference, added)
-        node[record.NODE_TAG] = "parallax"
-        traced = node.outputs["UV"]
-        if layout.origin == "Object":
-            traced = _follow_offset(tree, layout, node, units, (x, y - 300), added)
-        for tex in layout.textures:
-            _rewire(tree, tex.inputs["Vector"], traced, rewired)
-        traces, relief = [node.name], node.outputs["Normal"] if shading else None
-    else:
-        node, traces, relief = projection_box.build(tree, layout, group, (x, y), scale, reference, added, rewired)
-    dl = output_node(tree).inputs["Displacement"].links[0]
-    rewired.append(record.link_record(dl.to_socket, dl.from_socket))
-    tree.links.remove(dl)
-    state = {
-        "nodes": added,
-        "links": rewired,
-        "node": node.name,
-        "uv_map": "",
-        "clip": [],
-        "unrouted": [],
-        "projection": {
-            "kind": layout.kind,
-            "origin": layout.origin,
-            "traces": traces,
-            "shading": bool(shading),
-            "height": layout.height.name,
-            "displacement": disp.name,
-        },
-        "vector": [layout.vector.node.name, layout.vector.identifier, describe(layout)],
-    }
-    if shading:  # every free shader Normal reads the relief's (world-space) normal; remove() frees them
-        state["normal"] = _wire_normal(tree, relief, rewired)
-    if replaced:
-        records = bump_nodes.replace(tree, node, replaced, rewired, normal=relief)
-        state["bumps"] = {"names": [n for n, _ in replaced], "links": records}
-    record.save(material, state)
-    return node
+    if layout.kind != "FLAT":
+        return projection_box.build(tree, layout, group, (x, y), scale, reference, added, rewired)
+    node = _trace(tree, group, layout.vector, (x, y), "Parallax", scale, reference, added)
+    node[record.NODE_TAG] = "parallax"
+    traced = node.outputs["UV"]
+    if layout.origin == "Object":
+        traced = _follow_offset(tree, layout, node, units, (x, y - 300), added)
+    for tex in layout.textures:
+        _rewire(tree, tex.inputs["Vector"], traced, rewired)
+    return node, [node.name], node.outputs["Normal"] if shading else None
 
 
 def describe(layout):
