@@ -164,26 +164,13 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
         "reads_before": prediction.reads(s),
         "changed": False,
     }
-    before_band = getattr(s, "band", None)
-    before = {
-        "reads": report["reads_before"],
-        "lod_distance": s.lod_distance,
-        "band": before_band,
-        "band_reads": _reads(before_band["method"], before_band["layers"], before_band["refine_steps"]) + extra
-        if before_band
-        else None,
-    }
+    before = _before(s, report["reads_before"], extra)
     distance = off = None
     if s.units != "UV":  # first: a material that never comes near enough needs no prediction
         distance = lod.lod_distance(mat, budget_px, scene)
         off = min(_near_at(mat, cameras, scene, f) for f in frames) > distance
     if off:
-        report.update(after=None, reads_after=0, lod_distance=_FAR_OFF, parallax_off=True, changed=True)
-        report["reads_saved"] = report["reads_before"]
-        report["seconds_saved"] = predicted_seconds(mat, scene, before, s, frames)
-        if apply:
-            materials_api.update(mat, lod_distance=_FAR_OFF)
-        return report
+        return _parallax_off(mat, scene, s, frames, report, before, apply)
     reason = prediction.quick_reason(height, cameras)
     if reason:
         return dict(report, reason=reason)
@@ -216,17 +203,38 @@ def _one(mat, scene, cameras, frames, budget, budget_px, apply):
         mat, scene, after, s, frames
     )
     if apply:
-        materials_api.update(
-            mat,
-            method=best["method"],
-            layers=max(best["layers"], 1),
-            refine_steps=best["refine_steps"],
-            adaptive=False,
-            lod_distance=report["lod_distance"],
-            engine_layers="SAME",  # a fixed count: nothing per pixel for EEVEE to save
-            band=report["band"],
-        )
+        _apply_best(mat, best, report)
     return report
+
+
+def _before(s, reads, extra):
+    """What the material costs now, for predicted_seconds."""
+    band = getattr(s, "band", None)
+    band_reads = _reads(band["method"], band["layers"], band["refine_steps"]) + extra if band else None
+    return {"reads": reads, "lod_distance": s.lod_distance, "band": band, "band_reads": band_reads}
+
+
+def _parallax_off(mat, scene, s, frames, report, before, apply):
+    """The report (and with `apply` the change) for a material no camera comes near enough to see relief on."""
+    report.update(after=None, reads_after=0, lod_distance=_FAR_OFF, parallax_off=True, changed=True)
+    report["reads_saved"] = report["reads_before"]
+    report["seconds_saved"] = predicted_seconds(mat, scene, before, s, frames)
+    if apply:
+        materials_api.update(mat, lod_distance=_FAR_OFF)
+    return report
+
+
+def _apply_best(mat, best, report):
+    materials_api.update(
+        mat,
+        method=best["method"],
+        layers=max(best["layers"], 1),
+        refine_steps=best["refine_steps"],
+        adaptive=False,
+        lod_distance=report["lod_distance"],
+        engine_layers="SAME",  # a fixed count: nothing per pixel for EEVEE to save
+        band=report["band"],
+    )
 
 
 def _cheapest(mat, s, height, budget, cameras, scene, frames, within=None, extra=0):
