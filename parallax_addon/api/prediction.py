@@ -527,10 +527,7 @@ def _inputs(material, s, height, cameras, scene, max_points):
     """The points the cameras see and their reference hits, or a reason string: a dict with uv, view,
     cos, frame, bend ((K, M) or None), field, exact (uv), exact_depth, inside (points the reference
     ray does not leave the curved shell at), curved (the reference is the curved one) and key."""
-    reason = quick_reason(height, cameras) or _projected(material)
-    if not reason and s.method == "maxmip":  # its pyramid is baked for power-of-two maps only
-        problem = max_mip.check_size(*height.size)
-        reason = "method 'maxmip' needs a power-of-two height image: " + problem if problem else ""
+    reason = _unpredictable(material, s, height, cameras)
     if reason:
         return reason
     cameras = [c for c in cameras if c is not None and c.type == "CAMERA"]
@@ -566,28 +563,37 @@ def _inputs(material, s, height, cameras, scene, max_points):
         s.reference,
         curved,
     )
-
-    def reference():
-        uv, view = got["uv"], got["view"]
-        if not curved:
-            hit, depth = npx.exact_hit(uv, view, field, s.scale, s.reference)
-            return hit, depth, np.ones(len(uv), bool)
-        r = npx.trace(
-            "relief",
-            uv,
-            view,
-            field,
-            s.scale,
-            layers=REFERENCE_LAYERS,
-            refine_steps=REFERENCE_STEPS,
-            reference=s.reference,
-            bend=bend,
-        )
-        return r.uv, r.depth, r.inside > 0.5  # rays that leave the shell: displacement shows no relief there
-
-    exact, depth, inside = _memo(exact_key, reference)
+    exact, depth, inside = _memo(exact_key, lambda: _reference(got["uv"], got["view"], field, s, bend, curved))
     got.update(bend=bend, curved=curved, field=field, exact=exact, exact_depth=depth, inside=inside, key=exact_key)
     return got
+
+
+def _unpredictable(material, s, height, cameras):
+    """Why the error of `material` cannot be predicted, or "" (quick_reason, a projection, maxmip's size)."""
+    reason = quick_reason(height, cameras) or _projected(material)
+    if not reason and s.method == "maxmip":  # its pyramid is baked for power-of-two maps only
+        problem = max_mip.check_size(*height.size)
+        reason = "method 'maxmip' needs a power-of-two height image: " + problem if problem else ""
+    return reason
+
+
+def _reference(uv, view, field, s, bend, curved):
+    """The reference hits (uv, depth, inside): the exact flat hit, or a fine curved relief trace."""
+    if not curved:
+        hit, depth = npx.exact_hit(uv, view, field, s.scale, s.reference)
+        return hit, depth, np.ones(len(uv), bool)
+    r = npx.trace(
+        "relief",
+        uv,
+        view,
+        field,
+        s.scale,
+        layers=REFERENCE_LAYERS,
+        refine_steps=REFERENCE_STEPS,
+        reference=s.reference,
+        bend=bend,
+    )
+    return r.uv, r.depth, r.inside > 0.5  # rays that leave the shell: displacement shows no relief there
 
 
 _PER_POINT = ("uv", "view", "cos", "frame", "dist", "exact", "exact_depth", "inside")
