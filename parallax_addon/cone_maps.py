@@ -26,12 +26,11 @@ Figures and the variants that lost: scripts/cone_guard_study.py.
 """
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:  # numpy_parallax imports this module's trace lazily, and this one its helpers
-    from .numpy_parallax import Result
+from .ray_math import Result, as_inputs, offset_vector, per_point, safe_div, sample_image
 
 Array = np.ndarray
 
@@ -274,8 +273,6 @@ class ConeField:
 
     def __call__(self, uv: Array) -> tuple[Array, Array]:
         """(depth, cone) at uv (N, 2)."""
-        from .numpy_parallax import sample_image
-
         return (
             sample_image(self.depth, uv, self.interpolation, "REPEAT"),
             sample_image(self.cone, uv, self.interpolation, "REPEAT"),
@@ -283,8 +280,6 @@ class ConeField:
 
     def cell_min(self, uv: Array) -> Array:
         """The cell channel at uv (N,): the same fetch's fourth channel."""
-        from .numpy_parallax import sample_image
-
         return sample_image(self.cell, uv, self.interpolation, "REPEAT")
 
 
@@ -345,13 +340,11 @@ def cone_trace(uv: Any, view: Any, field: ConeField, scale: Any, reads: int, ref
     conservative, so no step crosses the surface and thin features are never skipped (thin_ridges: p95
     34 -> 0.1 texel at 24 reads), for about 16 more node operations a step and no more reads; where the
     relaxed cones were right (bricks, sine) it converges more slowly (scripts/cone_guard_study.py)."""
-    from .numpy_parallax import Result, _as_inputs, _per_point, _safe_div, offset_vector
-
-    uv, view = _as_inputs(uv, view)
+    uv, view = as_inputs(uv, view)
     p = offset_vector(view, scale)
     neg_p = (-p).astype(F32)
     plen = np.sqrt((p[:, 0] * p[:, 0] + p[:, 1] * p[:, 1]).astype(F32)).astype(F32)
-    start = (p * _per_point(reference, uv.shape[0]) + uv).astype(F32)
+    start = (p * per_point(reference, uv.shape[0]) + uv).astype(F32)
     zero = np.zeros(uv.shape[0], F32)
     t, t_a, g_a, t_b, g_b, found, d = zero, zero, zero, zero, zero, zero, zero
     guard = getattr(field, "cell", None) is not None
@@ -366,11 +359,11 @@ def cone_trace(uv: Any, view: Any, field: ConeField, scale: Any, reads: int, ref
         found = np.maximum(found, F32(1.0) - above)
         t_a, g_a = np.where(above > 0, t, t_a), np.where(above > 0, g, g_a)
         t_b, g_b = np.where(above > 0, t_b, t), np.where(above > 0, g_b, g)
-        step = (_safe_div(c, (plen + c).astype(F32)) * (d - t)).astype(F32)
+        step = (safe_div(c, (plen + c).astype(F32)) * (d - t)).astype(F32)
         if guard:
             step = np.maximum(step, (_cell_clear(cells, t, field.cell_min(at)) - t).astype(F32))
         t = np.where(found > 0, ((t_a + t_b) * F32(0.5)).astype(F32), (t + step).astype(F32))
-    w = np.clip(_safe_div(g_a, (g_a - g_b).astype(F32)), 0.0, 1.0).astype(F32)
+    w = np.clip(safe_div(g_a, (g_a - g_b).astype(F32)), 0.0, 1.0).astype(F32)
     # No fetch inside: the steps were closing in on a surface they never cross (a flat top shrinks the gap
     # geometrically), so end on the last fetched depth, as plain parallax would from there.
     t_f = np.where(found > 0, ((t_b - t_a) * w + t_a).astype(F32), np.maximum(d, t_a))

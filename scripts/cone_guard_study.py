@@ -56,7 +56,7 @@ import time
 
 import numpy as np
 
-from parallax_addon import cone_maps, max_mip, relief_maps
+from parallax_addon import cone_maps, max_mip, ray_math, relief_maps
 from parallax_addon import numpy_parallax as npx
 
 F32 = np.float32
@@ -127,7 +127,7 @@ class Ray:
 def guarded_trace(uv, view, depth, relaxed, strict, scale, reads, size, lazy, guard_inside=True):
     """Relaxed cone steps bounded by the max-mip level of `size`-texel cells (see the module docstring).
     Returns (uv, t, reads, pulls): pulls the mean number of pull-backs per ray."""
-    uv, view = npx._as_inputs(uv, view)
+    uv, view = ray_math.as_inputs(uv, view)
     h, w = depth.shape
     p = npx.offset_vector(view, scale)
     neg_p = (-p).astype(F32)
@@ -177,8 +177,8 @@ def guarded_trace(uv, view, depth, relaxed, strict, scale, reads, size, lazy, gu
         g_a = np.where(keep & (above > 0), g, g_a)
         t_b = np.where(keep & (above == 0), t, t_b)
         g_b = np.where(keep & (above == 0), g, g_b)
-        step = (npx._safe_div(c, (plen + c).astype(F32)) * (d - t)).astype(F32)
-        sstep = (npx._safe_div(cs, (plen + cs).astype(F32)) * (d - t)).astype(F32)
+        step = (ray_math.safe_div(c, (plen + c).astype(F32)) * (d - t)).astype(F32)
+        sstep = (ray_math.safe_div(cs, (plen + cs).astype(F32)) * (d - t)).astype(F32)
         safe_prev = np.where(upd, t + np.maximum(sstep, 0), safe_prev).astype(F32)
         t_prev = np.where(upd, t, t_prev)
         found = new_found
@@ -191,7 +191,7 @@ def guarded_trace(uv, view, depth, relaxed, strict, scale, reads, size, lazy, gu
             pulls += flag
             nxt = np.where(flag, back, nxt).astype(F32)
         t = nxt
-    wgt = np.clip(npx._safe_div(g_a, (g_a - g_b).astype(F32)), 0.0, 1.0).astype(F32)
+    wgt = np.clip(ray_math.safe_div(g_a, (g_a - g_b).astype(F32)), 0.0, 1.0).astype(F32)
     t_f = np.where(found > 0, (t_b - t_a) * wgt + t_a, np.maximum(d, t_a)).astype(F32)
     return (neg_p * t_f[:, None] + start).astype(F32), t_f, loops * (1 if lazy else 2), pulls.mean()
 

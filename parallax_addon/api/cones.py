@@ -6,9 +6,10 @@ import hashlib
 import bpy
 import numpy as np
 
-from .. import cone_maps, scenes
+from .. import cone_maps, pixels
 from .._deps import node_groups
 from .errors import ParallaxError
+from .image_uids import new_image_uid
 
 HASH_PROP = "px_cone_hash"  # on the cone image: the hash of what it was baked from
 OF_PROP = node_groups.CONE_OF_PROP  # on the cone image: the height image's tag and the channel settings
@@ -53,7 +54,7 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
             "with the pixels: minutes at 4096 px); scale the image down, use another method, or raise the "
             "limit (api.set_bake_limits(max_size=...), --max-cone-px)".format(height.name, w, h, _limits["max_size"])
         )
-    values = scenes.image_channel(height, channel)
+    values = pixels.image_channel(height, channel)
     key = "{}:{}:{}".format(channel, convention, bool(invert))
     digest = hashlib.sha1(values.tobytes())
     digest.update("{}|{}|{}|{}|{}".format(key, w, cone_maps.MAX_RATIO, cone_maps.EXACT_RADIUS, BAKE_VERSION).encode())
@@ -69,8 +70,6 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
         stopped = "the cone bake of {!r} was stopped; the material is left as it was".format(height.name)
         raise ParallaxError(stopped) from None
     if not uid:
-        from .groups import new_image_uid  # groups imports this module
-
         uid = height[node_groups.IMAGE_UID_PROP] = new_image_uid(height)
     image = found[0] if found else None
     if image is None:
