@@ -1,15 +1,12 @@
 """The baked cone step image of a height image (cone_maps): found by the height image's tag and the
 channel settings, rebaked when a content hash of the height pixels no longer matches."""
 
-import hashlib
-
-import bpy
 import numpy as np
 
 from .. import cone_maps, pixels
 from .._deps import node_groups
+from . import baked_images
 from .errors import ParallaxError
-from .image_uids import new_image_uid
 
 HASH_PROP = "px_cone_hash"  # on the cone image: the hash of what it was baked from
 OF_PROP = node_groups.CONE_OF_PROP  # on the cone image: the height image's tag and the channel settings
@@ -37,17 +34,7 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
     """The packed float image (R: depth, G: cone ratio in UV per unit depth, Non-Color) baked from
     `height`, made or rebaked if the height pixels or the settings changed since; otherwise returned
     as it is (no bake, no write)."""
-    if not isinstance(height, bpy.types.Image):
-        raise ParallaxError("height must be an image (bpy.types.Image), got {!r}".format(type(height).__name__))
-    w, h = height.size
-    if w == 0 or h == 0 or not height.has_data and not height.pixels:
-        raise ParallaxError("height image {!r} has no pixels; load or pack its file first".format(height.name))
-    for name, value, allowed in (
-        ("channel", channel, node_groups.spec.CHANNELS),
-        ("convention", convention, node_groups.spec.CONVENTIONS),
-    ):
-        if value not in allowed:
-            raise ParallaxError("{}={!r} is not supported; use one of {}".format(name, value, ", ".join(allowed)))
+    w, h = baked_images.check(height, channel, convention)
     if max(w, h) > _limits["max_size"]:
         raise ParallaxError(
             "height image {!r} is {}x{} px; the cone bake takes at most {} px a side (its time and memory grow "
@@ -56,35 +43,19 @@ def cone_image(height, channel="R", convention="HEIGHT", invert=False):
         )
     values = pixels.image_channel(height, channel)
     key = "{}:{}:{}".format(channel, convention, bool(invert))
-    digest = hashlib.sha1(values.tobytes())
-    digest.update("{}|{}|{}|{}|{}".format(key, w, cone_maps.MAX_RATIO, cone_maps.EXACT_RADIUS, BAKE_VERSION).encode())
-    digest = digest.hexdigest()[:16]
-    uid = height.get(node_groups.IMAGE_UID_PROP) or ""
-    found = [i for i in bpy.data.images if uid and i.get(OF_PROP) == "{}:{}".format(uid, key)]
-    if found and found[0].get(HASH_PROP) == digest:
-        return found[0]
+    salt = "{}|{}|{}|{}".format(w, cone_maps.MAX_RATIO, cone_maps.EXACT_RADIUS, BAKE_VERSION)
+    baked = baked_images.Baked(height, values, key, salt, OF_PROP, HASH_PROP)
+    if baked.current is not None:
+        return baked.current
     report = _limits["progress"]
     try:
         depth, cone = cone_maps.bake(values, convention, invert, progress=report and (lambda f: report(height.name, f)))
     except cone_maps.Cancelled:
         stopped = "the cone bake of {!r} was stopped; the material is left as it was".format(height.name)
         raise ParallaxError(stopped) from None
-    if not uid:
-        uid = height[node_groups.IMAGE_UID_PROP] = new_image_uid(height)
-    image = found[0] if found else None
-    if image is None:
-        image = bpy.data.images.new("{} Cone".format(height.name), w, h, alpha=True, float_buffer=True, is_data=True)
-    elif tuple(image.size) != (w, h):
-        image.scale(w, h)
-    image.colorspace_settings.name = "Non-Color"  # before the pixels: setting it after resets them
-    image.use_half_precision = False  # on by default: EEVEE would read depths and cones as half floats
     rgba = np.zeros((h, w, 4), np.float32)
     rgba[..., 0], rgba[..., 1], rgba[..., 3] = depth, cone, 1.0
-    image.pixels.foreach_set(rgba.ravel())
-    image.pack()
-    image[OF_PROP] = "{}:{}".format(uid, key)
-    image[HASH_PROP] = digest
-    return image
+    return baked.store(rgba, "Cone")
 
 
 def ensure_for(spec):
@@ -101,8 +72,5 @@ def ensure_for(spec):
 
 
 def purge_unused(images):
-    """Remove those of `images` that are baked cone images and no longer have any user (the add-on made
-    them for groups that a change removed); other images are left alone."""
-    for image in images:
-        if image.get(OF_PROP) is not None and image.users == 0:
-            bpy.data.images.remove(image)
+    """Remove those of `images` that are baked cone images with no user left; other images are left alone."""
+    baked_images.purge_unused(images, OF_PROP)
