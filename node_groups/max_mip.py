@@ -211,17 +211,10 @@ def _tail(t, sampler, spec, col, start, neg_p, t_low):
         found = m("MAXIMUM", found, newly)
     col += MAX_MIP_TAIL_LAYERS + 1
     bracket = [ta, ga, tb, gb]
-    if spec.refine_steps and spec.loop_used == "ZONE":
-        bracket = zones.refine(t.at(col, 0), sampler, "secant", bracket, spec.refine_steps, start, neg_p)
-        col = t.col
-    elif spec.refine_steps:
-        refiner = parts.refine_step(sampler, "secant")
-        for k in range(spec.refine_steps):
-            t.at(col, 0)
-            node = t.group(refiner, *bracket, Start=start, NegP=neg_p)
-            node.label = f"Secant {k + 1}"
-            bracket = list(node.outputs)
-            col += 1
+    unrolled = spec.refine_steps and spec.loop_used != "ZONE"
+    refiner = parts.refine_step(sampler, "secant") if unrolled else None
+    steps = spec.refine_steps
+    bracket, col = zones.refine_chain(t, col, sampler, "secant", bracket, steps, start, neg_p, refiner, "Secant")
     ta, ga, tb, gb = bracket
     t.at(col, 0)
     w = parts.bracket_weight(t, ga, gb)

@@ -194,15 +194,8 @@ def _build_top(
     neg_p = t.vmath("SCALE", p, scale=-1.0)
     bracket = [ta, ga, depth_t, gb]
     col += 1
-    if spec.loop_used == "ZONE" and spec.refine_steps:
-        bracket = zones.refine(t.at(col, 0), sampler, spec.method, bracket, spec.refine_steps, start, neg_p)
-        col = t.col
-    for k in range(spec.refine_steps if refiner is not None else 0):
-        t.at(col, 0)
-        node = t.group(refiner, *bracket, Start=start, NegP=neg_p)
-        node.label = f"Refine {k + 1}"
-        bracket = list(node.outputs)
-        col += 1
+    count = spec.refine_steps if spec.loop_used == "ZONE" or refiner is not None else 0
+    bracket, col = zones.refine_chain(t, col, sampler, spec.method, bracket, count, start, neg_p, refiner)
     ta, ga, tb, gb = bracket
     t.at(col, 0)
     w = parts.bracket_weight(t, ga, gb)

@@ -58,3 +58,20 @@ def refine(t, sampler, kind, bracket, count, start, neg_p):
     """`count` relief or secant steps on `bracket` (Ta, Ga, Tb, Gb) as one zone."""
     items = [(name, k) for name, k, _ in parts.BRACKET]
     return repeat(t, count, items, bracket, lambda t, b: parts.refine_nodes(t, sampler, kind, b, start, neg_p))
+
+
+def refine_chain(t, col, sampler, kind, bracket, count, start, neg_p, refiner=None, label="Refine"):
+    """`count` relief or secant steps on `bracket` from column `col`: one repeat zone when `refiner` is
+    None, else `refiner` group nodes in a row, labelled '<label> k'. Returns (bracket, next column)."""
+    if not count:
+        return bracket, col
+    if refiner is None:
+        bracket = refine(t.at(col, 0), sampler, kind, bracket, count, start, neg_p)
+        return bracket, t.col
+    for k in range(count):
+        t.at(col, 0)
+        node = t.group(refiner, *bracket, Start=start, NegP=neg_p)
+        node.label = f"{label} {k + 1}"
+        bracket = list(node.outputs)
+        col += 1
+    return bracket, col
