@@ -8,9 +8,10 @@ the chain applied to the samples, the order the render runs them in."""
 import numpy as np
 
 from . import numpy_parallax as npx
+from . import ray_math
 
 F32 = np.float32
-LUMINANCE = np.asarray((0.2126, 0.7152, 0.0722), F32)  # scenes.LUMINANCE: Blender's colour to float
+LUMINANCE = np.asarray(ray_math.LUMINANCE, F32)  # Blender's colour to float
 _FLT_EPSILON = F32(np.finfo(np.float32).eps)
 
 

@@ -9,9 +9,9 @@ import bpy
 import numpy as np
 
 from ._deps import node_groups
+from .ray_math import LUMINANCE
 
 # Rec.709 luminance, Blender's colour-to-float in its default (linear Rec.709) working space.
-LUMINANCE = (0.2126, 0.7152, 0.0722)
 
 
 def image_channel(image, channel="R"):

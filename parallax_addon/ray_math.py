@@ -10,6 +10,7 @@ from ._deps import node_groups  # the vocabulary only (node_groups.spec is pure 
 INTERPOLATIONS = node_groups.spec.INTERPOLATIONS
 EXTENSIONS = node_groups.spec.EXTENSIONS
 F32 = np.float32
+LUMINANCE = (0.2126, 0.7152, 0.0722)  # Blender's colour to float (the L channel), Rec. 709 weights
 MIN_VIEW_Z = F32(node_groups.spec.MIN_VIEW_Z)  # V.z is floored here before P's divide, as in the groups
 
 
