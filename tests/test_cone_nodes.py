@@ -14,7 +14,7 @@ method removes the unused image; the unsupported settings refused with nothing c
 import bpy
 import numpy as np
 import pytest
-from harness import RES, Rig, smooth_field, steep_field
+from harness import RES, Rig, principled_material, smooth_field, steep_field
 
 import node_groups
 from node_groups import node_counts
@@ -75,13 +75,7 @@ def test_zone_equals_unrolled_and_stays_one_size(rig):
 @pytest.fixture
 def material(fresh):
     scenes.plane()
-    mat = bpy.data.materials.new("Rough")
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nt = mat.node_tree
-    albedo = nt.nodes.new("ShaderNodeTexImage")
-    albedo.image = scenes.float_image("albedo", np.random.default_rng(1).random((16, 16)))
-    nt.links.new(albedo.outputs[0], nt.nodes["Principled BSDF"].inputs["Base Color"])
+    mat = principled_material("Rough")
     mat["height"] = scenes.float_image("height", np.random.default_rng(2).random((24, 24))).name
     return mat
 

@@ -4,7 +4,7 @@ loops; what apply / update / remove do with the atlas; the settings it refuses."
 import bpy
 import numpy as np
 import pytest
-from harness import RES, Rig, smooth_field, steep_field
+from harness import RES, Rig, principled_material, smooth_field, steep_field
 
 import node_groups
 from node_groups import max_mip as mm_nodes
@@ -67,13 +67,7 @@ def test_the_baked_atlas_is_the_numpy_bake(rig):
 @pytest.fixture
 def material(fresh):
     scenes.plane()
-    mat = bpy.data.materials.new("Rough")
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nt = mat.node_tree
-    albedo = nt.nodes.new("ShaderNodeTexImage")
-    albedo.image = scenes.float_image("albedo", np.random.default_rng(1).random((16, 16)))
-    nt.links.new(albedo.outputs[0], nt.nodes["Principled BSDF"].inputs["Base Color"])
+    mat = principled_material("Rough")
     mat["height"] = scenes.float_image("height", np.random.default_rng(2).random((32, 32))).name
     return mat
 
