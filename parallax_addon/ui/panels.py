@@ -64,15 +64,16 @@ def draw_settings(layout, context, material):
     if s.height_source == "IMAGE":
         box.prop(s, "height_image")
         if s.height_image is None:
-            detected = properties.detect_height_image(material)
-            through = properties.chain_height(material)
+            found = api.find_height(material) if material.node_tree is not None else None  # one walk per draw
+            detected = properties.detect_height_image(material, found)
+            through = properties.chain_height(material, found)
             if detected is not None:
                 box.label(text="Using {}".format(detected.name), icon="INFO")
             elif through:  # Apply traces that chain, as batch does
                 box.label(text="Using the height through {}".format(", ".join(through))[:120], icon="INFO")
             else:  # the reason api.find_height gives (ambiguous candidates, a Displacement it cannot take...)
                 box.label(text="No height image found", icon="INFO")
-                reason = api.find_height(material).reason if material.node_tree is not None else ""
+                reason = found.reason if found is not None else ""
                 if reason:
                     box.label(text=reason[:120])
         box.prop(s, "channel")

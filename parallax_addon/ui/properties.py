@@ -218,11 +218,13 @@ def selected_materials(context):
     return found
 
 
-def detect_height_image(material):
-    """The height image api.find_height finds in the material (the rule batch and library use too), or None."""
+def detect_height_image(material, found=None):
+    """The height image api.find_height finds in the material (the rule batch and library use too), or
+    None; `found`: that call's result, when the caller has it already."""
     if material.node_tree is None:
         return None
-    found = api.find_height(material)
+    if found is None:
+        found = api.find_height(material)
     if found.through:  # the image alone is not the height: Parallax from Displacement traces the chain
         return None
     height = found.height
@@ -231,14 +233,15 @@ def detect_height_image(material):
     return height if isinstance(height, bpy.types.Image) else None
 
 
-def chain_height(material):
+def chain_height(material, found=None):
     """The names of the scalar nodes (ColorRamp, Math...) the detected height goes through on its way to
     the Displacement (or Bump) node, when the panel names no height of its own; else []. Apply then
-    takes that chain, as batch does (chain_kwargs: api.find_height's settings)."""
+    takes that chain, as batch does (chain_kwargs: api.find_height's settings). `found`: as for
+    detect_height_image."""
     s = material.parallax
     if s.height_source != "IMAGE" or s.height_image is not None or material.node_tree is None:
         return []
-    return api.find_height(material).through
+    return (api.find_height(material) if found is None else found).through
 
 
 FROM_DISPLACEMENT_KEEPS = (
